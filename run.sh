@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# envmatte: set up (idempotent) and run the main job or the tests.
+#   ./run.sh demo   set up, simulate the default scene, write a preview
+#   ./run.sh test   set up, run the test suite
+#   ./run.sh setup  set up only
+set -euo pipefail
+cd "$(dirname "$0")"
+
+PY=${PYTHON:-python3}
+VENV=.venv
+
+setup() {
+  if ! "$PY" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
+    echo "envmatte needs Python >= 3.11 (found: $("$PY" --version 2>&1)); set PYTHON=/path/to/python3.11" >&2
+    exit 1
+  fi
+  [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+  # reinstall only when the project's requirements change
+  stamp="$VENV/.envmatte-installed"
+  if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+    "$VENV/bin/python" -m pip install --quiet --upgrade pip
+    "$VENV/bin/python" -m pip install --quiet -e '.[test]'
+    touch "$stamp"
+  fi
+  # Mitsuba's LLVM variants need libLLVM >= 16: find it, or install Debian's libllvm19
+  "$VENV/bin/python" -m simulate.llvm --install >/dev/null
+}
+
+case "${1:-demo}" in
+  setup) setup ;;
+  demo)
+    setup
+    "$VENV/bin/envmatte" simulate sphere -o out/sphere
+    ;;
+  test)
+    setup
+    shift || true
+    set +e
+    "$VENV/bin/python" -m pytest -q "$@"
+    rc=$?
+    set -e
+    # pytest exits 5 when it collected no tests: that is a failure of the suite, say so
+    if [ "$rc" -eq 5 ]; then echo "pytest collected no tests" >&2; exit 1; fi
+    exit "$rc"
+    ;;
+  *) echo "usage: ./run.sh [demo|test|setup]" >&2; exit 2 ;;
+esac

@@ -1,0 +1,1 @@
+"""Built-in scene files (TOML data). ``envmatte scenes`` lists them."""

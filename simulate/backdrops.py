@@ -1,0 +1,162 @@
+"""Backdrop patterns shown on the monitor (Sections 3, 4 and 5 of the paper).
+
+Intensities are in [0, 1]: the paper's 0..255 with ``xi = 127.5`` divided by
+255, so Eq. (2) reads ``B(f, t) = (cos(2 pi f t / N) + 1) / 2``. A backdrop
+image is an ``(n, n)`` array indexed ``[row, column]`` with row 0 at the top
+of the monitor as the camera sees it; texel index ``row * n + column``.
+
+Names follow the paper: ``n`` monitor resolution, ``k`` phase regions, ``N``
+period (frames per full cycle), ``t`` frame id, ``f`` frequency, ``phi`` phase.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Section 5: frequencies are shifted up by 10 Hz to avoid monitor bleeding.
+F_OFFSET = 10
+#: Section 4.1: ``N = 2 f_max + o`` with ``o`` in [10, 15].
+DEFAULT_O = 11
+#: Zongker et al.: 20 coarse-to-fine stripe backdrops, 10 per direction.
+STRIPE_LEVELS = 10
+
+
+def black(n: int) -> np.ndarray:
+    """All-black backdrop: ``C = F`` (Section 3)."""
+    return np.zeros((n, n))
+
+
+def solid(n: int, b: float = 1.0) -> np.ndarray:
+    """Solid backdrop of value ``b``: ``C = F + rho b`` (Section 3)."""
+    return np.full((n, n), float(b))
+
+
+def checkerboard(n: int, size: int, offset: int = 0) -> np.ndarray:
+    """Checkerboard of ``size x size`` monitor-pixel squares, top-left square white.
+
+    Parameters
+    ----------
+    n : int
+        Monitor resolution.
+    size : int
+        Side of one square in monitor pixels (>= 1).
+    offset : int
+        Shift of the pattern in pixels along both axes (a held-out variant).
+    """
+    if size < 1:
+        msg = f"checkerboard square size must be >= 1 monitor pixel, got {size}"
+        raise ValueError(msg)
+    i = (np.arange(n) + offset) // size
+    return ((i[:, None] + i[None, :]) % 2 == 0).astype(float)
+
+
+def stripe_levels(n: int) -> int:
+    """Number of stripe levels per direction: 10, fewer when ``n < 1024``.
+
+    Level ``l`` has stripes ``n / 2**l`` pixels wide, so levels beyond
+    ``log2(n)`` would be finer than one monitor pixel.
+    """
+    return int(min(STRIPE_LEVELS, max(1, np.floor(np.log2(n)))))
+
+
+def stripe_profile(n: int, level: int, levels: int | None = None) -> np.ndarray:
+    """1-D Gray-code stripe profile of Zongker et al. (Section 3, object mask).
+
+    Level 1 is the coarsest (two halves); each level halves the stripe width.
+    Gray code makes neighbouring positions differ in exactly one level.
+    """
+    levels = stripe_levels(n) if levels is None else levels
+    if not 1 <= level <= levels:
+        msg = f"stripe level must be in 1..{levels}, got {level}"
+        raise ValueError(msg)
+    x = (np.arange(n) * 2**levels) // n
+    gray = x ^ (x >> 1)
+    return ((gray >> (levels - level)) & 1).astype(float)
+
+
+def frequencies(n: int, k: int, f_offset: int = F_OFFSET) -> np.ndarray:
+    """Frequency of every row (or column) ``0..n-1``, Eq. (5) with Section 5's shift.
+
+    Row ``r`` lies in region ``p = r // (n/k)`` and has frequency
+    ``f = f_offset + 1 + r mod (n/k)``, so ``11 <= f <= 10 + n/k``.
+    """
+    check_regions(n, k)
+    return f_offset + 1 + np.arange(n) % (n // k)
+
+
+def regions(n: int, k: int) -> np.ndarray:
+    """Phase region index ``p`` (0-based) of every row (or column)."""
+    check_regions(n, k)
+    return np.arange(n) // (n // k)
+
+
+def period(n: int, k: int, o: int = DEFAULT_O, f_offset: int = F_OFFSET) -> int:
+    """Number of frames per cycle ``N = 2 f_max + o`` (Section 4.1)."""
+    check_regions(n, k)
+    return 2 * (f_offset + n // k) + int(o)
+
+
+def check_regions(n: int, k: int) -> None:
+    """Raise ValueError unless ``k`` phase regions fit ``n`` monitor lines."""
+    if int(n) != n or n < 1:
+        msg = f"backdrop resolution n must be a positive integer, got {n!r}"
+        raise ValueError(msg)
+    if int(k) != k or k < 1:
+        msg = f"phase region count k must be a positive integer, got {k!r}"
+        raise ValueError(msg)
+    if k > 1 and k % 2:
+        msg = f"k must be 1 or even (k/2 phase settings, Section 4.3.2), got k={k}"
+        raise ValueError(msg)
+    if n % k:
+        msg = f"k={k} must divide the backdrop resolution n={n}"
+        raise ValueError(msg)
+
+
+def frequency_table(n: int, k: int, phases_deg, t, N: int, f_offset: int = F_OFFSET) -> np.ndarray:
+    """Intensity of every row (or column) at frame ids ``t``: Eq. (2), and Eq. (5) for k > 1.
+
+    Parameters
+    ----------
+    n, k : int
+        Monitor resolution and number of phase regions.
+    phases_deg : array_like, shape (k,)
+        Phase ``phi_p`` of each region in degrees (one phase setting).
+    t : array_like of int, shape (M,)
+        Frame ids ``omega`` in ``0..N-1``.
+    N : int
+        Period.
+
+    Returns
+    -------
+    ndarray, shape (n, M)
+        ``B(f_r, t, phi_p(r)) = (cos(2 pi f_r t / N + phi_p(r)) + 1) / 2``.
+
+    Notes
+    -----
+    Eq. (5): :math:`B(f, t, \\varphi_p) = \\xi(\\cos(2\\pi f t/N + \\varphi_p) + 1)`
+    with :math:`\\xi = 1/2` for intensities in [0, 1].
+    """
+    phases = np.deg2rad(np.asarray(phases_deg, dtype=float))
+    if phases.shape != (k,):
+        msg = f"need one phase per region (k={k}), got shape {phases.shape}"
+        raise ValueError(msg)
+    t = np.asarray(t)
+    f = frequencies(n, k, f_offset)
+    phi = phases[regions(n, k)]
+    arg = 2 * np.pi * np.outer(f, t) / N + phi[:, None]
+    return 0.5 * (np.cos(arg) + 1.0)
+
+
+def expand(profile: np.ndarray, axis: str) -> np.ndarray:
+    """Turn a 1-D profile into an ``(n, n)`` image along ``axis`` ('row' or 'col').
+
+    ``axis='row'``: every row has its own value (row-based patterns).
+    """
+    profile = np.asarray(profile, dtype=float)
+    n = profile.shape[0]
+    if axis == "row":
+        return np.repeat(profile[:, None], n, axis=1)
+    if axis == "col":
+        return np.repeat(profile[None, :], n, axis=0)
+    msg = f"axis must be 'row' or 'col', got {axis!r}"
+    raise ValueError(msg)

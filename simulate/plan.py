@@ -1,0 +1,149 @@
+"""The acquisition plan: which backdrop every captured frame shows.
+
+A plan is data: a list of frame entries (plain dicts, written verbatim into
+the acquisition manifest) plus the parameters they were drawn from. Names
+follow the paper: ``n``, ``k``, ``N``, ``omega`` (frame ids), ``sigma``
+(measurement cost ``m / 2n``, Section 5.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import backdrops, phases
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Frames of one acquisition and the parameters behind them."""
+
+    n: int
+    k: int
+    sigma: float
+    N: int
+    M: int
+    o: int
+    f_offset: int
+    omega: np.ndarray
+    phase_settings: np.ndarray
+    seed: int
+    frames: list = field(repr=False)
+
+    @property
+    def m(self) -> int:
+        """Number of frequency frames over both families and all phase settings."""
+        return sum(1 for f in self.frames if f["family"] == "frequency")
+
+    def params(self) -> dict:
+        return {
+            "n": self.n, "k": self.k, "sigma": self.sigma,
+            "N": self.N, "M": self.M, "m": self.m, "o": self.o, "f_offset": self.f_offset,
+            "omega": self.omega.tolist(), "phase_settings_deg": self.phase_settings.tolist(),
+            "seed": self.seed,
+        }
+
+
+def frames_per_family(n: int, k: int, sigma: float) -> int:
+    """``M``, frames per family and phase setting, from ``sigma = m / 2n``.
+
+    ``m = 2 * S * M`` with ``S = max(1, k/2)`` phase settings, so
+    ``M = round(sigma * n / S)``.
+    """
+    if not np.isfinite(sigma) or sigma <= 0:
+        msg = f"measurement cost sigma must be a positive number, got {sigma!r}"
+        raise ValueError(msg)
+    return int(round(sigma * n / phases.n_settings(k)))
+
+
+def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
+              o: int = backdrops.DEFAULT_O, f_offset: int = backdrops.F_OFFSET,
+              phase_settings=None) -> Plan:
+    """Plan a complete acquisition: black, solid, stripes, then frequency frames.
+
+    Parameters
+    ----------
+    n : int
+        Monitor resolution (n x n pixels).
+    k : int
+        Phase regions (1 or even, dividing n).
+    sigma : float
+        Measurement cost; ``sigma = 1`` captures every frame (``M = N``) at k = 2.
+    seed : int
+        Seeds the frame ids ``omega`` and the phase settings.
+    phase_settings : array_like, optional
+        Use these instead of drawing them; checked against Section 4.3.3.
+
+    Raises
+    ------
+    ValueError
+        For an impossible ``k`` or ``sigma`` (the message says the valid range).
+    """
+    backdrops.check_regions(n, k)
+    if not 10 <= o <= 15:
+        msg = f"period offset o must be in [10, 15] (Section 4.1), got {o}"
+        raise ValueError(msg)
+    N = backdrops.period(n, k, o, f_offset)
+    M = frames_per_family(n, k, sigma)
+    S = phases.n_settings(k)
+    if M < 1:
+        msg = f"sigma={sigma} gives no frames at n={n}, k={k}; use sigma >= {S / (2 * n):.4g}"
+        raise ValueError(msg)
+    if M > N:
+        msg = f"sigma={sigma} asks for M={M} frames per family but the period is N={N}; use sigma <= {S * N / n:.4g}"
+        raise ValueError(msg)
+    rng = np.random.default_rng(seed)
+    if phase_settings is None:
+        settings = phases.draw_phase_settings(k, rng)
+    else:
+        settings = np.atleast_2d(np.asarray(phase_settings, dtype=float))
+        phases.check_phase_settings(settings, k)
+    omega = np.sort(rng.choice(N, size=M, replace=False)) if M < N else np.arange(N)
+
+    frames = [{"family": "black"}, {"family": "solid", "value": 1.0}]
+    levels = backdrops.stripe_levels(n)
+    for axis in ("row", "col"):
+        frames += [{"family": "stripes", "axis": axis, "level": lv, "levels": levels}
+                   for lv in range(1, levels + 1)]
+    for axis in ("row", "col"):
+        for q, setting in enumerate(settings):
+            frames += [{"family": "frequency", "axis": axis, "k": k, "phase_setting": q,
+                        "phases_deg": setting.tolist(), "t": int(t), "N": N, "n": n,
+                        "f_offset": f_offset} for t in omega]
+    return Plan(n=n, k=k, sigma=float(2 * S * M / (2 * n)),
+                N=N, M=M, o=o, f_offset=f_offset, omega=omega, phase_settings=settings,
+                seed=seed, frames=frames)
+
+
+def profile(entry: dict, n: int):
+    """A frame's backdrop as ``(kind, values)`` for composing it from a transport.
+
+    Returns ``('const', b)``, ``('row', v)``/``('col', v)`` with ``v`` of shape
+    ``(n,)`` for separable backdrops, or ``('image', B)`` with ``B`` ``(n, n)``.
+    """
+    fam = entry["family"]
+    if fam == "black":
+        return "const", 0.0
+    if fam == "solid":
+        return "const", float(entry.get("value", 1.0))
+    if fam == "stripes":
+        return entry["axis"], backdrops.stripe_profile(n, entry["level"], entry.get("levels"))
+    if fam == "frequency":
+        table = backdrops.frequency_table(n, entry["k"], entry["phases_deg"], [entry["t"]],
+                                          entry["N"], entry.get("f_offset", backdrops.F_OFFSET))
+        return entry["axis"], table[:, 0]
+    if fam == "checkerboard":
+        return "image", backdrops.checkerboard(n, entry["size"], entry.get("offset", 0))
+    msg = f"unknown backdrop family {fam!r} in frame entry {entry}"
+    raise ValueError(msg)
+
+
+def image(entry: dict, n: int) -> np.ndarray:
+    """A frame's backdrop as a full ``(n, n)`` image."""
+    kind, v = profile(entry, n)
+    if kind == "const":
+        return backdrops.solid(n, v)
+    if kind == "image":
+        return v
+    return backdrops.expand(v, kind)

@@ -1,0 +1,239 @@
+"""Scene files: TOML data describing objects, camera, backdrop, light and channels.
+
+A scene file is all a user writes to add a scene; :func:`load_scene` reads a
+built-in name (``scenes/NAME.toml``) or a path, fills defaults and validates
+everything up front so a typo fails before any rendering. See
+``docs/scenes.md`` for the schema.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.resources
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+DEFAULTS = {
+    "description": "",
+    "camera": {"origin": [0.0, 0.0, 8.0], "target": [0.0, 0.0, 0.0], "up": [0.0, 1.0, 0.0],
+               "fov": 25.0, "resolution": [256, 256]},
+    "backdrop": {"center": [0.0, 0.0, -3.0], "normal": [0.0, 0.0, 1.0], "up": [0.0, 1.0, 0.0],
+                 "size": [8.0, 8.0], "resolution": 256},
+    "ambient": {"radiance": 0.05},
+    "render": {"spp": 16, "max_depth": 16, "seed": 0, "truth_spp": 64},
+    "acquisition": {"k": 2, "sigma": 0.1, "o": 11, "checker_sizes": [8, 16, 32]},
+    "channels": [{"name": "mono", "wavelengths": [550.0], "weights": [1.0]}],
+    "objects": [],
+}
+OBJECT_KEYS = {"name", "mesh", "material", "transform"}
+TRANSFORM_KEYS = {"translate", "rotate", "scale"}
+
+
+class SceneError(ValueError):
+    """A scene file that is malformed or names something that does not exist."""
+
+
+@dataclass
+class Scene:
+    """A validated scene: plain data, no Mitsuba objects."""
+
+    name: str
+    path: Path | None
+    description: str
+    camera: dict
+    backdrop: dict
+    ambient: dict
+    render: dict
+    acquisition: dict
+    channels: list
+    objects: list
+    source: str = field(default="", repr=False)
+
+    @property
+    def n(self) -> int:
+        return int(self.backdrop["resolution"])
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        """Image ``(width, height)`` in camera pixels."""
+        w, h = self.camera["resolution"]
+        return int(w), int(h)
+
+    def bins(self) -> list[float]:
+        """All wavelength bins (nm) the channels need, each traced once."""
+        return sorted({float(w) for c in self.channels for w in c["wavelengths"]})
+
+    def override(self, **kw) -> Scene:
+        """A copy with command-line overrides applied (None means keep)."""
+        s = copy.deepcopy(self)
+        if kw.get("resolution") is not None:
+            w, h = s.resolution
+            px = int(kw["resolution"])
+            s.camera["resolution"] = [px, max(1, round(px * h / w))]
+        if kw.get("backdrop_res") is not None:
+            s.backdrop["resolution"] = int(kw["backdrop_res"])
+        for key in ("spp", "seed", "max_depth", "truth_spp"):
+            if kw.get(key) is not None:
+                s.render[key] = int(kw[key])
+        for key in ("k", "sigma"):
+            if kw.get(key) is not None:
+                s.acquisition[key] = kw[key]
+        validate(s)
+        return s
+
+
+def builtin_dir():
+    return importlib.resources.files("scenes")
+
+
+def list_scenes() -> dict[str, str]:
+    """Built-in scene names with their one-line descriptions."""
+    out = {}
+    for f in sorted(builtin_dir().iterdir(), key=lambda p: p.name):
+        if f.name.endswith(".toml"):
+            data = tomllib.loads(f.read_text())
+            out[f.name[:-5]] = data.get("description", "")
+    return out
+
+
+def load_scene(name_or_path: str | Path) -> Scene:
+    """Read a built-in scene by name, or a scene file by path, and validate it."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.exists():
+            msg = f"scene file not found: {p}"
+            raise SceneError(msg)
+        text, path, name = p.read_text(), p.resolve(), p.stem
+    else:
+        f = builtin_dir() / f"{name_or_path}.toml"
+        if not f.is_file():
+            msg = f"unknown scene {str(name_or_path)!r}; built-in scenes: {sorted(list_scenes())}, or give a path to a .toml file"
+            raise SceneError(msg)
+        text, path, name = f.read_text(), Path(str(f)), str(name_or_path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        msg = f"scene {name!r} ({path}) is not valid TOML: {err}"
+        raise SceneError(msg) from err
+    return from_dict(data, name=name, path=path, source=text)
+
+
+def from_dict(data: dict, name: str = "scene", path: Path | None = None, source: str = "") -> Scene:
+    """Fill defaults into a scene table and validate it."""
+    unknown = set(data) - set(DEFAULTS)
+    if unknown:
+        msg = f"scene {name!r}: unknown top-level keys {sorted(unknown)}; known: {sorted(DEFAULTS)}"
+        raise SceneError(msg)
+    merged = {}
+    for key, default in DEFAULTS.items():
+        value = data.get(key, copy.deepcopy(default))
+        if isinstance(default, dict):
+            if not isinstance(value, dict):
+                msg = f"scene {name!r}: [{key}] must be a table, got {type(value).__name__}"
+                raise SceneError(msg)
+            extra = set(value) - set(default)
+            if extra:
+                msg = f"scene {name!r}: unknown keys {sorted(extra)} in [{key}]; known: {sorted(default)}"
+                raise SceneError(msg)
+            value = {**copy.deepcopy(default), **value}
+        merged[key] = value
+    s = Scene(name=name, path=path, source=source, **merged)
+    validate(s)
+    return s
+
+
+def _vec(s: Scene, where: str, v, size: int = 3) -> None:
+    a = np.asarray(v, dtype=object)
+    if a.shape != (size,) or not all(isinstance(x, int | float) and np.isfinite(x) for x in a):
+        msg = f"scene {s.name!r}: {where} must be {size} finite numbers, got {v!r}"
+        raise SceneError(msg)
+
+
+def _positive(s: Scene, where: str, v, integer: bool = False) -> None:
+    ok = isinstance(v, int) if integer else isinstance(v, int | float)
+    if not ok or not np.isfinite(v) or v <= 0:
+        kind = "a positive integer" if integer else "a positive number"
+        msg = f"scene {s.name!r}: {where} must be {kind}, got {v!r}"
+        raise SceneError(msg)
+
+
+def validate(s: Scene) -> None:
+    """Raise SceneError naming the first malformed field."""
+    for key in ("origin", "target", "up"):
+        _vec(s, f"camera.{key}", s.camera[key])
+    _positive(s, "camera.fov", s.camera["fov"])
+    if not s.camera["fov"] < 180:
+        raise SceneError(f"scene {s.name!r}: camera.fov must be below 180 degrees, got {s.camera['fov']}")
+    res = s.camera["resolution"]
+    if not (isinstance(res, list) and len(res) == 2):
+        raise SceneError(f"scene {s.name!r}: camera.resolution must be [width, height], got {res!r}")
+    for v in res:
+        _positive(s, "camera.resolution", v, integer=True)
+    for key in ("center", "normal", "up"):
+        _vec(s, f"backdrop.{key}", s.backdrop[key])
+    _vec(s, "backdrop.size", s.backdrop["size"], 2)
+    for v in s.backdrop["size"]:
+        _positive(s, "backdrop.size", v)
+    _positive(s, "backdrop.resolution", s.backdrop["resolution"], integer=True)
+    amb = s.ambient["radiance"]
+    if not isinstance(amb, int | float) or amb < 0 or not np.isfinite(amb):
+        raise SceneError(f"scene {s.name!r}: ambient.radiance must be a number >= 0, got {amb!r}")
+    for key in ("spp", "max_depth", "truth_spp"):
+        _positive(s, f"render.{key}", s.render[key], integer=True)
+    if not isinstance(s.render["seed"], int) or s.render["seed"] < 0:
+        raise SceneError(f"scene {s.name!r}: render.seed must be an integer >= 0, got {s.render['seed']!r}")
+    sizes = s.acquisition["checker_sizes"]
+    if not isinstance(sizes, list) or not sizes:
+        raise SceneError(f"scene {s.name!r}: acquisition.checker_sizes must be a non-empty list")
+    for v in sizes:
+        _positive(s, "acquisition.checker_sizes", v, integer=True)
+    _validate_channels(s)
+    _validate_objects(s)
+
+
+def _validate_channels(s: Scene) -> None:
+    if not isinstance(s.channels, list) or not s.channels:
+        raise SceneError(f"scene {s.name!r}: [[channels]] must list at least one channel")
+    names = set()
+    for c in s.channels:
+        if set(c) - {"name", "wavelengths", "weights"} or "name" not in c or "wavelengths" not in c:
+            raise SceneError(f"scene {s.name!r}: a channel needs name and wavelengths (and optional weights), got {c!r}")
+        if c["name"] in names:
+            raise SceneError(f"scene {s.name!r}: duplicate channel name {c['name']!r}")
+        names.add(c["name"])
+        wl = c["wavelengths"]
+        c.setdefault("weights", [1.0 / len(wl)] * len(wl))
+        if len(c["weights"]) != len(wl) or not wl:
+            raise SceneError(f"scene {s.name!r}: channel {c['name']!r} needs one weight per wavelength")
+        for w in wl:
+            if not isinstance(w, int | float) or not 300 <= w <= 1000:
+                raise SceneError(f"scene {s.name!r}: channel {c['name']!r} wavelength {w!r} is not in 300..1000 nm")
+        if any(not isinstance(w, int | float) or w < 0 for w in c["weights"]) or sum(c["weights"]) <= 0:
+            raise SceneError(f"scene {s.name!r}: channel {c['name']!r} weights must be >= 0 and not all zero")
+
+
+def _validate_objects(s: Scene) -> None:
+    from . import materials
+
+    if not isinstance(s.objects, list):
+        raise SceneError(f"scene {s.name!r}: [[objects]] must be an array of tables")
+    for i, o in enumerate(s.objects):
+        label = o.get("name", f"objects[{i}]")
+        extra = set(o) - OBJECT_KEYS
+        if extra:
+            raise SceneError(f"scene {s.name!r}: object {label!r} has unknown keys {sorted(extra)}; known: {sorted(OBJECT_KEYS)}")
+        for key in ("mesh", "material"):
+            if not isinstance(o.get(key), dict):
+                raise SceneError(f"scene {s.name!r}: object {label!r} needs a [{key}] table")
+        o.setdefault("name", f"object{i}")
+        t = o.setdefault("transform", {})
+        if set(t) - TRANSFORM_KEYS:
+            raise SceneError(f"scene {s.name!r}: object {label!r} transform keys must be in {sorted(TRANSFORM_KEYS)}")
+        try:
+            for wl in s.bins():
+                materials.bsdf(o["material"], wl)
+        except ValueError as err:
+            raise SceneError(f"scene {s.name!r}: object {label!r}: {err}") from err

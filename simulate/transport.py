@@ -1,0 +1,185 @@
+"""Light-transport capture: where every camera sample lands on the backdrop.
+
+A wavefront tracer in drjit follows each camera sample through the scene's
+BSDFs (refraction, reflection, total internal reflection, rough metal) until
+it hits the monitor, escapes to the ambient light, or exceeds ``max_depth``
+object interactions. Hits are accumulated into a sparse matrix ``T``
+(pixels x backdrop texels); escapes into the ambient image ``F``. Because
+light transport is linear in the emitted radiance, any backdrop frame is then
+``C = F + T @ B`` (Eq. (1) with ``rho W = T``): the true transport is the
+ground-truth environment matte.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .backend import mitsuba
+from .mitsuba_scene import texel_index
+
+#: Rays per wavefront; bounds memory (about 200 bytes of drjit state per ray).
+WAVEFRONT = 1 << 21
+
+
+@dataclass
+class Transport:
+    """Transport of one wavelength bin (or a weighted sum of bins: one channel).
+
+    Attributes
+    ----------
+    T : scipy.sparse.csr_matrix, shape (P, n*n)
+        Mean throughput from texel ``row * n + col`` to pixel ``y * width + x``.
+    F : ndarray, shape (P,)
+        Ambient light collected by escaped paths.
+    coverage : ndarray, shape (P,)
+        Fraction of samples whose first hit is an object.
+    cut_fraction : ndarray, shape (P,)
+        Fraction of samples still alive after ``max_depth`` interactions.
+    cut_energy : ndarray, shape (P,)
+        Their mean throughput (an upper bound on the radiance lost, per unit backdrop radiance).
+    """
+
+    T: sp.csr_matrix
+    F: np.ndarray
+    coverage: np.ndarray
+    cut_fraction: np.ndarray
+    cut_energy: np.ndarray
+    width: int
+    height: int
+    n: int
+
+    @property
+    def rho(self) -> np.ndarray:
+        """Attenuation ``rho = sum_i T_i`` (so that ``W = T / rho`` has unit L1 norm, Eq. (1))."""
+        return np.asarray(self.T.sum(axis=1)).ravel()
+
+    def scaled(self, w: float) -> Transport:
+        return Transport(self.T * w, self.F * w, self.coverage * w, self.cut_fraction * w,
+                         self.cut_energy * w, self.width, self.height, self.n)
+
+    def __add__(self, other: Transport) -> Transport:
+        return Transport(self.T + other.T, self.F + other.F, self.coverage + other.coverage,
+                         self.cut_fraction + other.cut_fraction, self.cut_energy + other.cut_energy,
+                         self.width, self.height, self.n)
+
+    def marginals(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """Row and column marginals ``(P, n)``: transport summed over columns / rows."""
+        n = self.n
+        tex = np.arange(n * n)
+        rows = sp.csr_matrix((np.ones(n * n), (tex, tex // n)), shape=(n * n, n))
+        cols = sp.csr_matrix((np.ones(n * n), (tex, tex % n)), shape=(n * n, n))
+        return (self.T @ rows).tocsr(), (self.T @ cols).tocsr()
+
+
+def trace(mi_scene, n: int, spp: int, max_depth: int, ambient: float, seed: int = 0,
+          progress=None) -> Transport:
+    """Trace ``spp`` samples per pixel and accumulate the transport.
+
+    Parameters
+    ----------
+    mi_scene : mitsuba.Scene
+        From :func:`simulate.mitsuba_scene.load`; its backdrop must be the only
+        emitting shape.
+    n : int
+        Backdrop resolution.
+    max_depth : int
+        Object interactions followed before a path is cut (and reported).
+    ambient : float
+        Radiance of the constant ambient light seen by escaping paths.
+    progress : callable, optional
+        Called with the number of samples per pixel finished in each pass.
+    """
+    mi, dr = mitsuba(jit_required=True)
+    sensor = mi_scene.sensors()[0]
+    width, height = (int(v) for v in sensor.film().crop_size())
+    P = width * height
+    per_pass = max(1, min(spp, WAVEFRONT // P))
+    T = sp.csr_matrix((P, n * n), dtype=np.float64)
+    F = np.zeros(P)
+    coverage = np.zeros(P)
+    cut_n = np.zeros(P)
+    cut_e = np.zeros(P)
+    done = 0
+    pass_id = 0
+    while done < spp:
+        s = min(per_pass, spp - done)
+        t, f, c, cn, ce = _trace_pass(mi, dr, mi_scene, sensor, width, height, n, s, max_depth,
+                                      ambient, seed * 1_000_003 + pass_id)
+        T = T + t
+        F += f
+        coverage += c
+        cut_n += cn
+        cut_e += ce
+        done += s
+        pass_id += 1
+        if progress is not None:
+            progress(s)
+    T = (T / spp).tocsr()
+    T.sum_duplicates()
+    return Transport(T, F / spp, coverage / spp, cut_n / spp, cut_e / spp, width, height, n)
+
+
+def _trace_pass(mi, dr, mi_scene, sensor, width, height, n, s, max_depth, ambient, seed):
+    P = width * height
+    S = P * s
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, S)
+    idx = dr.arange(mi.UInt32, S)
+    pixel = idx // s
+    pos = mi.Point2f(mi.Float(pixel % width), mi.Float(pixel // width)) + sampler.next_2d()
+    pos = pos / mi.ScalarPoint2f(width, height)
+    ray, weight = sensor.sample_ray(0.0, sampler.next_1d(), pos, sampler.next_2d())
+    throughput = dr.zeros(mi.Float, S) + weight[0]
+    active = dr.full(mi.Bool, True, S)
+    ctx = mi.BSDFContext()
+    pixel_np = np.asarray(pixel, dtype=np.int64)
+
+    rows, cols, vals = [], [], []
+    F = np.zeros(P)
+    coverage = np.zeros(P)
+    for depth in range(max_depth + 1):
+        si = mi_scene.ray_intersect(ray, active)
+        valid = si.is_valid()
+        emitter = si.emitter(mi_scene)
+        on_backdrop = active & valid & (emitter != None)  # noqa: E711 - drjit pointer comparison
+        front = mi.Frame3f.cos_theta(si.wi) > 0
+        escaped = active & ~valid
+        if depth == 0:
+            first_object = valid & (emitter == None)  # noqa: E711
+        active = active & valid & (emitter == None)  # noqa: E711
+        hit = on_backdrop & front
+        # one kernel per bounce: evaluate everything the next steps read
+        dr.eval(si, hit, escaped, active, first_object if depth == 0 else None)
+        hit_np = np.asarray(hit)
+        if hit_np.any():
+            uv = np.asarray(si.uv)
+            tp = np.asarray(throughput)
+            rows.append(pixel_np[hit_np])
+            cols.append(texel_index(uv[0][hit_np], uv[1][hit_np], n))
+            vals.append(tp[hit_np])
+        esc = np.asarray(escaped)
+        if esc.any():
+            F += np.bincount(pixel_np[esc], weights=np.asarray(throughput)[esc] * ambient, minlength=P)
+        if depth == 0:
+            coverage = np.bincount(pixel_np, weights=np.asarray(first_object, dtype=float), minlength=P)
+        if depth == max_depth or not dr.any(active):
+            break
+        bsdf = si.bsdf(ray)
+        bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
+        throughput = dr.select(active, throughput * bsdf_weight[0], 0.0)
+        active = active & (throughput > 0)
+        ray = si.spawn_ray(si.to_world(bs.wo))
+        sampler.schedule_state()
+        dr.eval(ray, throughput, active)
+    alive = np.asarray(active)
+    cut_n = np.bincount(pixel_np[alive], minlength=P).astype(float)
+    cut_e = np.bincount(pixel_np[alive], weights=np.asarray(throughput)[alive], minlength=P)
+    if rows:
+        T = sp.coo_matrix((np.concatenate(vals).astype(np.float64),
+                           (np.concatenate(rows), np.concatenate(cols))), shape=(P, n * n)).tocsr()
+    else:
+        T = sp.csr_matrix((P, n * n))
+    return T, F, coverage, cut_n, cut_e
