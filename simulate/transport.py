@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import seeds
 from .backend import mitsuba
 from .mitsuba_scene import texel_index
 
@@ -107,7 +108,7 @@ def trace(mi_scene, n: int, spp: int, max_depth: int, ambient: float, seed: int 
     while done < spp:
         s = min(per_pass, spp - done)
         t, f, c, cn, ce = _trace_pass(mi, dr, mi_scene, sensor, width, height, n, s, max_depth,
-                                      ambient, seed * 1_000_003 + pass_id)
+                                      ambient, seeds.derive(seed, "trace", pass_id))
         T = T + t
         F += f
         coverage += c

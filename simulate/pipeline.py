@@ -1,0 +1,188 @@
+"""Scene -> acquisition: the one public arrow of ``simulate``.
+
+:func:`simulate` plans the backdrops, renders every frame in the chosen mode,
+renders the backdrop-only reference frames, records the ground truth (true
+transport, ``F``, ``rho``, mask, direct checkerboard renders and their Monte
+Carlo noise floor) and writes it all as an acquisition directory. The
+directory appears only when complete: work happens in a hidden sibling that is
+renamed into place at the end.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import shutil
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import zarr
+from tqdm.auto import tqdm
+
+from . import acquisition as acq
+from . import modes, preview, seeds
+from . import plan as plan_mod
+from .backend import choose_variant
+
+#: Warn when more than this fraction of a pixel's samples is cut at max_depth.
+CUT_WARN = 0.01
+
+
+def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: bool = False,
+             progress: bool = True) -> Path:
+    """Simulate a complete environment-matting acquisition of ``scene``.
+
+    Parameters
+    ----------
+    scene : simulate.scene.Scene
+        With overrides already applied (``k``, ``sigma`` in ``scene.acquisition``).
+    out : path
+        Acquisition directory to create.
+    mode : {'transport', 'direct'}
+        How the captured frames are rendered.
+    overwrite : bool
+        Replace an existing directory at ``out``.
+
+    Returns
+    -------
+    Path
+        The acquisition directory.
+    """
+    out = Path(out)
+    mode_cls = modes.get_mode(mode)
+    if out.exists() and not overwrite:
+        msg = f"{out} already exists; pass --overwrite to replace it"
+        raise FileExistsError(msg)
+    a = scene.acquisition
+    plan = plan_mod.make_plan(scene.n, int(a["k"]), float(a["sigma"]), seed=scene.render["seed"], o=int(a["o"]))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        manifest = _run(scene, plan, mode_cls, tmp, progress)
+        acq.write_manifest(tmp, manifest)
+        acq.commit(tmp, out, overwrite)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def _bar(total, desc, enabled):
+    return tqdm(total=total, desc=desc, disable=not enabled, leave=False, unit="spp" if "trac" in desc else "frame")
+
+
+def _trace(scene, with_objects, desc, progress):
+    with _bar(scene.render["spp"] * len(scene.bins()), desc, progress) as bar:
+        return modes.trace_channels(scene, with_objects, progress=bar.update)
+
+
+def _render_into(path, mode, entries, scene, desc, progress):
+    w, h = scene.resolution
+    arr = acq.create_frames(path, h, w, len(scene.channels), len(entries))
+    with _bar(len(entries), desc, progress) as bar:
+        mode.write(entries, arr, progress=bar.update)
+    return arr
+
+
+def _run(scene, plan, mode_cls, tmp: Path, progress: bool) -> dict:
+    w, h = scene.resolution
+    names = [c["name"] for c in scene.channels]
+    truth_T = _trace(scene, True, "tracing transport", progress)
+    ref_T = _trace(scene, False, "tracing backdrop-only transport", progress)
+
+    if mode_cls is modes.TransportMode:
+        mode, ref_mode = modes.TransportMode(scene, transports=truth_T), modes.TransportMode(scene, transports=ref_T)
+    else:
+        mode, ref_mode = modes.DirectMode(scene, True), modes.DirectMode(scene, False)
+    frames = _render_into(tmp / "frames.zarr", mode, plan.frames, scene, f"rendering frames ({mode.name})", progress)
+    ref_entries = [e for e in plan.frames if e["family"] != "frequency"]
+    _render_into(tmp / "reference.zarr", ref_mode, ref_entries, scene, "rendering reference frames", progress)
+
+    truth, truth_info = _write_truth(scene, truth_T, tmp / "truth.zarr", progress)
+    preview.write(tmp / "preview.png", truth["checker"][..., 0], frames, plan.frames)
+
+    import drjit
+    import mitsuba
+
+    from . import __version__
+
+    return {
+        "format": acq.FORMAT,
+        "version": acq.VERSION,
+        "width": w, "height": h, "channels": names, "n": scene.n,
+        "frames": [dict(e, index=i) for i, e in enumerate(plan.frames)],
+        "reference": [dict(e, index=i) for i, e in enumerate(ref_entries)],
+        "plan": plan.params(),
+        "camera": scene.camera, "backdrop": scene.backdrop, "ambient": scene.ambient,
+        "channel_spectra": scene.channels,
+        "truth": truth_info,
+        "provenance": {
+            "source": "simulated", "scene": scene.name, "scene_path": str(scene.path) if scene.path else None,
+            "scene_file": scene.source, "objects": scene.objects, "render": scene.render,
+            "mode": mode.name, "variant": choose_variant(mode.name == "transport"),
+            "versions": {"envmatte": __version__, "mitsuba": mitsuba.__version__, "drjit": drjit.__version__,
+                         "numpy": np.__version__, "zarr": zarr.__version__, "python": sys.version.split()[0]},
+            "machine": platform.platform(), "created": datetime.datetime.now(datetime.UTC).isoformat(),
+            "command": sys.argv,
+        },
+    }
+
+
+def _write_truth(scene, transports, path: Path, progress: bool):
+    """Ground truth: transports, F, rho, mask, and direct checkerboard renders twice."""
+    w, h = scene.resolution
+    g = zarr.open_group(str(path), mode="w")
+    shape = (h, w, len(transports))
+    F = np.stack([t.F.reshape(h, w) for t in transports], -1)
+    rho = np.stack([t.rho.reshape(h, w) for t in transports], -1)
+    coverage = transports[0].coverage.reshape(h, w)
+    mask = coverage >= 0.5
+    g.create_array("F", data=F.astype(np.float32))
+    g.create_array("rho", data=rho.astype(np.float32))
+    g.create_array("coverage", data=coverage.astype(np.float32))
+    g.create_array("mask", data=mask)
+    cut_frac = np.stack([t.cut_fraction.reshape(h, w) for t in transports], -1)
+    cut_energy = np.stack([t.cut_energy.reshape(h, w) for t in transports], -1)
+    g.create_array("cut_fraction", data=cut_frac.astype(np.float32))
+    g.create_array("cut_energy", data=cut_energy.astype(np.float32))
+    for c, t in zip(scene.channels, transports, strict=True):
+        acq.write_sparse(g, f"transport/{c['name']}", t.T)
+
+    sizes = [int(s) for s in scene.acquisition["checker_sizes"] if s <= scene.n]
+    entries = [{"family": "checkerboard", "size": s} for s in sizes]
+    spp, seed = scene.render["truth_spp"], scene.render["seed"]
+    renders = {}
+    for name in ("checker", "checker_repeat"):
+        s = seeds.derive(seed, name)
+        arr = g.create_array(name, shape=(*shape, len(entries)), dtype="float32",
+                             chunks=(min(32, h), min(32, w), len(transports), len(entries)))
+        renderer = modes.DirectMode(scene, True, spp=spp, seed=s)
+        with _bar(len(entries), f"rendering ground truth ({name})", progress) as bar:
+            renderer.write(entries, arr, progress=bar.update)
+        renders[name] = arr[:]
+    diff = (renders["checker"] - renders["checker_repeat"]) ** 2
+    floor = [float(diff[mask][:, :, j].mean()) if mask.any() else 0.0 for j in range(len(entries))]
+
+    worst = float(cut_frac[mask].mean()) if mask.any() else 0.0
+    info = {
+        "checkerboards": entries,
+        "checker_spp": spp,
+        "noise_floor_mse": floor,
+        "mask_pixels": int(mask.sum()),
+        "cutoff": {"max_depth": scene.render["max_depth"], "mean_fraction": float(cut_frac.mean()),
+                   "max_fraction": float(cut_frac.max()), "mask_mean_fraction": worst, "mean_energy": float(cut_energy.mean()),
+                   "max_energy": float(cut_energy.max())},
+    }
+    if worst > CUT_WARN:
+        warnings.warn(
+            f"{worst:.1%} of the object's paths were cut at max_depth={scene.render['max_depth']} "
+            f"(mean energy lost {cut_energy.mean():.3g}); raise render.max_depth (--max-depth)",
+            stacklevel=3)
+    return g, info
+
