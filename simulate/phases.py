@@ -73,8 +73,21 @@ def check_phase_settings(settings, k: int | None = None) -> None:
         raise ValueError(msg)
 
 
-def draw_phase_settings(k: int, rng: np.random.Generator, max_tries: int = 100_000) -> np.ndarray:
+def _draw_setting(k: int, rng: np.random.Generator, max_tries: int):
+    """One setting of ``k`` distinct degrees obeying rules 2 and 3, or None."""
+    for _ in range(max_tries):
+        row = rng.choice(DEGREES, size=k, replace=False).astype(float)
+        if np.all(np.abs(np.diff(np.cos(np.deg2rad(row)))) > MIN_COS_STEP):
+            return row
+    return None
+
+
+def draw_phase_settings(k: int, rng: np.random.Generator, max_tries: int = 10_000) -> np.ndarray:
     """Draw phase settings from {0, 20, ..., 340} until the three rules hold.
+
+    Each setting is drawn until it obeys rules 2 and 3 on its own, then the
+    whole set is redrawn until ``Q`` is non-singular (rule 1): the paper's
+    rejection sampling, ordered so that k = 8 takes milliseconds.
 
     Returns
     -------
@@ -83,8 +96,14 @@ def draw_phase_settings(k: int, rng: np.random.Generator, max_tries: int = 100_0
     """
     if k == 1:
         return np.zeros((1, 1))
+    if k > len(DEGREES):
+        msg = f"k={k} regions need {k} distinct phases but only {len(DEGREES)} degrees exist in {{0, 20, ..., 340}}"
+        raise ValueError(msg)
     for _ in range(max_tries):
-        s = np.stack([rng.choice(DEGREES, size=k, replace=False) for _ in range(k // 2)]).astype(float)
+        rows = [_draw_setting(k, rng, max_tries) for _ in range(k // 2)]
+        if any(r is None for r in rows):
+            break
+        s = np.stack(rows)
         try:
             check_phase_settings(s, k)
         except ValueError:

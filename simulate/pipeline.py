@@ -27,8 +27,8 @@ from . import modes, preview, seeds
 from . import plan as plan_mod
 from .backend import choose_variant
 
-#: Warn when more than this fraction of a pixel's samples is cut at max_depth.
-CUT_WARN = 0.01
+#: Warn when paths cut at max_depth carry more than this mean throughput over the object.
+CUT_WARN = 0.005
 
 
 def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: bool = False,
@@ -169,20 +169,20 @@ def _write_truth(scene, transports, path: Path, progress: bool):
     diff = (renders["checker"] - renders["checker_repeat"]) ** 2
     floor = [float(diff[mask][:, :, j].mean()) if mask.any() else 0.0 for j in range(len(entries))]
 
-    worst = float(cut_frac[mask].mean()) if mask.any() else 0.0
+    worst = float(cut_energy[mask].mean()) if mask.any() else 0.0
     info = {
         "checkerboards": entries,
         "checker_spp": spp,
         "noise_floor_mse": floor,
         "mask_pixels": int(mask.sum()),
         "cutoff": {"max_depth": scene.render["max_depth"], "mean_fraction": float(cut_frac.mean()),
-                   "max_fraction": float(cut_frac.max()), "mask_mean_fraction": worst, "mean_energy": float(cut_energy.mean()),
+                   "max_fraction": float(cut_frac.max()), "mask_mean_energy": worst, "mean_energy": float(cut_energy.mean()),
                    "max_energy": float(cut_energy.max())},
     }
     if worst > CUT_WARN:
         warnings.warn(
-            f"{worst:.1%} of the object's paths were cut at max_depth={scene.render['max_depth']} "
-            f"(mean energy lost {cut_energy.mean():.3g}); raise render.max_depth (--max-depth)",
+            f"paths cut at max_depth={scene.render['max_depth']} carry {worst:.2%} of the object's light "
+            f"({cut_frac[mask].mean():.1%} of its samples); raise render.max_depth (--max-depth)",
             stacklevel=3)
     return g, info
 

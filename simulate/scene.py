@@ -23,7 +23,7 @@ DEFAULTS = {
     "backdrop": {"center": [0.0, 0.0, -3.0], "normal": [0.0, 0.0, 1.0], "up": [0.0, 1.0, 0.0],
                  "size": [8.0, 8.0], "resolution": 256},
     "ambient": {"radiance": 0.05},
-    "render": {"spp": 16, "max_depth": 16, "seed": 0, "truth_spp": 64},
+    "render": {"spp": 16, "max_depth": 16, "seed": 0, "truth_spp": 256},
     "acquisition": {"k": 2, "sigma": 0.1, "o": 11, "checker_sizes": [8, 16, 32]},
     "channels": [{"name": "mono", "wavelengths": [550.0], "weights": [1.0]}],
     "objects": [],
