@@ -18,52 +18,48 @@ from . import plan as plan_mod
 
 @dataclass
 class Backdrops:
-    """Frames grouped by how they are composed; ``order`` restores frame order."""
+    """A frame list as one linear map from ``[rho, row marginal, column marginal]``.
 
-    const: np.ndarray  # (m_const,)
-    row: np.ndarray  # (n, m_row)
-    col: np.ndarray  # (n, m_col)
-    image: np.ndarray  # (n*n, m_img)
-    order: np.ndarray  # position of every frame in concat(const, row, col, image)
+    ``V`` is ``(1 + 2n, frames)``: a constant frame ``b`` has ``b`` in row 0, a
+    row-based frame its profile in rows ``1..n``, a column-based frame in rows
+    ``n+1..2n``. 2-D frames (``image_index``) need the full transport and
+    ``images`` ``(n*n, m_img)``.
+    """
+
+    V: np.ndarray
+    image_index: np.ndarray
+    images: np.ndarray
 
 
 def group(entries: list[dict], n: int) -> Backdrops:
-    """Sort frame entries into constant, row, column and image backdrops."""
-    parts = {"const": [], "row": [], "col": [], "image": []}
-    where = []
-    for e in entries:
+    """Encode frame entries for :func:`compose`."""
+    V = np.zeros((1 + 2 * n, len(entries)))
+    image_index, images = [], []
+    for j, e in enumerate(entries):
         kind, v = plan_mod.profile(e, n)
-        where.append((kind, len(parts[kind])))
-        parts[kind].append(v)
-    offsets = {}
-    acc = 0
-    for kind in ("const", "row", "col", "image"):
-        offsets[kind] = acc
-        acc += len(parts[kind])
-    order = np.array([offsets[k] + i for k, i in where], dtype=np.int64)
-
-    def stack(vs, size):
-        return np.stack(vs, axis=1) if vs else np.zeros((size, 0))
-
-    return Backdrops(
-        const=np.asarray(parts["const"], dtype=float),
-        row=stack(parts["row"], n),
-        col=stack(parts["col"], n),
-        image=stack([b.ravel() for b in parts["image"]], n * n),
-        order=order,
-    )
+        if kind == "const":
+            V[0, j] = v
+        elif kind == "row":
+            V[1:n + 1, j] = v
+        elif kind == "col":
+            V[n + 1:, j] = v
+        else:
+            image_index.append(j)
+            images.append(np.asarray(v, dtype=float).ravel())
+    imgs = np.stack(images, axis=1) if images else np.zeros((n * n, 0))
+    return Backdrops(V, np.asarray(image_index, dtype=np.int64), imgs)
 
 
-def marginal_operators(n: int) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-    """``(n^2, n)`` matrices summing texels over columns (rows) and rows (columns)."""
+def marginal_operators(n: int) -> sp.csr_matrix:
+    """``(n^2, 1 + 2n)`` matrix taking a transport row to ``[rho, row marginal, column marginal]``."""
     tex = np.arange(n * n)
-    ones = np.ones(n * n)
-    return (sp.csr_matrix((ones, (tex, tex // n)), shape=(n * n, n)),
-            sp.csr_matrix((ones, (tex, tex % n)), shape=(n * n, n)))
+    rows = np.concatenate([tex, tex, tex])
+    cols = np.concatenate([np.zeros(n * n, dtype=np.int64), 1 + tex // n, 1 + n + tex % n])
+    return sp.csr_matrix((np.ones(3 * n * n), (rows, cols)), shape=(n * n, 1 + 2 * n))
 
 
-def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, Tr=None, Tc=None) -> np.ndarray:
-    """Frames ``F + T B`` for a block of pixels.
+def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, margins: sp.csr_matrix | None = None) -> np.ndarray:
+    """Frames ``F + T B`` for a block of pixels (Eq. (1) with ``rho W = T``).
 
     Parameters
     ----------
@@ -73,20 +69,17 @@ def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, Tr=None, Tc=None) -> 
         Ambient term.
     b : Backdrops
         From :func:`group`.
-    Tr, Tc : csr_matrix, shape (P, n), optional
-        Row and column marginals, if already computed.
+    margins : csr_matrix, shape (P, 1 + 2n), optional
+        ``T @ marginal_operators(n)``, if already computed.
 
     Returns
     -------
-    ndarray, shape (P, n_frames)
+    ndarray, shape (P, n_frames), float32
     """
-    n = b.row.shape[0]
-    if Tr is None or Tc is None:
-        R, C = marginal_operators(n)
-        Tr, Tc = T @ R, T @ C
-    rho = np.asarray(T.sum(axis=1)).ravel()
-    blocks = [rho[:, None] * b.const[None, :], Tr @ b.row, Tc @ b.col]
-    if b.image.shape[1]:
-        blocks.append(T @ b.image)
-    out = np.concatenate([np.asarray(x) for x in blocks], axis=1)
-    return F[:, None] + out[:, b.order]
+    if margins is None:
+        margins = T @ marginal_operators((b.V.shape[0] - 1) // 2)
+    out = np.asarray(margins @ b.V, dtype=np.float32)
+    if b.image_index.size:
+        out[:, b.image_index] = np.asarray(T @ b.images, dtype=np.float32)
+    out += np.asarray(F, dtype=np.float32)[:, None]
+    return out

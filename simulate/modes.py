@@ -69,14 +69,14 @@ class TransportMode:
         w, h = self.scene.resolution
         n = self.scene.n
         b = compose.group(entries, n)
-        R, C = compose.marginal_operators(n)
-        margins = [(t.T @ R).tocsr() for t in self.transports], [(t.T @ C).tocsr() for t in self.transports]
+        R = compose.marginal_operators(n)
+        margins = [(t.T @ R).tocsr() for t in self.transports]
         for y0 in range(0, h, TILE):
             y1 = min(h, y0 + TILE)
             p = slice(y0 * w, y1 * w)
-            block = np.stack([compose.compose(t.T[p], t.F[p], b, margins[0][c][p], margins[1][c][p])
+            block = np.stack([compose.compose(t.T[p], t.F[p], b, margins[c][p])
                               for c, t in enumerate(self.transports)], axis=1)
-            out[y0:y1, :, :, :] = block.reshape(y1 - y0, w, len(self.transports), -1).astype(np.float32)
+            out[y0:y1, :, :, :] = block.reshape(y1 - y0, w, len(self.transports), -1)
             if progress is not None:
                 progress(len(entries) * (y1 - y0) / h)
 

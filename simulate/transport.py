@@ -68,11 +68,10 @@ class Transport:
 
     def marginals(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
         """Row and column marginals ``(P, n)``: transport summed over columns / rows."""
-        n = self.n
-        tex = np.arange(n * n)
-        rows = sp.csr_matrix((np.ones(n * n), (tex, tex // n)), shape=(n * n, n))
-        cols = sp.csr_matrix((np.ones(n * n), (tex, tex % n)), shape=(n * n, n))
-        return (self.T @ rows).tocsr(), (self.T @ cols).tocsr()
+        from .compose import marginal_operators
+
+        m = (self.T @ marginal_operators(self.n)).tocsr()
+        return m[:, 1:self.n + 1], m[:, self.n + 1:]
 
 
 def trace(mi_scene, n: int, spp: int, max_depth: int, ambient: float, seed: int = 0,
@@ -124,60 +123,61 @@ def trace(mi_scene, n: int, spp: int, max_depth: int, ambient: float, seed: int 
 
 
 def _trace_pass(mi, dr, mi_scene, sensor, width, height, n, s, max_depth, ambient, seed):
+    """One pass of ``s`` samples per pixel; the wavefront is compacted after every bounce."""
     P = width * height
     S = P * s
     sampler = mi.load_dict({"type": "independent"})
-    sampler.seed(seed, S)
-    idx = dr.arange(mi.UInt32, S)
-    pixel = idx // s
+    sampler.seed(seeds.derive(seed, "camera"), S)
+    pixel = dr.arange(mi.UInt32, S) // s
     pos = mi.Point2f(mi.Float(pixel % width), mi.Float(pixel // width)) + sampler.next_2d()
     pos = pos / mi.ScalarPoint2f(width, height)
     ray, weight = sensor.sample_ray(0.0, sampler.next_1d(), pos, sampler.next_2d())
     throughput = dr.zeros(mi.Float, S) + weight[0]
-    active = dr.full(mi.Bool, True, S)
     ctx = mi.BSDFContext()
-    pixel_np = np.asarray(pixel, dtype=np.int64)
 
     rows, cols, vals = [], [], []
     F = np.zeros(P)
     coverage = np.zeros(P)
     for depth in range(max_depth + 1):
-        si = mi_scene.ray_intersect(ray, active)
+        # every ray in the wavefront is alive here: finished ones were compacted away
+        si = mi_scene.ray_intersect(ray)
         valid = si.is_valid()
-        emitter = si.emitter(mi_scene)
-        on_backdrop = active & valid & (emitter != None)  # noqa: E711 - drjit pointer comparison
-        front = mi.Frame3f.cos_theta(si.wi) > 0
-        escaped = active & ~valid
+        on_object = valid & (si.emitter(mi_scene) == None)  # noqa: E711 - drjit pointer test
+        hit = valid & ~on_object & (mi.Frame3f.cos_theta(si.wi) > 0)  # front of the monitor
+        dr.eval(si, on_object, hit)
+        pix = np.asarray(pixel, dtype=np.int64)
+        tp = np.asarray(throughput)
+        hit_np, esc_np = np.asarray(hit), ~np.asarray(valid)
         if depth == 0:
-            first_object = valid & (emitter == None)  # noqa: E711
-        active = active & valid & (emitter == None)  # noqa: E711
-        hit = on_backdrop & front
-        # one kernel per bounce: evaluate everything the next steps read
-        dr.eval(si, hit, escaped, active, first_object if depth == 0 else None)
-        hit_np = np.asarray(hit)
+            coverage = np.bincount(pix, weights=np.asarray(on_object, dtype=float), minlength=P)
         if hit_np.any():
             uv = np.asarray(si.uv)
-            tp = np.asarray(throughput)
-            rows.append(pixel_np[hit_np])
+            rows.append(pix[hit_np])
             cols.append(texel_index(uv[0][hit_np], uv[1][hit_np], n))
             vals.append(tp[hit_np])
-        esc = np.asarray(escaped)
-        if esc.any():
-            F += np.bincount(pixel_np[esc], weights=np.asarray(throughput)[esc] * ambient, minlength=P)
-        if depth == 0:
-            coverage = np.bincount(pixel_np, weights=np.asarray(first_object, dtype=float), minlength=P)
-        if depth == max_depth or not dr.any(active):
+        if esc_np.any():
+            F += np.bincount(pix[esc_np], weights=tp[esc_np] * ambient, minlength=P)
+        if depth == max_depth or not dr.any(on_object):
+            alive = on_object
             break
-        bsdf = si.bsdf(ray)
-        bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
-        throughput = dr.select(active, throughput * bsdf_weight[0], 0.0)
-        active = active & (throughput > 0)
+        sampler.seed(seeds.derive(seed, "bounce", depth), dr.width(ray))
+        bs, bsdf_weight = si.bsdf(ray).sample(ctx, si, sampler.next_1d(), sampler.next_2d(), on_object)
+        throughput = throughput * bsdf_weight[0]
+        alive = on_object & (throughput > 0)
         ray = si.spawn_ray(si.to_world(bs.wo))
-        sampler.schedule_state()
-        dr.eval(ray, throughput, active)
-    alive = np.asarray(active)
-    cut_n = np.bincount(pixel_np[alive], minlength=P).astype(float)
-    cut_e = np.bincount(pixel_np[alive], weights=np.asarray(throughput)[alive], minlength=P)
+        keep = dr.compress(alive)
+        ray = dr.gather(type(ray), ray, keep)
+        throughput = dr.gather(mi.Float, throughput, keep)
+        pixel = dr.gather(mi.UInt32, pixel, keep)
+        dr.eval(ray, throughput, pixel)
+        alive = None
+    if alive is not None:
+        cut = np.asarray(alive)
+        pix_cut = np.asarray(pixel, dtype=np.int64)[cut]
+        cut_n = np.bincount(pix_cut, minlength=P).astype(float)
+        cut_e = np.bincount(pix_cut, weights=np.asarray(throughput)[cut], minlength=P)
+    else:
+        cut_n, cut_e = np.zeros(P), np.zeros(P)
     if rows:
         T = sp.coo_matrix((np.concatenate(vals).astype(np.float64),
                            (np.concatenate(rows), np.concatenate(cols))), shape=(P, n * n)).tocsr()

@@ -80,10 +80,18 @@ def _slab(ior, tilt_deg, d=0.5, n=1024):
     )
 
 
-def _main_texel(t, pixel, n):
-    row = np.asarray(t.T[pixel].todense()).ravel()
-    idx = int(np.argmax(row))
-    return np.array(divmod(idx, n)), row
+def _main_texel(t, pixel, n, window=24):
+    """Weighted centroid (row, col) of the brightest lobe of a pixel's transport.
+
+    A pixel covers about 15 x 15 texels here; light reflected inside the slab
+    lands two displacements away, outside the window, and is ignored.
+    """
+    w = np.asarray(t.T[pixel].todense()).reshape(n, n)
+    r0, c0 = divmod(int(np.argmax(w)), n)
+    rs, cs = slice(max(0, r0 - window), r0 + window + 1), slice(max(0, c0 - window), c0 + window + 1)
+    lobe = w[rs, cs]
+    rr, cc = np.mgrid[rs, cs]
+    return np.array([(rr * lobe).sum(), (cc * lobe).sum()]) / lobe.sum(), w
 
 
 @pytest.mark.parametrize("ior", [1.2, 1.5, 2.42])

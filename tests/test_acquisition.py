@@ -1,0 +1,166 @@
+"""End to end: scene -> acquisition directory, the format, its errors, and the CLI."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from simulate import acquisition as acq
+from simulate import cli, plan
+from simulate.pipeline import simulate
+from tests.conftest import tiny
+
+
+@pytest.fixture(scope="module")
+def acquired(tmp_path_factory):
+    out = tmp_path_factory.mktemp("acq") / "sphere"
+    scene = tiny("sphere", res=24, n=32, spp=8, truth_spp=16, k=2, sigma=0.5)
+    simulate(scene, out, progress=False)
+    return out, scene
+
+
+def test_acquisition_layout_and_manifest(acquired):
+    out, scene = acquired
+    a = acq.open_acquisition(out)
+    m = a.manifest
+    assert m["format"] == acq.FORMAT and m["version"] == acq.VERSION
+    assert a.shape == (24, 24, 1)
+    assert a.frames.chunks[3] == len(a.entries)  # all frames of a pixel in one chunk
+    p = m["plan"]
+    assert p["k"] == 2 and p["m"] == len(a.select(family="frequency")) == 2 * p["M"]
+    assert p["sigma"] == pytest.approx(p["m"] / (2 * 32))
+    assert len(a.select(family="stripes")) == 10
+    assert (out / "preview.png").stat().st_size > 1000
+    prov = m["provenance"]
+    assert prov["scene"] == "sphere" and "mitsuba" in prov["versions"] and prov["scene_file"]
+    frames = a.frames[:]
+    assert np.all(np.isfinite(frames)) and frames.min() >= 0
+
+
+def test_frames_follow_eq1_from_the_true_transport(acquired):
+    out, _ = acquired
+    a = acq.open_acquisition(out)
+    T = a.transport(0)
+    F = a.truth["F"][:][..., 0].ravel()
+    frames = a.frames[:].reshape(24 * 24, -1)
+    for i in [0, 1, 5, len(a.entries) - 1]:
+        B = plan.image(a.entries[i], 32).ravel()
+        np.testing.assert_allclose(frames[:, i], F + T @ B, atol=1e-5)
+    # black frame = F, solid frame = F + rho
+    rho = a.truth["rho"][:][..., 0].ravel()
+    np.testing.assert_allclose(frames[:, a.select(family="black")[0]], F, atol=1e-6)
+    np.testing.assert_allclose(frames[:, a.select(family="solid")[0]], F + rho, atol=1e-5)
+
+
+def test_reference_frames_show_the_backdrop_alone(acquired):
+    out, _ = acquired
+    a = acq.open_acquisition(out)
+    ref = a.reference[:]
+    assert ref.shape[3] == len(a.manifest["reference"]) == 2 + 10
+    # without the object every pixel sees the monitor directly: a solid frame gives exactly 1
+    solid = [i for i, e in enumerate(a.manifest["reference"]) if e["family"] == "solid"][0]
+    np.testing.assert_allclose(ref[..., solid], 1.0, atol=1e-6)
+
+
+def test_ground_truth(acquired):
+    out, _ = acquired
+    a = acq.open_acquisition(out)
+    t = a.truth
+    mask = t["mask"][:]
+    rho = t["rho"][:][..., 0]
+    assert 0 < mask.sum() < mask.size
+    assert rho.max() <= 1 + 1e-5
+    np.testing.assert_allclose(rho[~mask & (t["coverage"][:] == 0)], 1.0, atol=1e-5)
+    info = a.manifest["truth"]
+    c, r = t["checker"][:], t["checker_repeat"][:]
+    assert c.shape == (24, 24, 1, len(info["checkerboards"]))
+    assert not np.array_equal(c, r)  # independent renders
+    floor = ((c - r) ** 2)[mask].mean(axis=(0, 1))
+    np.testing.assert_allclose(info["noise_floor_mse"], floor, rtol=1e-5)
+    assert 0 < info["noise_floor_mse"][0] < 0.05
+
+
+def test_simulation_is_deterministic(acquired, tmp_path):
+    out, scene = acquired
+    again = simulate(scene, tmp_path / "again", progress=False)
+    a, b = acq.open_acquisition(out), acq.open_acquisition(again)
+    np.testing.assert_array_equal(a.frames[:], b.frames[:])
+    np.testing.assert_array_equal(a.truth["checker"][:], b.truth["checker"][:])
+
+
+def test_existing_output_is_never_clobbered(acquired, tmp_path):
+    out, scene = acquired
+    before = (out / "manifest.json").read_text()
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        simulate(scene, out, progress=False)
+    assert (out / "manifest.json").read_text() == before
+
+
+def test_failed_simulation_leaves_nothing_behind(tmp_path, monkeypatch):
+    from simulate import pipeline
+
+    def boom(*a, **k):
+        raise RuntimeError("renderer died")
+
+    monkeypatch.setattr(pipeline, "_write_truth", boom)
+    with pytest.raises(RuntimeError, match="renderer died"):
+        simulate(tiny("sphere", res=8, n=16, spp=1, truth_spp=1), tmp_path / "x", progress=False)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_corrupt_or_mismatched_acquisitions_are_named(acquired, tmp_path):
+    out, _ = acquired
+    with pytest.raises(acq.AcquisitionError, match="no manifest"):
+        acq.open_acquisition(tmp_path)
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad)
+    (bad / "manifest.json").write_text("{ not json")
+    with pytest.raises(acq.AcquisitionError, match="corrupt"):
+        acq.open_acquisition(bad)
+    m = json.loads((out / "manifest.json").read_text())
+    for change, match in [({"version": 99}, "version 99"), ({"format": "x"}, "not an envmatte"),
+                          ({"frames": m["frames"][:-1]}, "manifest describes"),
+                          ({"frames": m["frames"][:-1] + [{"family": "plaid"}]}, "unknown family"),
+                          ({"frames": m["frames"][:-1] + [{"family": "frequency", "axis": "row"}]}, "lacks")]:
+        (bad / "manifest.json").write_text(json.dumps({**m, **change}))
+        with pytest.raises(acq.AcquisitionError, match=match):
+            acq.open_acquisition(bad)
+    (bad / "manifest.json").write_text(json.dumps(m))
+    shutil.rmtree(bad / "frames.zarr")
+    with pytest.raises(acq.AcquisitionError, match="frames.zarr"):
+        acq.open_acquisition(bad)
+
+
+def test_direct_mode_acquisition_matches_transport_mode(tmp_path):
+    scene = tiny("sphere", res=16, n=16, spp=64, truth_spp=4, k=2, sigma=0.5)
+    d = acq.open_acquisition(simulate(scene, tmp_path / "d", mode="direct", progress=False))
+    t = acq.open_acquisition(simulate(scene, tmp_path / "t", mode="transport", progress=False))
+    assert d.entries == t.entries
+    fd, ft = d.frames[:], t.frames[:]
+    assert fd.shape == ft.shape
+    # same expectation: the mean over all pixels and frames agrees to Monte Carlo accuracy
+    assert abs(fd.mean() - ft.mean()) < 0.01
+    assert d.manifest["provenance"]["mode"] == "direct"
+
+
+def test_cli_lists_scenes(capsys):
+    assert cli.main(["scenes"]) == 0
+    out = capsys.readouterr().out
+    for name in ("sphere", "goblet", "knot", "pie-pan", "goblet-on-pan", "trophy"):
+        assert name in out
+
+
+def test_cli_simulate_and_errors(tmp_path, capsys):
+    out = tmp_path / "a"
+    args = ["simulate", "sphere", "-o", str(out), "--resolution", "12", "--backdrop-res", "16",
+            "--spp", "2", "--truth-spp", "2", "--k", "2", "--sigma", "0.5", "-q"]
+    assert cli.main(args) == 0
+    assert "wrote" in capsys.readouterr().out
+    assert cli.main(args) == 2  # exists
+    assert "--overwrite" in capsys.readouterr().err
+    assert cli.main([*args, "--overwrite", "--k", "3"]) == 2
+    assert "1 or even" in capsys.readouterr().err
+    assert cli.main(["simulate", "teapot", "-o", str(tmp_path / "b")]) == 2
+    assert "built-in scenes" in capsys.readouterr().err
+    assert acq.open_acquisition(out).manifest["plan"]["k"] == 2  # the failed runs left it intact
