@@ -2,7 +2,7 @@
 
 All rendering is monochromatic per wavelength bin (colour is assembled from
 bins, see :mod:`simulate.spectra`), so we use the ``*_mono`` variants:
-``cuda_ad_mono`` on a GPU, ``llvm_ad_mono`` otherwise. ``scalar_mono`` needs
+``cuda_ad_mono`` on a GPU, ``llvm_ad_mono`` otherwise. ``scalar_rgb`` needs
 no LLVM and serves only the direct renderer, slowly, with a warning; the
 transport tracer needs a JIT variant. ``ENVMATTE_VARIANT`` overrides the choice.
 """
@@ -64,6 +64,10 @@ def choose_variant(jit_required: bool = True) -> str:
         if forced not in mi.variants():
             msg = f"ENVMATTE_VARIANT={forced!r} is not one of Mitsuba's variants {mi.variants()}"
             raise BackendError(msg)
+        if jit_required and forced.startswith("scalar"):
+            msg = (f"ENVMATTE_VARIANT={forced!r}: the transport tracer needs a JIT variant "
+                   "(llvm_ad_mono or cuda_ad_mono); scalar variants serve direct rendering only")
+            raise BackendError(msg)
         return forced
     if _has_cuda(dr):
         return "cuda_ad_mono"
@@ -72,12 +76,12 @@ def choose_variant(jit_required: bool = True) -> str:
     if jit_required:
         raise BackendError(llvm.INSTRUCTIONS.format(min=llvm.MIN_MAJOR, pkg=llvm.DEBIAN_PACKAGE))
     warnings.warn(
-        "No libLLVM >= 16 and no CUDA: falling back to Mitsuba's scalar_mono variant "
+        "No libLLVM >= 16 and no CUDA: falling back to Mitsuba's scalar_rgb variant "
         "for direct rendering, which is orders of magnitude slower.\n"
         + llvm.INSTRUCTIONS.format(min=llvm.MIN_MAJOR, pkg=llvm.DEBIAN_PACKAGE),
         stacklevel=2,
     )
-    return "scalar_mono"
+    return "scalar_rgb"
 
 
 def mitsuba(jit_required: bool = True):

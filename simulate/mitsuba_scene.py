@@ -10,6 +10,10 @@ texture row 0 sits at v = 0, the bottom of the rectangle), see
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
+
 import numpy as np
 import trimesh
 
@@ -34,6 +38,7 @@ def texel_index(u, v, n: int):
 
 
 _MESHES: dict = {}
+_TMP = None
 
 
 def _build_mesh(o: dict, base):
@@ -67,19 +72,24 @@ def object_mesh(scene, index: int) -> tuple[trimesh.Trimesh, bool]:
     return _MESHES[key]
 
 
-def _mi_mesh(mi, dr, name: str, m: trimesh.Trimesh, smooth: bool, bsdf: dict):
-    if smooth:
-        m = trimesh.graph.smooth_shade(m, angle=SMOOTH_ANGLE)
-    props = mi.Properties()
-    props["bsdf"] = mi.load_dict(bsdf)
-    mesh = mi.Mesh(name, len(m.vertices), len(m.faces), props=props, has_vertex_normals=smooth)
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = dr.ravel(mi.Point3f(np.asarray(m.vertices, np.float32).T))
-    params["faces"] = dr.ravel(mi.Vector3u(np.asarray(m.faces, np.uint32).T))
-    if smooth:
-        params["vertex_normals"] = dr.ravel(mi.Normal3f(np.asarray(m.vertex_normals, np.float32).T))
-    params.update()
-    return mesh
+def _ply_file(name: str, m: trimesh.Trimesh, smooth: bool) -> str:
+    """Write a mesh once to a per-process temporary PLY file (works in every Mitsuba variant)."""
+    global _TMP
+    if _TMP is None:
+        _TMP = tempfile.TemporaryDirectory(prefix="envmatte-meshes-")
+    key = hashlib.sha1(m.vertices.tobytes() + m.faces.tobytes() + bytes([smooth])).hexdigest()[:16]
+    path = os.path.join(_TMP.name, f"{key}.ply")
+    if not os.path.exists(path):
+        if smooth:
+            m = trimesh.graph.smooth_shade(m, angle=SMOOTH_ANGLE)
+        with open(path + ".tmp", "wb") as f:
+            f.write(trimesh.exchange.ply.export_ply(m, encoding="binary", vertex_normal=smooth))
+        os.replace(path + ".tmp", path)
+    return path
+
+
+def _mesh_dict(name: str, m: trimesh.Trimesh, smooth: bool, bsdf: dict) -> dict:
+    return {"type": "ply", "filename": _ply_file(name, m, smooth), "face_normals": not smooth, "bsdf": bsdf}
 
 
 def scene_dict(scene, wavelength: float, with_objects: bool = True, max_depth: int | None = None,
@@ -130,7 +140,7 @@ def scene_dict(scene, wavelength: float, with_objects: bool = True, max_depth: i
     if with_objects:
         for i, o in enumerate(scene.objects):
             m, smooth = object_mesh(scene, i)
-            d[f"object_{i}"] = _mi_mesh(mi, dr, o["name"], m, smooth, materials.bsdf(o["material"], wavelength))
+            d[f"object_{i}"] = _mesh_dict(o["name"], m, smooth, materials.bsdf(o["material"], wavelength))
     return d
 
 

@@ -98,11 +98,22 @@ class DirectMode:
             self.scenes[wl] = (s, self.mi.traverse(s))
 
     def render(self, backdrop: np.ndarray, seed: int) -> np.ndarray:
-        """One frame ``(height, width, channels)`` in front of a backdrop image."""
+        """One frame ``(height, width, channels)`` in front of a backdrop image.
+
+        Large ``spp`` is split into passes of at most ``transport.WAVEFRONT``
+        samples (an LLVM render holds every sample's state at once).
+        """
+        w, h = self.scene.resolution
+        per_pass = max(1, min(self.spp, transport.WAVEFRONT // (w * h)))
+        passes = [per_pass] * (self.spp // per_pass) + ([self.spp % per_pass] if self.spp % per_pass else [])
         per_bin = {}
         for wl, (s, params) in self.scenes.items():
             mitsuba_scene.set_backdrop(s, backdrop, params)
-            per_bin[wl] = np.asarray(self.mi.render(s, spp=self.spp, seed=seed))[..., 0]
+            acc = 0.0
+            for i, spp in enumerate(passes):
+                sub = seeds.derive(int(seed), "pass", i) if len(passes) > 1 else int(seed)
+                acc = acc + spp * np.asarray(self.mi.render(s, spp=spp, seed=sub))[..., 0]
+            per_bin[wl] = acc / self.spp
         return np.stack([sum(wt * per_bin[wl] for wl, wt in w.items()) for w in self.weights], axis=-1)
 
     def write(self, entries: list[dict], out, progress=None) -> None:
