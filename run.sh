@@ -30,7 +30,7 @@ case "${1:-demo}" in
   setup) setup ;;
   demo)
     setup
-    "$VENV/bin/envmatte" simulate sphere -o out/sphere
+    "$VENV/bin/envmatte" simulate sphere -o out/sphere --overwrite
     ;;
   test)
     setup
