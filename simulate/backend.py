@@ -1,7 +1,8 @@
 """Choose and activate a Mitsuba variant.
 
-All rendering is monochromatic per wavelength bin (colour is assembled from
-bins, see :mod:`simulate.spectra`), so we use the ``*_mono`` variants:
+All rendering is monochromatic per wavelength bin (a channel is a weighted
+sum of bins, see :func:`simulate.modes.channel_weights`), so we use the
+``*_mono`` variants:
 ``cuda_ad_mono`` on a GPU, ``llvm_ad_mono`` otherwise. ``scalar_rgb`` needs
 no LLVM and serves only the direct renderer, slowly, with a warning; the
 transport tracer needs a JIT variant. ``ENVMATTE_VARIANT`` overrides the choice.
@@ -56,7 +57,8 @@ def choose_variant(jit_required: bool = True) -> str:
     ----------
     jit_required : bool
         True for the transport tracer (wavefront drjit code); False allows the
-        ``scalar_mono`` fallback for direct rendering.
+        ``scalar_rgb`` fallback for direct rendering (Mitsuba's wheels ship no
+        ``scalar_mono``; our scenes are grey, so every rgb channel is equal).
     """
     mi, dr = _import()
     forced = os.environ.get("ENVMATTE_VARIANT")

@@ -37,8 +37,10 @@ def _simulate(args) -> int:
     t = a.manifest["truth"]
     print(f"wrote {out}: {len(a.entries)} frames ({p['m']} frequency frames, k={p['k']}, "
           f"sigma={p['sigma']:.4g}, N={p['N']}, M={p['M']}), {a.shape[1]}x{a.shape[0]} px, n={p['n']}")
-    print(f"  object mask: {t['mask_pixels']} px; Monte Carlo noise floor (MSE) {t['noise_floor_mse'][0]:.3g}; "
-          f"paths cut at depth {t['cutoff']['max_depth']}: {t['cutoff']['mean_fraction']:.2%} of samples")
+    cut = t["cutoff"]
+    print(f"  object mask: {t['mask_pixels']} px; Monte Carlo noise floor (MSE) {t['noise_floor_mse'][0]:.3g}")
+    print(f"  paths cut at max_depth={cut['max_depth']}: {cut['mean_fraction']:.2%} of samples, "
+          f"{cut['mask_mean_energy']:.3%} of the object's light (worst pixel: {cut['max_fraction']:.1%} of its samples)")
     print(f"  preview: {out / 'preview.png'}")
     return 0
 

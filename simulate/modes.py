@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import compose, mitsuba_scene, seeds, transport
+from . import plan as plan_mod
 from .backend import mitsuba
 
 #: Pixel rows composed at once in transport mode (matches the zarr chunking).
@@ -117,8 +118,6 @@ class DirectMode:
         return np.stack([sum(wt * per_bin[wl] for wl, wt in w.items()) for w in self.weights], axis=-1)
 
     def write(self, entries: list[dict], out, progress=None) -> None:
-        from . import plan as plan_mod
-
         n = self.scene.n
         w, h = self.scene.resolution
         for j0 in range(0, len(entries), FRAME_BLOCK):

@@ -73,13 +73,13 @@ def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: 
     return out
 
 
-def _bar(total, desc, enabled):
-    return tqdm(total=total, desc=desc, disable=not enabled, leave=False, unit="spp" if "trac" in desc else "frame")
+def _bar(total, desc, enabled, unit="frame"):
+    return tqdm(total=total, desc=desc, disable=not enabled, leave=False, unit=unit)
 
 
-def _trace(scene, with_objects, desc, progress):
-    with _bar(scene.render["spp"] * len(scene.bins()), desc, progress) as bar:
-        return modes.trace_channels(scene, with_objects, progress=bar.update)
+def _trace(scene, with_objects, seed, desc, progress):
+    with _bar(scene.render["spp"] * len(scene.bins()), desc, progress, unit="spp") as bar:
+        return modes.trace_channels(scene, with_objects, seed=seed, progress=bar.update)
 
 
 def _render_into(path, mode, entries, scene, desc, progress):
@@ -93,13 +93,16 @@ def _render_into(path, mode, entries, scene, desc, progress):
 def _run(scene, plan, mode_cls, tmp: Path, progress: bool) -> dict:
     w, h = scene.resolution
     names = [c["name"] for c in scene.channels]
-    truth_T = _trace(scene, True, "tracing transport", progress)
-    ref_T = _trace(scene, False, "tracing backdrop-only transport", progress)
+    seed = scene.render["seed"]
+    # the reference capture has its own noise, as a second real capture would
+    ref_seed = seeds.derive(seed, "reference")
+    truth_T = _trace(scene, True, seed, "tracing transport", progress)
+    ref_T = _trace(scene, False, ref_seed, "tracing backdrop-only transport", progress)
 
     if mode_cls is modes.TransportMode:
         mode, ref_mode = modes.TransportMode(scene, transports=truth_T), modes.TransportMode(scene, transports=ref_T)
     else:
-        mode, ref_mode = modes.DirectMode(scene, True), modes.DirectMode(scene, False)
+        mode, ref_mode = modes.DirectMode(scene, True), modes.DirectMode(scene, False, seed=ref_seed)
     frames = _render_into(tmp / "frames.zarr", mode, plan.frames, scene, f"rendering frames ({mode.name})", progress)
     ref_entries = [e for e in plan.frames if e["family"] != "frequency"]
     _render_into(tmp / "reference.zarr", ref_mode, ref_entries, scene, "rendering reference frames", progress)
@@ -158,11 +161,11 @@ def _write_truth(scene, transports, path: Path, progress: bool):
     entries = [{"family": "checkerboard", "size": s} for s in sizes]
     spp, seed = scene.render["truth_spp"], scene.render["seed"]
     renders = {}
+    renderer = modes.DirectMode(scene, True, spp=spp)
     for name in ("checker", "checker_repeat"):
-        s = seeds.derive(seed, name)
+        renderer.seed = seeds.derive(seed, name)  # independent renders for the noise floor
         arr = g.create_array(name, shape=(*shape, len(entries)), dtype="float32",
                              chunks=(min(32, h), min(32, w), len(transports), len(entries)))
-        renderer = modes.DirectMode(scene, True, spp=spp, seed=s)
         with _bar(len(entries), f"rendering ground truth ({name})", progress) as bar:
             renderer.write(entries, arr, progress=bar.update)
         renders[name] = arr[:]
