@@ -176,6 +176,84 @@ def open_acquisition(path: str | os.PathLike) -> Acquisition:
     return Acquisition(path, manifest, frames)
 
 
+def write_acquisition(directory: str | os.PathLike, frames, entries: list[dict], n: int,
+                      channels=("mono",), reference=None, reference_entries=None,
+                      overwrite: bool = False, **meta) -> Path:
+    """Write an acquisition from in-memory frames, e.g. photographs of a real object.
+
+    Parameters
+    ----------
+    directory : path
+        Acquisition directory to create (appears only when complete).
+    frames : array_like, shape (height, width, channels, frames) or (height, width, frames)
+        Linear intensities, one frame per entry (undo the camera's gamma first).
+    entries : list of dict
+        What backdrop each frame showed (see ``docs/acquisition-format.md``);
+        e.g. the ``frames`` of :func:`simulate.plan.make_plan`.
+    n : int
+        Monitor resolution the backdrops were drawn at.
+    reference, reference_entries : optional
+        Frames of the same backdrops without the object (for the mask).
+    **meta
+        Extra manifest keys (``camera``, ``provenance``, ...).
+
+    Raises
+    ------
+    AcquisitionError
+        If the frames and entries disagree, or the frames hold NaN or Inf.
+    """
+    directory = Path(directory)
+    frames = _as_stack(frames, len(channels), "frames")
+    if frames.shape[3] != len(entries):
+        msg = f"{frames.shape[3]} frames but {len(entries)} entries describe them"
+        raise AcquisitionError(msg)
+    h, w = frames.shape[:2]
+    manifest = {"format": FORMAT, "version": VERSION, "width": w, "height": h, "channels": list(channels),
+                "n": int(n), "frames": [dict(e, index=i) for i, e in enumerate(entries)], **meta}
+    if reference is not None:
+        reference = _as_stack(reference, len(channels), "reference")
+        if reference_entries is None or reference.shape[3] != len(reference_entries):
+            msg = "reference frames need one reference_entries item each"
+            raise AcquisitionError(msg)
+        if reference.shape[:3] != frames.shape[:3]:
+            msg = f"reference frames are {reference.shape[:3]}, frames are {frames.shape[:3]}"
+            raise AcquisitionError(msg)
+        manifest["reference"] = [dict(e, index=i) for i, e in enumerate(reference_entries)]
+    validate_manifest(manifest, str(directory))
+    if directory.exists() and not overwrite:
+        msg = f"{directory} already exists; pass overwrite=True to replace it"
+        raise FileExistsError(msg)
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    tmp = directory.with_name(f".{directory.name}.partial-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        create_frames(tmp / "frames.zarr", h, w, len(channels), frames.shape[3])[:] = frames
+        if reference is not None:
+            create_frames(tmp / "reference.zarr", h, w, len(channels), reference.shape[3])[:] = reference
+        write_manifest(tmp, manifest)
+        commit(tmp, directory, overwrite)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return directory
+
+
+def _as_stack(frames, channels: int, what: str) -> np.ndarray:
+    a = np.asarray(frames, dtype=np.float32)
+    if a.ndim == 3 and channels == 1:
+        a = a[:, :, None, :]
+    if a.ndim != 4 or a.shape[2] != channels:
+        msg = f"{what} must have shape (height, width, {channels}, frames), got {a.shape}"
+        raise AcquisitionError(msg)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        y, x, c, f = np.argwhere(bad)[0]
+        msg = f"{what} hold {int(bad.sum())} NaN or Inf values (first at pixel ({y}, {x}), channel {c}, frame {f})"
+        raise AcquisitionError(msg)
+    return a
+
+
 def commit(tmp: Path, final: Path, overwrite: bool) -> None:
     """Move a finished acquisition into place; never clobber existing work unasked."""
     if final.exists():

@@ -81,12 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .acquisition import AcquisitionError
+    from .backend import BackendError
     from .meshes import MeshError
     from .scene import SceneError
 
     try:
         return args.func(args)
-    except (SceneError, MeshError, AcquisitionError, FileExistsError, ValueError) as err:
+    except (SceneError, MeshError, AcquisitionError, BackendError, FileExistsError, ValueError) as err:
         print(f"envmatte {args.command}: error: {err}", file=sys.stderr)
         return 2
 

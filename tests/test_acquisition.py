@@ -164,3 +164,65 @@ def test_cli_simulate_and_errors(tmp_path, capsys):
     assert cli.main(["simulate", "teapot", "-o", str(tmp_path / "b")]) == 2
     assert "built-in scenes" in capsys.readouterr().err
     assert acq.open_acquisition(out).manifest["plan"]["k"] == 2  # the failed runs left it intact
+
+
+def test_write_acquisition_from_photographs(tmp_path, rng):
+    p = plan.make_plan(32, 2, 0.5, seed=0)
+    photos = rng.random((6, 5, len(p.frames))).astype(np.float32)
+    ref_entries = [e for e in p.frames if e["family"] != "frequency"]
+    ref = rng.random((6, 5, len(ref_entries)))
+    out = acq.write_acquisition(tmp_path / "real", photos, p.frames, n=32, reference=ref,
+                                reference_entries=ref_entries, provenance={"source": "photographs"})
+    a = acq.open_acquisition(out)
+    assert a.shape == (6, 5, 1) and a.truth is None
+    np.testing.assert_array_equal(a.frames[:][:, :, 0], photos)
+    np.testing.assert_allclose(a.reference[:][:, :, 0], ref, rtol=1e-6)
+    with pytest.raises(acq.AcquisitionError, match="no ground truth"):
+        a.transport()
+
+
+@pytest.mark.parametrize("change,match", [
+    ("nan", "NaN or Inf values \\(first at pixel \\(1, 2\\)"),
+    ("count", "entries describe"),
+    ("shape", "must have shape"),
+])
+def test_write_acquisition_rejects_bad_frames(tmp_path, change, match):
+    p = plan.make_plan(16, 1, 0.5)
+    frames = np.zeros((4, 4, len(p.frames)))
+    entries = p.frames
+    if change == "nan":
+        frames[1, 2, 3] = np.nan
+    elif change == "count":
+        entries = entries[:-1]
+    else:
+        frames = frames[0]
+    with pytest.raises(acq.AcquisitionError, match=match):
+        acq.write_acquisition(tmp_path / "x", frames, entries, n=16)
+    assert not (tmp_path / "x").exists()
+
+
+def test_scene_with_a_broken_mesh_fails_clearly(tmp_path, capsys):
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=2)
+    m.update_faces(np.arange(len(m.faces)) > 0)  # a one-triangle hole: repairable
+    m.export(tmp_path / "holey.ply")
+    m.update_faces(np.arange(len(m.faces)) > 6)  # a ragged hole trimesh cannot fill
+    m.export(tmp_path / "torn.ply")
+    scene = tmp_path / "holey.toml"
+    scene.write_text('[[objects]]\nmesh = { file = "holey.ply" }\nmaterial = { type = "dielectric", ior = 1.5 }\n')
+    assert cli.main(["simulate", str(scene), "-o", str(tmp_path / "out"), "-q", "--resolution", "8"]) == 2
+    err = capsys.readouterr().err
+    assert "holes" in err and "repair = true" in err
+    assert not (tmp_path / "out").exists()
+    scene.write_text('[[objects]]\nmesh = { file = "holey.ply", repair = true }\n'
+                     'material = { type = "dielectric", ior = 1.5 }\n')
+    args = ["simulate", str(scene), "-o", str(tmp_path / "out"), "-q", "--resolution", "8",
+            "--backdrop-res", "16", "--spp", "1", "--truth-spp", "1", "--sigma", "0.5"]
+    assert cli.main(args) == 0
+    scene.write_text(scene.read_text().replace("holey", "torn"))
+    assert cli.main([*args[:3], str(tmp_path / "torn-out"), *args[4:]]) == 2
+    assert "repair (filled holes) left holes" in capsys.readouterr().err
+    scene.write_text(scene.read_text().replace("holey", "torn"))
+    assert cli.main([*args[:3], str(tmp_path / "torn-out"), *args[4:]]) == 2
+    assert "repair (filled holes) left holes" in capsys.readouterr().err
