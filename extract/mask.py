@@ -1,0 +1,53 @@
+"""Object mask, ``F`` and ``rho`` (Section 3 of the paper).
+
+The mask compares the 20 coarse-to-fine stripe backdrops with and without the
+object: a pixel is foreground if any pair differs by more than a threshold;
+then a 5x5 opening and a 5x5 closing clean it. ``F`` is the black frame
+(``C = F``) and ``rho`` follows from a solid frame of value ``b``:
+``C = F + rho b``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+#: Intensity difference (in [0, 1]) that marks a pixel as changed by the object.
+MASK_THRESHOLD = 0.1
+#: Section 3: 5x5 box structuring element.
+MORPH_SIZE = 5
+
+
+def stripe_pairs(entries: list[dict], reference: list[dict]) -> list[tuple[int, int]]:
+    """Indices ``(frame, reference frame)`` showing the same stripe backdrop."""
+    key = {(e["axis"], e["level"]): i for i, e in enumerate(reference) if e["family"] == "stripes"}
+    return [(i, key[(e["axis"], e["level"])]) for i, e in enumerate(entries)
+            if e["family"] == "stripes" and (e["axis"], e["level"]) in key]
+
+
+def object_mask(diff: np.ndarray, threshold: float = MASK_THRESHOLD, size: int = MORPH_SIZE) -> np.ndarray:
+    """Foreground mask from stripe differences.
+
+    Parameters
+    ----------
+    diff : ndarray, shape (h, w)
+        Largest ``|C_object - C_reference|`` over the stripe pairs and channels.
+
+    Returns
+    -------
+    ndarray of bool, shape (h, w)
+    """
+    raw = diff > threshold
+    box = np.ones((size, size), dtype=bool)
+    pad = size
+    # pad by reflection so the opening/closing do not erode the image border
+    padded = np.pad(raw, pad, mode="reflect")
+    cleaned = ndimage.binary_closing(ndimage.binary_opening(padded, box), box)
+    return cleaned[pad:-pad, pad:-pad]
+
+
+def ambient_and_attenuation(black: np.ndarray, solid: np.ndarray, b: float = 1.0, eps: float = 1e-6):
+    """``F = C_black`` and ``rho = (C_solid - F) / b`` (Section 3), ``rho`` clipped to ``[0, inf)``."""
+    F = np.asarray(black, dtype=float)
+    rho = np.maximum((np.asarray(solid, dtype=float) - F) / b, 0.0)
+    return F, np.where(rho > eps, rho, 0.0)

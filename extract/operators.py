@@ -1,0 +1,97 @@
+"""The measurement operator of Eq. (3): frames ``omega`` of a cosine family.
+
+Under the frequency patterns of Eq. (5) a pixel records, after removing its
+mean ``F + rho / 2`` (the backdrop's DC: ``sum W_row = 1``),
+
+    y(t) = Re( sum_f X_f exp(2 pi i f t / N) ),  t in omega,
+
+where ``X_f = (1/2) sum_p w_{f,p} exp(i phi_p)`` gathers the weights of the
+rows (or columns) with frequency ``f`` over the ``k`` regions. This is
+``C - F = D(omega, :) X`` of Eq. (3) restricted to the band of frequencies the
+backdrop uses (``f_offset + 1 .. f_offset + n/k``), with conjugate symmetry
+folded in: the unknowns are ``n/k`` complex numbers, the data ``M`` reals.
+
+The operator acts on batches: ``X`` is ``(B, K)`` complex, ``y`` is ``(B, M)``
+real, and every pixel shares the matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class FrequencyOperator:
+    """``y = Re(E X)`` with ``E[t, f] = exp(2 pi i f t / N)`` (Eq. (3)).
+
+    Parameters
+    ----------
+    omega : ndarray of int, shape (M,)
+        Captured frame ids in ``0..N-1``.
+    freqs : ndarray of int, shape (K,)
+        The band's frequencies.
+    N : int
+        Period.
+    """
+
+    omega: np.ndarray
+    freqs: np.ndarray
+    N: int
+
+    @cached_property
+    def E(self) -> np.ndarray:
+        """``(M, K)`` complex measurement matrix."""
+        return np.exp(2j * np.pi * np.outer(np.asarray(self.omega), np.asarray(self.freqs)) / self.N)
+
+    @cached_property
+    def real(self) -> np.ndarray:
+        """``(M, 2K)`` real matrix acting on ``[Re X, Im X]`` interleaved per frequency."""
+        E = self.E
+        R = np.empty((E.shape[0], 2 * E.shape[1]))
+        R[:, 0::2] = E.real
+        R[:, 1::2] = -E.imag
+        return R
+
+    @cached_property
+    def gram(self) -> np.ndarray:
+        """``A^T A`` of the real matrix, ``(2K, 2K)``: least squares on any support gathers from it."""
+        return self.real.T @ self.real
+
+    def real_adjoint(self, y: np.ndarray) -> np.ndarray:
+        """``(B, M)`` -> ``(B, 2K)``: ``A^T y`` in the interleaved real layout."""
+        return y @ self.real
+
+    @cached_property
+    def lipschitz(self) -> float:
+        """``||A||^2``: the step-size bound of gradient methods."""
+        return float(np.linalg.norm(self.real, 2) ** 2)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return len(self.omega), len(self.freqs)
+
+    def forward(self, X: np.ndarray) -> np.ndarray:
+        """``(B, K)`` complex -> ``(B, M)`` real."""
+        return (X @ self.E.T).real
+
+    def adjoint(self, y: np.ndarray) -> np.ndarray:
+        """``(B, M)`` real -> ``(B, K)`` complex, the adjoint for the real inner product."""
+        return y @ self.E.conj()
+
+
+def band(n: int, k: int, f_offset: int) -> np.ndarray:
+    """Frequencies of one region: ``f_offset + 1 .. f_offset + n/k`` (Section 5)."""
+    return f_offset + 1 + np.arange(n // k)
+
+
+def dottest(op: FrequencyOperator, rng: np.random.Generator, rtol: float = 1e-10) -> bool:
+    """``<A x, y> == <x, A^T y>`` (real inner products), pylops-style."""
+    M, K = op.shape
+    x = rng.standard_normal((1, K)) + 1j * rng.standard_normal((1, K))
+    y = rng.standard_normal((1, M))
+    lhs = float((op.forward(x) * y).sum())
+    rhs = float((x.conj() * op.adjoint(y)).sum().real)
+    return abs(lhs - rhs) <= rtol * max(abs(lhs), abs(rhs), 1.0)

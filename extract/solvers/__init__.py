@@ -1,0 +1,27 @@
+"""Solvers for Eq. (3), chosen by name: each takes a measurement operator and a
+batch of observations (one row per pixel, one shared matrix) and returns the
+batch of complex solutions plus named diagnostics.
+
+    X, info = get_solver("dgs")(op, y, **options)
+
+``info["residual"]`` is the relative residual ``||y - A X|| / ||y||`` per pixel.
+"""
+
+from __future__ import annotations
+
+from .dgs import adadgs, dgs
+from .fista import fista
+
+SOLVERS = {"dgs": adadgs, "fista": fista}
+
+
+def get_solver(name: str):
+    """Solver function by name; an unknown name lists the known ones."""
+    try:
+        return SOLVERS[name]
+    except KeyError:
+        msg = f"unknown solver {name!r}; known: {sorted(SOLVERS)}"
+        raise ValueError(msg) from None
+
+
+__all__ = ["SOLVERS", "adadgs", "dgs", "fista", "get_solver"]

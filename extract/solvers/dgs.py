@@ -1,0 +1,145 @@
+"""Dynamic group sparsity (Huang, Huang & Metaxas 2009), batched over pixels.
+
+DGS is CoSaMP with a pruning step that rewards clustered support: a
+coefficient's score is its energy plus the weighted energy of its neighbours,
+
+    z_i = x_i^2 + sum_t w_t^2 x_{N(i,t)}^2,
+
+so isolated noise peaks lose to groups of adjacent frequencies (adjacent rows
+of the backdrop, Section 4.2's group prior). A complex coefficient is one group
+member (its energy is ``|X_f|^2``). :func:`adadgs` grows the sparsity ``K``
+when it is unknown (AdaDGS).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .common import lstsq_support
+
+
+def group_scores(energy: np.ndarray, weight: float = 0.5, radius: int = 1) -> np.ndarray:
+    """DGS pruning scores: ``z_i = e_i + sum_{0 < |t| <= radius} w^2 e_{i+t}`` along axis 1."""
+    z = energy.copy()
+    for t in range(1, radius + 1):
+        z[:, t:] += weight**2 * energy[:, :-t]
+        z[:, :-t] += weight**2 * energy[:, t:]
+    return z
+
+
+def _top(z: np.ndarray, k: int) -> np.ndarray:
+    """Boolean mask of the ``k`` largest scores per row."""
+    k = min(k, z.shape[1])
+    idx = np.argpartition(-z, k - 1, axis=1)[:, :k]
+    mask = np.zeros(z.shape, dtype=bool)
+    np.put_along_axis(mask, idx, True, axis=1)
+    return mask & (z > 0)
+
+
+def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1,
+        max_iter: int = 30, tol: float = 1e-9, patience: int = 2, X0: np.ndarray | None = None):
+    """Recover ``K``-group-sparse ``X`` from ``y = Re(E X)`` for a batch of pixels.
+
+    Parameters
+    ----------
+    op : FrequencyOperator
+    y : ndarray, shape (B, M)
+    K : int
+        Groups kept per pixel.
+    neighbor_weight, radius : float, int
+        ``w_t`` and the neighbourhood ``|t| <= radius`` of the DGS scores.
+    max_iter : int
+    tol : float
+        A pixel stops when its relative residual falls below ``tol``...
+    patience : int
+        ...or has not improved for this many iterations (CoSaMP-type
+        iterations are not monotone, so one bad step is no reason to stop).
+    X0 : ndarray, optional
+        Warm start (e.g. the solution for a smaller ``K``).
+
+    Returns
+    -------
+    X : ndarray, shape (B, K_band), complex
+        The iterate with the smallest residual.
+    info : dict
+        ``residual`` (per pixel), ``iterations`` (per pixel).
+    """
+    y = np.asarray(y, dtype=float)
+    B = y.shape[0]
+    X = np.zeros((B, op.shape[1]), dtype=complex) if X0 is None else X0.copy()
+    best = np.zeros_like(X)
+    res = np.where(np.linalg.norm(y, axis=1) > 0, 1.0, 0.0)
+    iters = np.zeros(B, dtype=int)
+    stale = np.zeros(B, dtype=int)
+    active = res > tol
+    Aty, yy = op.real_adjoint(y), np.einsum("bm,bm->b", y, y)
+    for _ in range(max_iter):
+        if not active.any():
+            break
+        idx = np.nonzero(active)[0]
+        ya, Xa = y[idx], X[idx]
+        proxy = group_scores(np.abs(op.adjoint(ya - op.forward(Xa))) ** 2, neighbor_weight, radius)
+        merged = _top(proxy, 2 * K) | (Xa != 0)
+        b = lstsq_support(op, ya, merged, Aty=Aty[idx], yy=yy[idx])
+        keep = _top(group_scores(np.abs(b) ** 2, neighbor_weight, radius), K)
+        Xn, rn = lstsq_support(op, ya, keep, with_residual=True, Aty=Aty[idx], yy=yy[idx])
+        X[idx] = Xn
+        better = rn < res[idx] * (1 - 1e-9)
+        best[idx[better]], res[idx[better]] = Xn[better], rn[better]
+        stale[idx] = np.where(better, 0, stale[idx] + 1)
+        iters[idx] += 1
+        active[idx[(res[idx] <= tol) | (stale[idx] >= patience)]] = False
+    return best, {"residual": res, "iterations": iters}
+
+
+def k_schedule(k_max: int, growth: float = 2.0) -> list[int]:
+    """1, 2, 4, 8, ... up to ``k_max`` (``growth`` per step)."""
+    out, k = [], 1
+    while k < k_max:
+        out.append(k)
+        k = max(k + 1, int(round(k * growth)))
+    out.append(k_max)
+    return out
+
+
+def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, tol: float = 1e-5,
+           stall: float = 0.85, patience: int = 2, **kw):
+    """DGS with adaptive sparsity (AdaDGS) when ``K`` is None.
+
+    ``K`` grows along :func:`k_schedule` for every pixel whose residual is
+    above ``tol``; a pixel keeps a larger ``K`` only if its residual drops
+    below ``stall`` times the best so far, and stops growing after
+    ``patience`` steps without such a gain (noise is not worth more groups;
+    one step may fail because DGS pruning favours a cluster's neighbours).
+
+    Returns
+    -------
+    X : ndarray, shape (B, K_band), complex
+    info : dict
+        ``residual``, ``K`` (groups used per pixel), ``iterations``.
+    """
+    y = np.asarray(y, dtype=float)
+    M, band = op.shape
+    if K is not None:
+        X, info = dgs(op, y, K, **kw)
+        return X, {**info, "K": np.full(len(y), K)}
+    K_max = max(1, min(band, M // 4)) if K_max is None else int(K_max)
+    B = len(y)
+    X = np.zeros((B, band), dtype=complex)
+    res = np.where(np.linalg.norm(y, axis=1) > 0, 1.0, 0.0)
+    used = np.zeros(B, dtype=int)
+    iters = np.zeros(B, dtype=int)
+    stale = np.zeros(B, dtype=int)
+    active = res > tol
+    for k in k_schedule(K_max):
+        if not active.any():
+            break
+        idx = np.nonzero(active)[0]
+        Xk, info = dgs(op, y[idx], k, X0=X[idx], **kw)
+        rk = info["residual"]
+        iters[idx] += info["iterations"]
+        gain = rk < stall * res[idx]
+        X[idx[gain]], res[idx[gain]], used[idx[gain]] = Xk[gain], rk[gain], k
+        stale[idx] = np.where(gain, 0, stale[idx] + 1)
+        active[idx[(res[idx] <= tol) | (stale[idx] >= patience)]] = False
+    return X, {"residual": res, "K": used, "iterations": iters}
