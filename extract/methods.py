@@ -34,9 +34,10 @@ def dft(y: np.ndarray, fam, **_):
         If the family lacks any of the ``N`` frame ids.
     """
     if not fam.complete:
+        full = max(1, fam.k // 2) * fam.N / fam.n
         msg = (f"method 'dft' needs all N={fam.N} frames of the {fam.axis}-based family "
                f"(phase setting {fam.q}); the acquisition has M={fam.M}. Use --method qian, "
-               "or simulate with sigma = 1 (k >= 2) or 2 (k = 1)")
+               f"or capture every frame (simulate with --sigma {full:.4g})")
         raise AcquisitionError(msg)
     Y = np.fft.rfft(y, axis=1)
     X = (2.0 / fam.N) * Y[:, fam.freqs]

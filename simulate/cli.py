@@ -82,12 +82,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .acquisition import AcquisitionError
     from .backend import BackendError
+    try:
+        from extract.matte import MatteError
+    except ModuleNotFoundError:  # extract not installed
+        MatteError = AcquisitionError  # noqa: N806
     from .meshes import MeshError
     from .scene import SceneError
 
     try:
         return args.func(args)
-    except (SceneError, MeshError, AcquisitionError, BackendError, FileExistsError, ValueError) as err:
+    except (SceneError, MeshError, AcquisitionError, MatteError, BackendError, FileExistsError, ValueError) as err:
         print(f"envmatte {args.command}: error: {err}", file=sys.stderr)
         return 2
 

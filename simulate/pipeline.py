@@ -94,8 +94,9 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool) -> dict:
     w, h = scene.resolution
     names = [c["name"] for c in scene.channels]
     seed = scene.render["seed"]
-    # the reference capture has its own noise, as a second real capture would
-    ref_seed = seeds.derive(seed, "reference")
+    # The reference traces the same camera samples: a real pixel's footprint on the monitor
+    # is fixed, so where the object is absent both captures agree (sensor noise is separate).
+    ref_seed = seed
     truth_T = _trace(scene, True, seed, "tracing transport", progress)
     ref_T = _trace(scene, False, ref_seed, "tracing backdrop-only transport", progress)
 

@@ -37,7 +37,8 @@ def _top(z: np.ndarray, k: int) -> np.ndarray:
 
 
 def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1,
-        max_iter: int = 30, tol: float = 1e-9, patience: int = 2, X0: np.ndarray | None = None):
+        max_iter: int = 30, tol: float = 1e-9, patience: int = 2, X0: np.ndarray | None = None,
+        prune_neighbors: bool = False):
     """Recover ``K``-group-sparse ``X`` from ``y = Re(E X)`` for a batch of pixels.
 
     Parameters
@@ -56,6 +57,12 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
         iterations are not monotone, so one bad step is no reason to stop).
     X0 : ndarray, optional
         Warm start (e.g. the solution for a smaller ``K``).
+    prune_neighbors : bool
+        Huang et al. prune with the neighbour scores too. That favours a
+        cluster's empty neighbours over its weak members, so exact recovery
+        then needs ``K`` above the true sparsity; by default the group prior
+        steers only the candidate selection and pruning keeps the ``K``
+        strongest least-squares coefficients (CoSaMP's rule).
 
     Returns
     -------
@@ -81,7 +88,7 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
         proxy = group_scores(np.abs(op.adjoint(ya - op.forward(Xa))) ** 2, neighbor_weight, radius)
         merged = _top(proxy, 2 * K) | (Xa != 0)
         b = lstsq_support(op, ya, merged, Aty=Aty[idx], yy=yy[idx])
-        keep = _top(group_scores(np.abs(b) ** 2, neighbor_weight, radius), K)
+        keep = _top(group_scores(np.abs(b) ** 2, neighbor_weight if prune_neighbors else 0.0, radius), K)
         Xn, rn = lstsq_support(op, ya, keep, with_residual=True, Aty=Aty[idx], yy=yy[idx])
         X[idx] = Xn
         better = rn < res[idx] * (1 - 1e-9)
@@ -92,8 +99,8 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
     return best, {"residual": res, "iterations": iters}
 
 
-def k_schedule(k_max: int, growth: float = 2.0) -> list[int]:
-    """1, 2, 4, 8, ... up to ``k_max`` (``growth`` per step)."""
+def k_schedule(k_max: int, growth: float = 1.5) -> list[int]:
+    """1, 2, 3, 4, 6, 9, ... up to ``k_max`` (``growth`` per step)."""
     out, k = [], 1
     while k < k_max:
         out.append(k)
@@ -123,6 +130,7 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     if K is not None:
         X, info = dgs(op, y, K, **kw)
         return X, {**info, "K": np.full(len(y), K)}
+    # K groups are 2K reals: beyond M / 4 the fit is no longer overdetermined
     K_max = max(1, min(band, M // 4)) if K_max is None else int(K_max)
     B = len(y)
     X = np.zeros((B, band), dtype=complex)
@@ -135,7 +143,7 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
         if not active.any():
             break
         idx = np.nonzero(active)[0]
-        Xk, info = dgs(op, y[idx], k, X0=X[idx], **kw)
+        Xk, info = dgs(op, y[idx], k, **kw)  # cold start: a wrong smaller-K support can trap a warm one
         rk = info["residual"]
         iters[idx] += info["iterations"]
         gain = rk < stall * res[idx]

@@ -1,0 +1,127 @@
+"""Solvers of Eq. (3) against planted signals and an exact convex solver (cvxpy, tests only)."""
+
+import numpy as np
+import pytest
+
+from extract.operators import FrequencyOperator, band, dottest
+from extract.solvers import SOLVERS, get_solver
+from extract.solvers.common import lstsq_support
+from simulate.backdrops import period
+
+
+def _op(n=256, k=2, M=60, seed=0, o=11):
+    rng = np.random.default_rng(seed)
+    N = period(n, k, o)
+    return FrequencyOperator(np.sort(rng.choice(N, M, replace=False)), band(n, k, 10), N)
+
+
+def _planted(op, B, s, seed=1, clustered=True):
+    rng = np.random.default_rng(seed)
+    X = np.zeros((B, op.shape[1]), complex)
+    for b in range(B):
+        idx = (rng.integers(0, op.shape[1] - s) + np.arange(s)) if clustered else rng.choice(op.shape[1], s, replace=False)
+        X[b, idx] = rng.uniform(0.2, 1.0, s) * np.exp(1j * rng.uniform(0, 2 * np.pi, s))
+    return X
+
+
+@pytest.mark.parametrize("M", [40, 41])
+@pytest.mark.parametrize("n", [64, 62])
+def test_operator_adjoint(M, n):
+    op = _op(n=n, M=M)
+    assert dottest(op, np.random.default_rng(2))
+    # the real layout is the same operator
+    X = _planted(op, 3, 2)
+    xr = np.stack([X.real, X.imag], axis=-1).reshape(3, -1)
+    np.testing.assert_allclose(xr @ op.real.T, op.forward(X), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(SOLVERS))
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_planted_sparse_signals_are_recovered(name, dtype):
+    # s = 3 complex groups among 128, M = 60 real measurements: comfortably above s log(N/s)
+    op = _op(n=256, k=2, M=60)
+    X = _planted(op, 200, 3)
+    y = op.forward(X).astype(dtype)
+    Xh, info = get_solver(name)(op, y)
+    err = np.linalg.norm(Xh - X, axis=1) / np.linalg.norm(X, axis=1)
+    assert np.mean(err < 1e-3) >= 0.99, np.sort(err)[-5:]
+    assert np.all(np.isfinite(Xh)) and np.median(info["residual"]) < 1e-4
+
+
+@pytest.mark.parametrize("M,N_odd", [(37, True), (38, False)])
+def test_odd_and_even_sizes(M, N_odd):
+    op = _op(n=128, k=2, M=M, o=11 if N_odd else 12)
+    assert (op.N % 2 == 1) == N_odd
+    X = _planted(op, 50, 2)
+    Xh, _ = get_solver("dgs")(op, op.forward(X))
+    assert np.mean(np.linalg.norm(Xh - X, axis=1) / np.linalg.norm(X, axis=1) < 1e-3) >= 0.98
+
+
+def test_frequencies_near_nyquist():
+    # o = 10 puts f_max at (N - 10) / 2: the band's top is 5 bins below Nyquist
+    op = _op(n=128, k=1, M=80, o=10)
+    assert op.freqs.max() == (op.N - 10) // 2
+    X = np.zeros((1, op.shape[1]), complex)
+    X[0, -3:] = [0.5, 1.0 * np.exp(1j), 0.3j]
+    Xh, _ = get_solver("dgs")(op, op.forward(X))
+    np.testing.assert_allclose(Xh, X, atol=1e-6)
+
+
+def test_too_few_measurements_degrade_gracefully():
+    # 12 real measurements cannot pin down 10 complex groups: no NaN, no exception, a large residual
+    op = _op(n=256, k=2, M=12)
+    X = _planted(op, 30, 10, clustered=False)
+    for name in SOLVERS:
+        Xh, info = get_solver(name)(op, op.forward(X))
+        assert np.all(np.isfinite(Xh)) and np.all(np.isfinite(info["residual"]))
+    # an overfit is possible with M that small; but a wrong model shows: noise is not fit exactly
+    rng = np.random.default_rng(5)
+    y = rng.standard_normal((30, 12))
+    _, info = get_solver("dgs")(op, y, K_max=1)
+    assert np.all(info["residual"] > 0.3)
+
+
+def test_zero_signal_gives_zero():
+    op = _op()
+    for name in SOLVERS:
+        Xh, info = get_solver(name)(op, np.zeros((4, op.shape[0])))
+        assert not Xh.any() and not info["residual"].any()
+
+
+def test_unknown_solver_lists_known():
+    with pytest.raises(ValueError, match="dgs"):
+        get_solver("omp")
+
+
+def test_lstsq_support_matches_dense_solve():
+    op = _op(n=64, M=40)
+    rng = np.random.default_rng(3)
+    y = rng.standard_normal((5, 40))
+    mask = np.zeros((5, op.shape[1]), bool)
+    for b in range(5):
+        mask[b, rng.choice(op.shape[1], 4, replace=False)] = True
+    X, res = lstsq_support(op, y, mask, with_residual=True)
+    for b in range(5):
+        cols = np.flatnonzero(np.repeat(mask[b], 2))
+        sol, *_ = np.linalg.lstsq(op.real[:, cols], y[b], rcond=None)
+        xb = np.stack([X[b].real, X[b].imag], -1).ravel()[cols]
+        np.testing.assert_allclose(xb, sol, atol=1e-8)
+        r = np.linalg.norm(y[b] - op.real[:, cols] @ sol) / np.linalg.norm(y[b])
+        assert res[b] == pytest.approx(r, abs=1e-6)
+
+
+def test_solvers_match_exact_basis_pursuit():
+    cp = pytest.importorskip("cvxpy")
+    # tiny problem: 20 complex unknowns, 24 real measurements, 2 groups: the L1 minimiser is unique
+    op = _op(n=40, k=2, M=24, seed=4)
+    X = _planted(op, 6, 2, seed=7)
+    y = op.forward(X)
+    for b in range(len(X)):
+        z = cp.Variable(op.shape[1], complex=True)
+        prob = cp.Problem(cp.Minimize(cp.sum(cp.abs(z))), [cp.real(op.E @ z) == y[b]])
+        prob.solve()
+        exact = z.value
+        np.testing.assert_allclose(exact, X[b], atol=1e-4)  # basis pursuit finds the planted signal
+        for name in SOLVERS:
+            Xh, _ = get_solver(name)(op, y[b:b + 1])
+            np.testing.assert_allclose(Xh[0], exact, atol=1e-3)
