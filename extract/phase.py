@@ -65,6 +65,11 @@ def _refit(Q: np.ndarray, eps: np.ndarray, support: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Frequencies weaker than this fraction of a pixel's strongest are not worth a phase solve
+#: (far below any useful threshold T; it skips float round-off in a DFT's empty bins).
+NEGLIGIBLE = 1e-4
+
+
 def region_weights(Xq: np.ndarray, Q: np.ndarray | None, lam: float = 1e-3) -> np.ndarray:
     """``alpha_p(f)`` for every pixel and frequency: Eq. (8), or ``|X(f)|`` for ``k = 1``.
 
@@ -84,7 +89,8 @@ def region_weights(Xq: np.ndarray, Q: np.ndarray | None, lam: float = 1e-3) -> n
         return np.abs(Xq[..., :1])
     k = Q.shape[1]
     alpha = np.zeros((B, K, k))
-    nz = np.any(Xq != 0, axis=2)
+    mag = np.abs(Xq).max(axis=2)
+    nz = mag > NEGLIGIBLE * mag.max(axis=1, keepdims=True)
     if nz.any():
         alpha[nz] = nonneg_lasso(Q, epsilon(Xq[nz]), lam=lam)
     return alpha

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 from .dgs import adadgs, dgs
 from .fista import fista
+from .perpixel import spgl1_per_pixel
 
-SOLVERS = {"dgs": adadgs, "fista": fista}
+#: ``spgl1`` is the per-pixel baseline (slow on purpose), not a production solver.
+SOLVERS = {"dgs": adadgs, "fista": fista, "spgl1": spgl1_per_pixel}
 
 
 def get_solver(name: str):
@@ -24,4 +26,4 @@ def get_solver(name: str):
         raise ValueError(msg) from None
 
 
-__all__ = ["SOLVERS", "adadgs", "dgs", "fista", "get_solver"]
+__all__ = ["SOLVERS", "adadgs", "dgs", "fista", "get_solver", "spgl1_per_pixel"]

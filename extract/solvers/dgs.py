@@ -110,7 +110,7 @@ def k_schedule(k_max: int, growth: float = 1.5) -> list[int]:
 
 
 def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, tol: float = 1e-5,
-           stall: float = 0.85, patience: int = 2, **kw):
+           stall: float = 0.95, patience: int = 3, **kw):
     """DGS with adaptive sparsity (AdaDGS) when ``K`` is None.
 
     ``K`` grows along :func:`k_schedule` for every pixel whose residual is
