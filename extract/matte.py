@@ -23,7 +23,7 @@ FORMAT = "envmatte-matte"
 VERSION = 1
 #: A pixel whose frequency fit leaves more than this relative residual is low-confidence.
 LOW_CONFIDENCE = 0.5
-_ARRAYS = ("mask", "F", "rho", "pixels", "row_index", "row_weight", "col_index", "col_weight", "residual")
+_ARRAYS = ("mask", "F", "rho", "pixels", "row_index", "row_weight", "col_index", "col_weight", "residual", "capped")
 
 
 class MatteError(ValueError):
@@ -46,6 +46,8 @@ class EnvironmentMatte:
         ``W_row``, ``W_col``: each pixel's weights sum to 1 (or 0: nothing found).
     residual : (P, c, 2) float32
         Relative residual of the row and column frequency fits.
+    capped : (P, c, 2) bool
+        The fit still improved at the largest sparsity the frames determine.
     n : int
         Backdrop resolution.
     """
@@ -59,6 +61,7 @@ class EnvironmentMatte:
     col_index: np.ndarray
     col_weight: np.ndarray
     residual: np.ndarray
+    capped: np.ndarray
     n: int
     channels: list
     meta: dict = field(default_factory=dict)
@@ -69,8 +72,9 @@ class EnvironmentMatte:
 
     @property
     def low_confidence(self) -> np.ndarray:
-        """``(P, c)`` True where a fit explains the signal poorly (e.g. ``M`` below the sparsity)."""
-        return self.residual.max(axis=-1) > LOW_CONFIDENCE
+        """``(P, c)`` True where a fit explains the signal poorly or needed more
+        unknowns than the frames determine (``M`` below the sparsity)."""
+        return (self.residual.max(axis=-1) > LOW_CONFIDENCE) | self.capped.any(axis=-1)
 
     def _background(self, background) -> np.ndarray:
         B = np.asarray(background, dtype=np.float32)

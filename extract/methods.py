@@ -4,7 +4,8 @@
   captured frames with a solver from :mod:`extract.solvers` (DGS by default).
 - ``dft``: Zhu & Yang 2004: the DFT of all ``N`` frames of each family.
 
-Both return ``(X, residual)`` per pixel; phase inference, thresholds and Eq.
+Both return ``(X, residual, capped)`` per pixel (``capped``: the fit wanted
+more unknowns than the frames determine); phase inference, thresholds and Eq.
 (4) are shared (:mod:`extract.phase`, :mod:`extract.weights`).
 """
 
@@ -22,7 +23,7 @@ def qian(y: np.ndarray, fam, solver: str = "dgs", **options):
     """Eq. (3) by a named solver; any ``M <= N`` frames."""
     op = FrequencyOperator(fam.omega, fam.freqs, fam.N)
     X, info = get_solver(solver)(op, y, **options)
-    return X, info["residual"]
+    return X, info["residual"], info.get("capped", np.zeros(len(y), dtype=bool))
 
 
 def dft(y: np.ndarray, fam, **_):
@@ -45,7 +46,7 @@ def dft(y: np.ndarray, fam, **_):
     yy = np.einsum("bm,bm->b", y, y)
     band = (fam.N / 2) * np.sum(np.abs(X) ** 2, axis=1)
     res = np.sqrt(np.clip(1 - band / np.where(yy > 0, yy, 1.0), 0.0, None))
-    return X, np.where(yy > 0, res, 0.0)
+    return X, np.where(yy > 0, res, 0.0), np.zeros(len(y), dtype=bool)
 
 
 METHODS = {"qian": qian, "dft": dft}

@@ -45,6 +45,7 @@ def oracle_matte(acquisition, threshold: float = 0.0, mask=None, max_lines: int 
             idx, val = weights.top(weights.normalise_threshold(m[:, cols], threshold), L)
             out[f"{axis}_index"][:, ch], out[f"{axis}_weight"][:, ch] = idx, val
     return EnvironmentMatte(mask=fg, F=truth["F"][:], rho=truth["rho"][:], pixels=px.astype(np.int64), **out,
-                            residual=np.zeros((len(px), c, 2), np.float32), n=n,
+                            residual=np.zeros((len(px), c, 2), np.float32),
+                            capped=np.zeros((len(px), c, 2), bool), n=n,
                             channels=list(acq.manifest["channels"]),
                             meta={"method": "separable-oracle", "threshold": threshold})

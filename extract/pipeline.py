@@ -176,7 +176,7 @@ def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: f
     else:
         cat = {"row_index": np.zeros((0, c, L), np.int32), "row_weight": np.zeros((0, c, L), np.float32),
                "col_index": np.zeros((0, c, L), np.int32), "col_weight": np.zeros((0, c, L), np.float32),
-               "residual": np.zeros((0, c, 2), np.float32)}
+               "residual": np.zeros((0, c, 2), np.float32), "capped": np.zeros((0, c, 2), bool)}
         px = np.zeros(0, np.int64)
     order = np.argsort(px)
     t_end = time.perf_counter()
@@ -195,21 +195,23 @@ def _solve(sig, fams, Qs, black, solid, b, fn, solver, opts, T, L, n):
     P, C, _ = sig.shape
     out = {"row_index": np.zeros((P, C, min(L, n)), np.int32), "row_weight": np.zeros((P, C, min(L, n)), np.float32),
            "col_index": np.zeros((P, C, min(L, n)), np.int32), "col_weight": np.zeros((P, C, min(L, n)), np.float32),
-           "residual": np.zeros((P, C, 2), np.float32)}
+           "residual": np.zeros((P, C, 2), np.float32), "capped": np.zeros((P, C, 2), bool)}
     for ch in range(C):
         s = sig[:, ch]
         F, rho = mask_mod.ambient_and_attenuation(s[:, black], s[:, solid], b)
         dc = F + rho / 2  # the patterns' mean: sum_r W_row(r) = 1 and (cos + 1) / 2 averages 1/2
         for a, axis in enumerate(("row", "col")):
-            Xq, res = [], []
+            Xq, res, cap = [], [], []
             for fam in fams[axis]:
-                X, r = fn(s[:, fam.index] - dc[:, None], fam, solver=solver, **opts)
+                X, r, capped = fn(s[:, fam.index] - dc[:, None], fam, solver=solver, **opts)
                 Xq.append(X)
                 res.append(r)
+                cap.append(capped)
             alpha = phase.region_weights(np.stack(Xq, axis=-1), Qs[axis])
             lines = phase.rows_from_regions(alpha)
             lines[rho <= 0] = 0.0  # no light reaches the pixel from the backdrop: W = 0
             idx, val = weights.top(weights.normalise_threshold(lines, T), L)
             out[f"{axis}_index"][:, ch], out[f"{axis}_weight"][:, ch] = idx, val
             out["residual"][:, ch, a] = np.max(res, axis=0)
+            out["capped"][:, ch, a] = np.any(cap, axis=0)
     return out

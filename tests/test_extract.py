@@ -97,8 +97,9 @@ def test_few_frames_give_a_low_confidence_matte(tmp_path):
     # M = 3 frames per family cannot describe broad contributions
     path, _ = planted_acquisition(tmp_path / "a", n=64, k=2, sigma=3 / 64, h=3, w=3, blocks=(3, 3))
     m = extract(path, mask="all", progress=False)
-    assert np.all(np.isfinite(m.row_weight))
+    assert np.all(np.isfinite(m.row_weight)) and np.all(np.isfinite(m.composite(np.ones((64, 64)))))
     assert m.meta["M"] == [3]
+    assert m.low_confidence.mean() > 0.5  # flagged, not silently trusted
 
 
 def test_stripe_mask_on_a_simulated_scene(tmp_path):

@@ -35,7 +35,10 @@ def test_operator_adjoint(M, n):
     np.testing.assert_allclose(xr @ op.real.T, op.forward(X), atol=1e-12)
 
 
-@pytest.mark.parametrize("name", sorted(SOLVERS))
+BATCHED = ["dgs", "fista"]  # spgl1 is the slow per-pixel baseline: tested on fewer pixels below
+
+
+@pytest.mark.parametrize("name", BATCHED)
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_planted_sparse_signals_are_recovered(name, dtype):
     # s = 3 complex groups among 128, M = 60 real measurements: comfortably above s log(N/s)
@@ -79,6 +82,14 @@ def test_too_few_measurements_degrade_gracefully():
     y = rng.standard_normal((30, 12))
     _, info = get_solver("dgs")(op, y, K_max=1)
     assert np.all(info["residual"] > 0.3)
+
+
+def test_per_pixel_baseline_recovers_planted_signals():
+    pytest.importorskip("spgl1")
+    op = _op(n=256, k=2, M=60)
+    X = _planted(op, 5, 3)
+    Xh, info = get_solver("spgl1")(op, op.forward(X))
+    np.testing.assert_allclose(Xh, X, atol=1e-3)
 
 
 def test_zero_signal_gives_zero():

@@ -123,7 +123,8 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     -------
     X : ndarray, shape (B, K_band), complex
     info : dict
-        ``residual``, ``K`` (groups used per pixel), ``iterations``.
+        ``residual``, ``K`` (groups used per pixel), ``iterations``, ``capped``
+        (True where the residual was still falling at ``K_max``: too few frames).
     """
     y = np.asarray(y, dtype=float)
     M, band = op.shape
@@ -150,4 +151,6 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
         X[idx[gain]], res[idx[gain]], used[idx[gain]] = Xk[gain], rk[gain], k
         stale[idx] = np.where(gain, 0, stale[idx] + 1)
         active[idx[(res[idx] <= tol) | (stale[idx] >= patience)]] = False
-    return X, {"residual": res, "K": used, "iterations": iters}
+    # still improving at K_max: the signal wants more groups than M frames can determine
+    capped = (used >= K_max) & (res > tol) & (stale < patience)
+    return X, {"residual": res, "K": used, "iterations": iters, "capped": capped}
