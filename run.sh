@@ -31,6 +31,8 @@ case "${1:-demo}" in
   demo)
     setup
     "$VENV/bin/envmatte" simulate sphere -o out/sphere --overwrite
+    "$VENV/bin/envmatte" extract out/sphere -o out/sphere-matte.zarr --overwrite
+    "$VENV/bin/envmatte" composite out/sphere-matte.zarr checker:20 -o out/sphere-composite.png
     ;;
   test)
     setup

@@ -46,6 +46,20 @@ def read_image(path) -> np.ndarray:
     return a
 
 
+def background(spec: str, n: int) -> np.ndarray:
+    """``checker:SIZE`` (a checkerboard of SIZE-pixel squares on the matte's monitor) or an image file."""
+    if spec.startswith("checker:"):
+        from simulate.backdrops import checkerboard
+
+        try:
+            size = int(spec.split(":", 1)[1])
+        except ValueError:
+            msg = f"background {spec!r}: expected checker:SIZE with an integer SIZE"
+            raise ValueError(msg) from None
+        return checkerboard(n, size)
+    return read_image(spec)
+
+
 def _composite(args) -> int:
     from PIL import Image
 
@@ -54,7 +68,7 @@ def _composite(args) -> int:
     from .matte import load_matte
 
     matte = load_matte(args.matte)
-    bg = read_image(args.background)
+    bg = background(args.background, matte.n)
     out = matte.composite(bg)
     rgb = out if out.shape[2] == 3 else np.repeat(out.mean(axis=2, keepdims=True), 3, axis=2)
     Image.fromarray(to_srgb8(rgb)).save(args.output)
@@ -86,6 +100,6 @@ def register(sub) -> None:
 
     p = sub.add_parser("composite", help="render a matte's object in front of a background image")
     p.add_argument("matte")
-    p.add_argument("background", help="image file (PNG, JPEG, TIFF, ...)")
+    p.add_argument("background", help="image file (PNG, JPEG, TIFF, ...) or checker:SIZE")
     p.add_argument("-o", "--output", required=True, help="PNG to write")
     p.set_defaults(func=_composite)

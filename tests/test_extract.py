@@ -225,6 +225,10 @@ def test_cli_extract_and_composite(tmp_path, capsys):
     Image.fromarray((backdrops.checkerboard(32, 4) * 255).astype(np.uint8)).save(bg)
     assert cli.main(["composite", str(out), str(bg), "-o", str(tmp_path / "c.png")]) == 0
     assert Image.open(tmp_path / "c.png").size == (4, 4)
+    assert cli.main(["composite", str(out), "checker:4", "-o", str(tmp_path / "c2.png")]) == 0
+    # the same checkerboard as a file (8-bit, sRGB-decoded 0/255 stay 0/1) or built in: same picture
+    assert np.array_equal(np.asarray(Image.open(tmp_path / "c.png")), np.asarray(Image.open(tmp_path / "c2.png")))
+    assert cli.main(["composite", str(out), "checker:x", "-o", str(tmp_path / "c3.png")]) == 2
     assert cli.main(["extract", str(path), "-o", str(tmp_path / "d"), "--method", "dft", "-q"]) == 2
     assert "needs all N" in capsys.readouterr().err
     (tmp_path / "broken.png").write_bytes(b"not a png")
