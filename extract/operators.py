@@ -64,6 +64,21 @@ class FrequencyOperator:
         """``(B, M)`` -> ``(B, 2K)``: ``A^T y`` in the interleaved real layout."""
         return y @ self.real
 
+    def residual_correlation(self, Aty: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """``A^T (y - A X)`` as ``(B, K)`` complex, from ``A^T y`` and the Gram matrix.
+
+        ``X`` is sparse in greedy solvers, so ``X_real @ (A^T A)`` as a sparse
+        product costs ``nnz x 2K`` instead of the dense ``M x K`` of a forward
+        and an adjoint product.
+        """
+        import scipy.sparse as sp
+
+        B, K = X.shape
+        xr = np.empty((B, 2 * K))
+        xr[:, 0::2], xr[:, 1::2] = X.real, X.imag
+        c = Aty - sp.csr_matrix(xr) @ self.gram
+        return c[:, 0::2] + 1j * c[:, 1::2]
+
     @cached_property
     def lipschitz(self) -> float:
         """``||A||^2``: the step-size bound of gradient methods."""

@@ -136,3 +136,12 @@ def test_solvers_match_exact_basis_pursuit():
         for name in SOLVERS:
             Xh, _ = get_solver(name)(op, y[b:b + 1])
             np.testing.assert_allclose(Xh[0], exact, atol=1e-3)
+
+
+def test_residual_correlation_matches_forward_adjoint():
+    op = _op(n=64, M=30)
+    rng = np.random.default_rng(9)
+    y = rng.standard_normal((4, 30))
+    X = _planted(op, 4, 3)
+    np.testing.assert_allclose(op.residual_correlation(op.real_adjoint(y), X), op.adjoint(y - op.forward(X)),
+                               atol=1e-10)

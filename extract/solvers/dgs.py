@@ -85,7 +85,7 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
             break
         idx = np.nonzero(active)[0]
         ya, Xa = y[idx], X[idx]
-        proxy = group_scores(np.abs(op.adjoint(ya - op.forward(Xa))) ** 2, neighbor_weight, radius)
+        proxy = group_scores(np.abs(op.residual_correlation(Aty[idx], Xa)) ** 2, neighbor_weight, radius)
         merged = _top(proxy, 2 * K) | (Xa != 0)
         b = lstsq_support(op, ya, merged, Aty=Aty[idx], yy=yy[idx])
         keep = _top(group_scores(np.abs(b) ** 2, neighbor_weight if prune_neighbors else 0.0, radius), K)
@@ -110,7 +110,7 @@ def k_schedule(k_max: int, growth: float = 1.5) -> list[int]:
 
 
 def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, tol: float = 1e-5,
-           stall: float = 0.95, patience: int = 3, **kw):
+           stall: float = 0.9, patience: int = 3, growth: float = 1.5, inner_patience: int = 1, **kw):
     """DGS with adaptive sparsity (AdaDGS) when ``K`` is None.
 
     ``K`` grows along :func:`k_schedule` for every pixel whose residual is
@@ -129,7 +129,7 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     y = np.asarray(y, dtype=float)
     M, band = op.shape
     if K is not None:
-        X, info = dgs(op, y, K, **kw)
+        X, info = dgs(op, y, K, patience=inner_patience, **kw)
         return X, {**info, "K": np.full(len(y), K)}
     # K groups are 2K reals: beyond M / 4 the fit is no longer overdetermined
     K_max = max(1, min(band, M // 4)) if K_max is None else int(K_max)
@@ -140,11 +140,12 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     iters = np.zeros(B, dtype=int)
     stale = np.zeros(B, dtype=int)
     active = res > tol
-    for k in k_schedule(K_max):
+    for k in k_schedule(K_max, growth):
         if not active.any():
             break
         idx = np.nonzero(active)[0]
-        Xk, info = dgs(op, y[idx], k, **kw)  # cold start: a wrong smaller-K support can trap a warm one
+        # cold start: a wrong smaller-K support can trap a warm one
+        Xk, info = dgs(op, y[idx], k, patience=inner_patience, **kw)
         rk = info["residual"]
         iters[idx] += info["iterations"]
         gain = rk < stall * res[idx]
