@@ -113,11 +113,13 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
            stall: float = 0.9, patience: int = 3, growth: float = 1.5, inner_patience: int = 1, **kw):
     """DGS with adaptive sparsity (AdaDGS) when ``K`` is None.
 
-    ``K`` grows along :func:`k_schedule` for every pixel whose residual is
-    above ``tol``; a pixel keeps a larger ``K`` only if its residual drops
-    below ``stall`` times the best so far, and stops growing after
-    ``patience`` steps without such a gain (noise is not worth more groups;
-    one step may fail because DGS pruning favours a cluster's neighbours).
+    ``K`` grows along :func:`k_schedule` (``growth`` per step) for every
+    pixel whose residual is above ``tol``; a pixel keeps a larger ``K`` only
+    if its residual drops below ``stall`` times the best so far, and stops
+    growing after ``patience`` steps without such a gain (noise is not worth
+    more groups; a single step can fail on an unlucky support). Each ``K``
+    runs DGS from a cold start until ``inner_patience`` iterations bring no
+    improvement.
 
     Returns
     -------
