@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import zarr
 
+from simulate.registry import check_format
+
 FORMAT = "envmatte-matte"
 VERSION = 1
 #: A pixel whose frequency fit leaves more than this relative residual is low-confidence.
@@ -189,12 +191,7 @@ def load_matte(path: str | os.PathLike) -> EnvironmentMatte:
     except Exception as err:  # noqa: BLE001 - zarr raises several types for broken stores
         msg = f"{path} is not a readable matte: {err}"
         raise MatteError(msg) from err
-    if attrs.get("format") != FORMAT:
-        msg = f"{path} is not an envmatte matte (format={attrs.get('format')!r})"
-        raise MatteError(msg)
-    if attrs.get("version") != VERSION:
-        msg = f"{path}: matte format version {attrs.get('version')!r}, this envmatte reads version {VERSION}"
-        raise MatteError(msg)
+    check_format(attrs, FORMAT, VERSION, str(path), "matte", MatteError)
     missing = [a for a in _ARRAYS if a not in g]
     if missing:
         msg = f"{path} is missing arrays {missing}"

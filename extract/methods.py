@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from simulate.acquisition import AcquisitionError
+from simulate.registry import lookup
 
 from .operators import FrequencyOperator
 from .solvers import get_solver
@@ -54,8 +55,4 @@ METHODS = {"qian": qian, "dft": dft}
 
 def get_method(name: str):
     """Method function by name; an unknown name lists the known ones."""
-    try:
-        return METHODS[name]
-    except KeyError:
-        msg = f"unknown method {name!r}; known: {sorted(METHODS)}"
-        raise ValueError(msg) from None
+    return lookup(METHODS, name, "method")

@@ -25,6 +25,8 @@ import numpy as np
 import scipy.sparse as sp
 import zarr
 
+from .registry import check_format
+
 FORMAT = "envmatte-acquisition"
 VERSION = 1
 CHUNK = 32
@@ -119,12 +121,7 @@ class Acquisition:
 
 def validate_manifest(m: dict, where: str) -> None:
     """Raise AcquisitionError naming the first problem in a manifest."""
-    if m.get("format") != FORMAT:
-        msg = f"{where}: not an envmatte acquisition (format={m.get('format')!r}, expected {FORMAT!r})"
-        raise AcquisitionError(msg)
-    if m.get("version") != VERSION:
-        msg = f"{where}: acquisition format version {m.get('version')!r}, this envmatte reads version {VERSION}"
-        raise AcquisitionError(msg)
+    check_format(m, FORMAT, VERSION, where, "acquisition", AcquisitionError)
     for key in ("width", "height", "channels", "n", "frames"):
         if key not in m:
             msg = f"{where}: manifest lacks {key!r}"

@@ -17,6 +17,7 @@ import numpy as np
 from . import compose, mitsuba_scene, seeds, transport
 from . import plan as plan_mod
 from .backend import mitsuba
+from .registry import lookup
 
 #: Pixel rows composed at once in transport mode (matches the zarr chunking).
 TILE = 32
@@ -136,7 +137,4 @@ MODES = {"transport": TransportMode, "direct": DirectMode}
 
 def get_mode(name: str):
     """Rendering mode class by name."""
-    if name not in MODES:
-        msg = f"unknown render mode {name!r}; known: {sorted(MODES)}"
-        raise ValueError(msg)
-    return MODES[name]
+    return lookup(MODES, name, "render mode")

@@ -9,6 +9,8 @@ batch of complex solutions plus named diagnostics.
 
 from __future__ import annotations
 
+from simulate.registry import lookup
+
 from .dgs import adadgs, dgs
 from .fista import fista
 from .perpixel import spgl1_per_pixel
@@ -19,11 +21,7 @@ SOLVERS = {"dgs": adadgs, "fista": fista, "spgl1": spgl1_per_pixel}
 
 def get_solver(name: str):
     """Solver function by name; an unknown name lists the known ones."""
-    try:
-        return SOLVERS[name]
-    except KeyError:
-        msg = f"unknown solver {name!r}; known: {sorted(SOLVERS)}"
-        raise ValueError(msg) from None
+    return lookup(SOLVERS, name, "solver")
 
 
 __all__ = ["SOLVERS", "adadgs", "dgs", "fista", "get_solver", "spgl1_per_pixel"]
