@@ -1,0 +1,128 @@
+"""Metrics of an extracted matte against a simulated acquisition's ground truth.
+
+Every metric comes back in one flat dict of named numbers, so reports never
+parse positional tuples. The paper's metric is the MSE of the composite in
+front of a checkerboard over the object mask, intensities in [0, 1]
+(Section 5.1); it is reported beside the two floors that make it
+interpretable: the Monte Carlo noise floor of the ground truth itself, and the
+separable oracle (the true transport's own row and column marginals through
+Eq. (4)), the error of the row-times-column model alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from extract.oracle import oracle_matte
+from simulate import backdrops
+from simulate.acquisition import Acquisition, AcquisitionError, open_acquisition
+
+#: Section 5.2: patterns shown at 2 frames per second, so minutes = images / 120.
+FRAMES_PER_MINUTE = 120
+
+
+def composite_errors(matte, acq: Acquisition, mask: np.ndarray) -> list[float]:
+    """MSE over ``mask`` of the matte's composite against each ground-truth checkerboard render."""
+    truth = acq.truth
+    gt = truth["checker"][:]
+    n = int(acq.manifest["n"])
+    out = []
+    for j, entry in enumerate(acq.manifest["truth"]["checkerboards"]):
+        B = backdrops.checkerboard(n, entry["size"], entry.get("offset", 0))
+        diff = (matte.composite(B) - gt[..., j]) ** 2
+        out.append(float(diff[mask].mean()) if mask.any() else 0.0)
+    return out
+
+
+def psnr(mse: float) -> float:
+    """Peak signal-to-noise ratio in dB for intensities in [0, 1]."""
+    return float("inf") if mse <= 0 else float(10 * np.log10(1.0 / mse))
+
+
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two boolean masks (1 when both are empty)."""
+    union = np.logical_or(a, b).sum()
+    return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
+
+
+def source_errors(matte, acq: Acquisition, channel: int = 0) -> dict:
+    """Source-location error and support coverage over the pixels both masks share.
+
+    ``source_error_px``: mean distance, in backdrop pixels, between the
+    extracted and the true transport's weighted centroid. ``support_coverage``:
+    mean fraction of a pixel's true transport weight that falls on texels the
+    matte gives weight (``W_row(r) W_col(c) > 0``).
+    """
+    n = matte.n
+    T = acq.transport(channel).tocsr()
+    h, w, _ = matte.shape
+    truth_mask = acq.truth["mask"][:].ravel()
+    rows = np.asarray(matte.pixels)
+    keep = truth_mask[rows] & (np.asarray(T[rows].sum(axis=1)).ravel() > 0)
+    keep &= matte.row_weight[:, channel].sum(axis=1) > 0
+    if not keep.any():
+        return {"source_error_px": float("nan"), "source_error_median_px": float("nan"),
+                "support_coverage": float("nan")}
+    px = rows[keep]
+    ri, rw = matte.row_index[keep, channel], matte.row_weight[keep, channel]
+    ci, cw = matte.col_index[keep, channel], matte.col_weight[keep, channel]
+    est = np.stack([(np.maximum(ri, 0) * rw).sum(1), (np.maximum(ci, 0) * cw).sum(1)], axis=1)
+    Tp = T[px].tocoo()
+    tot = np.bincount(Tp.row, weights=Tp.data, minlength=len(px))
+    true = np.stack([np.bincount(Tp.row, weights=Tp.data * (Tp.col // n), minlength=len(px)),
+                     np.bincount(Tp.row, weights=Tp.data * (Tp.col % n), minlength=len(px))], axis=1) / tot[:, None]
+    row_in = np.zeros((len(px), n), dtype=bool)
+    col_in = np.zeros((len(px), n), dtype=bool)
+    for idx, wgt, table in ((ri, rw, row_in), (ci, cw, col_in)):
+        p, j = np.nonzero((idx >= 0) & (wgt > 0))
+        table[p, idx[p, j]] = True
+    covered = row_in[Tp.row, Tp.col // n] & col_in[Tp.row, Tp.col % n]
+    cov = np.bincount(Tp.row, weights=Tp.data * covered, minlength=len(px)) / tot
+    dist = np.linalg.norm(est - true, axis=1)
+    return {"source_error_px": float(dist.mean()), "source_error_median_px": float(np.median(dist)),
+            "support_coverage": float(cov.mean())}
+
+
+def evaluate(matte, acquisition, oracle: bool = True) -> dict:
+    """All metrics of a matte against the ground truth of its (simulated) acquisition.
+
+    Returns
+    -------
+    dict
+        ``mse`` (mean over the ground-truth checkerboards), ``mse_per_checkerboard``,
+        ``psnr``, ``noise_floor_mse``, ``oracle_mse`` (separable oracle, no
+        threshold) and ``oracle_threshold_mse`` (with the matte's threshold),
+        ``mask_iou``, ``rho_error``, ``F_error`` (mean absolute, over the true
+        mask), ``source_error_px``, ``support_coverage``, ``low_confidence``
+        (fraction of pixels), ``m``, ``sigma``, ``k``, ``acquisition_minutes``
+        (m / 120), ``extract_seconds``.
+    """
+    acq = acquisition if isinstance(acquisition, Acquisition) else open_acquisition(acquisition)
+    if acq.truth is None:
+        msg = f"{acq.path} has no ground truth (truth.zarr): metrics need a simulated acquisition"
+        raise AcquisitionError(msg)
+    if matte.shape != acq.shape or matte.n != int(acq.manifest["n"]):
+        msg = f"matte {matte.shape} (n={matte.n}) does not belong to acquisition {acq.shape} (n={acq.manifest['n']})"
+        raise ValueError(msg)
+    truth = acq.truth
+    mask = truth["mask"][:]
+    per = composite_errors(matte, acq, mask)
+    mse = float(np.mean(per))
+    out = {"mse": mse, "mse_per_checkerboard": per, "psnr": psnr(mse),
+           "noise_floor_mse": float(np.mean(acq.manifest["truth"]["noise_floor_mse"]))}
+    if oracle:
+        T = matte.meta.get("threshold", 0.5)
+        out["oracle_mse"] = float(np.mean(composite_errors(oracle_matte(acq, 0.0), acq, mask)))
+        out["oracle_threshold_mse"] = float(np.mean(composite_errors(oracle_matte(acq, T), acq, mask)))
+    out["mask_iou"] = mask_iou(matte.mask, mask)
+    out["rho_error"] = float(np.abs(matte.rho - truth["rho"][:])[mask].mean()) if mask.any() else 0.0
+    out["F_error"] = float(np.abs(matte.F - truth["F"][:])[mask].mean()) if mask.any() else 0.0
+    out.update(source_errors(matte, acq))
+    out["low_confidence"] = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
+    plan = acq.manifest.get("plan", {})
+    m = int(matte.meta.get("m", plan.get("m", 0)))
+    n = int(acq.manifest["n"])
+    out.update({"m": m, "sigma": m / (2 * n), "k": matte.meta.get("k", plan.get("k")),
+                "acquisition_minutes": m / FRAMES_PER_MINUTE,
+                "extract_seconds": float(matte.meta.get("seconds", {}).get("total", float("nan")))})
+    return out

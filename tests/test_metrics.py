@@ -1,0 +1,67 @@
+"""Metrics against ground truth: the oracle is exact where it must be, and the CLI speaks JSON."""
+
+import json
+
+import numpy as np
+import pytest
+
+from evaluate.metrics import evaluate, mask_iou, psnr
+from extract.oracle import oracle_matte
+from extract.pipeline import extract
+from simulate import acquisition as acq
+from simulate import cli
+from simulate.pipeline import simulate
+from tests.conftest import planted_acquisition, tiny
+
+
+@pytest.fixture(scope="module")
+def scene_acq(tmp_path_factory):
+    out = tmp_path_factory.mktemp("m") / "sphere"
+    simulate(tiny("sphere", res=32, n=64, spp=8, truth_spp=8, k=2, sigma=0.5), out, progress=False)
+    return acq.open_acquisition(out)
+
+
+def test_oracle_scores_as_its_own_floor(scene_acq):
+    o = oracle_matte(scene_acq, threshold=0.0)
+    r = evaluate(o, scene_acq)
+    assert r["mse"] == pytest.approx(r["oracle_mse"])
+    # the marginals' centroids are the transport's centroid, and all its weight is covered
+    assert r["source_error_px"] < 1e-6
+    assert r["support_coverage"] == pytest.approx(1.0)
+    assert r["mask_iou"] == 1.0 and r["rho_error"] < 1e-6
+
+
+def test_extracted_matte_metrics(scene_acq, tmp_path):
+    m = extract(scene_acq, progress=False)
+    r = evaluate(m, scene_acq)
+    assert 0 < r["mse"] < 0.2 and r["psnr"] == pytest.approx(psnr(r["mse"]))
+    assert r["oracle_mse"] <= r["oracle_threshold_mse"] + 1e-9  # thresholding only removes light
+    assert r["m"] == scene_acq.manifest["plan"]["m"] and r["acquisition_minutes"] == pytest.approx(r["m"] / 120)
+    assert r["extract_seconds"] > 0 and 0 <= r["support_coverage"] <= 1
+    m.save(tmp_path / "m.zarr")
+    assert cli.main(["evaluate", str(tmp_path / "m.zarr"), str(scene_acq.path), "--json"]) == 0
+
+
+def test_cli_json_keys(scene_acq, tmp_path, capsys):
+    extract(scene_acq, progress=False).save(tmp_path / "m.zarr")
+    assert cli.main(["evaluate", str(tmp_path / "m.zarr"), str(scene_acq.path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("mse", "psnr", "mask_iou", "m", "sigma", "extract_seconds"):
+        assert key in out
+
+
+def test_metrics_need_ground_truth(tmp_path):
+    path, _ = planted_acquisition(tmp_path / "a", n=32, k=2, sigma=0.5, h=2, w=2)
+    m = extract(path, mask="all", progress=False)
+    with pytest.raises(acq.AcquisitionError, match="no ground truth"):
+        evaluate(m, path)
+
+
+def test_mask_iou_and_psnr():
+    a = np.zeros((4, 4), bool)
+    b = a.copy()
+    a[:2] = True
+    b[1:3] = True
+    assert mask_iou(a, b) == pytest.approx(4 / 12)
+    assert mask_iou(np.zeros(3, bool), np.zeros(3, bool)) == 1.0
+    assert psnr(0.01) == pytest.approx(20.0) and psnr(0.0) == float("inf")
