@@ -6,9 +6,12 @@ in batches of foreground pixels that share one measurement matrix per family.
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from simulate.acquisition import Acquisition, AcquisitionError, open_acquisition
@@ -78,7 +81,7 @@ def compute_mask(acq: Acquisition, threshold: float = mask_mod.MASK_THRESHOLD) -
 def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: float = weights.PAPER_THRESHOLD,
             mask: str | np.ndarray = "stripes", mask_threshold: float = mask_mod.MASK_THRESHOLD,
             max_lines: int = MAX_LINES, batch: int = BATCH, progress: bool = True,
-            solver_options: dict | None = None) -> EnvironmentMatte:
+            solver_options: dict | None = None, workers: int | None = None) -> EnvironmentMatte:
     """Extract an environment matte from an acquisition.
 
     Parameters
@@ -94,6 +97,10 @@ def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: f
         The stripe mask of Section 3, every pixel, or a given mask.
     solver_options : dict, optional
         Passed to the solver (e.g. ``{"K": 4}`` or ``{"lam": 0.02}``).
+    workers : int, optional
+        Pixel batches solved in parallel threads (default: all cores). Each
+        thread's BLAS runs single-threaded: the batched small solves scale
+        across cores far better than BLAS threads inside one of them.
 
     Returns
     -------
@@ -138,20 +145,31 @@ def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: f
 
     F = np.zeros((h, w, c), np.float32)
     rho = np.zeros((h, w, c), np.float32)
-    pixels, results = [], []
+    pixels, futures = [], []
     pending, pending_px = [], []
     opts = dict(solver_options or {})
     tiles = list(_tiles(acq.frames.shape, acq.frames.chunks))
-    with tqdm(total=int(fg.sum()), desc=f"extracting ({method}" + (f"/{solver})" if method == "qian" else ")"),
-              unit="px", disable=not progress, leave=False) as bar:
+    workers = max(1, os.cpu_count() or 1) if workers is None else max(1, int(workers))
+    pool = ThreadPoolExecutor(workers)
+    limits = threadpool_limits(1) if workers > 1 else None
+    # enough batches to keep every worker busy, none larger than `batch`
+    batch = int(min(batch, max(256, -(-int(fg.sum()) // (2 * workers)))))
+    with pool, tqdm(total=int(fg.sum()), desc=f"extracting ({method}" + (f"/{solver})" if method == "qian" else ")"),
+                    unit="px", disable=not progress, leave=False) as bar:
+
+        def solve(sig):
+            out = _solve(sig, fams, Qs, black, solid, b, fn, solver, opts, threshold, max_lines, n)
+            bar.update(len(sig))
+            return out
 
         def flush():
-            sig = np.concatenate(pending)
-            results.append(_solve(sig, fams, Qs, black, solid, b, fn, solver, opts, threshold, max_lines, n))
+            futures.append(pool.submit(solve, np.concatenate(pending)))
             pixels.append(np.concatenate(pending_px))
-            bar.update(len(sig))
             pending.clear()
             pending_px.clear()
+            # bound the batches read ahead of the solvers (memory)
+            while sum(not f.done() for f in futures) > 2 * workers:
+                next(f for f in futures if not f.done()).result()
 
         for y0, y1, x0, x1 in tiles:
             tile = acq.frames[y0:y1, x0:x1]
@@ -168,6 +186,11 @@ def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: f
                 flush()
         if pending:
             flush()
+        try:
+            results = [f.result() for f in futures]
+        finally:
+            if limits is not None:
+                limits.restore_original_limits()
 
     L = max_lines
     if results:
