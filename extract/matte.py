@@ -96,7 +96,7 @@ class EnvironmentMatte:
             raise MatteError(msg)
         return B
 
-    def composite(self, background, outside=None, chunk: int = 8192) -> np.ndarray:
+    def composite(self, background, outside=None, budget: int = 1 << 24) -> np.ndarray:
         """The object in front of a new background, Eq. (1) with Eq. (4).
 
         Parameters
@@ -106,6 +106,8 @@ class EnvironmentMatte:
         outside : array_like, shape (h, w, c), optional
             Pixels outside the mask. Default: the background resampled to the
             image, as if the camera saw the monitor straight on.
+        budget : int
+            Array elements built at once (bounds memory).
 
         Returns
         -------
@@ -115,14 +117,22 @@ class EnvironmentMatte:
         h, w, c = self.shape
         out = (_resize(B, h, w) if outside is None else np.asarray(outside, np.float32)).reshape(h * w, c).copy()
         F, rho = self.F.reshape(-1, c), self.rho.reshape(-1, c)
+        L = self.row_index.shape[-1]
+        # few lines per pixel: gather the L x L texels; many (an oracle): dense W_row^T B W_col
+        dense = L * L > 4 * self.n
+        chunk = max(1, budget // (self.n if dense else L * L))
         for p0 in range(0, len(self.pixels), chunk):
             sl = slice(p0, p0 + chunk)
             px = self.pixels[sl]
             for ch in range(c):
                 ri, rw = self.row_index[sl, ch], self.row_weight[sl, ch]
                 ci, cw = self.col_index[sl, ch], self.col_weight[sl, ch]
-                vals = B[np.maximum(ri, 0)[:, :, None], np.maximum(ci, 0)[:, None, :], ch]
-                wb = np.einsum("pi,pj,pij->p", rw, cw, vals)
+                if dense:
+                    wr, wc = _dense_lines(ri, rw, self.n), _dense_lines(ci, cw, self.n)
+                    wb = np.einsum("pc,pc->p", wr @ B[..., ch], wc)
+                else:
+                    vals = B[np.maximum(ri, 0)[:, :, None], np.maximum(ci, 0)[:, None, :], ch]
+                    wb = np.einsum("pi,pj,pij->p", rw, cw, vals)
                 out[px, ch] = F[px, ch] + rho[px, ch] * wb
         return out.reshape(h, w, c)
 
@@ -198,6 +208,14 @@ def load_matte(path: str | os.PathLike) -> EnvironmentMatte:
         raise MatteError(msg)
     arrays = {a: g[a][:] for a in _ARRAYS}
     return EnvironmentMatte(**arrays, n=int(attrs["n"]), channels=list(attrs["channels"]), meta=attrs.get("meta", {}))
+
+
+def _dense_lines(index: np.ndarray, weight: np.ndarray, n: int) -> np.ndarray:
+    """``(P, L)`` sparse line weights to dense ``(P, n)``."""
+    out = np.zeros((len(index), n), np.float32)
+    p, j = np.nonzero(index >= 0)
+    out[p, index[p, j]] = weight[p, j]
+    return out
 
 
 def _resize(img: np.ndarray, h: int, w: int) -> np.ndarray:

@@ -234,3 +234,17 @@ def test_cli_extract_and_composite(tmp_path, capsys):
     (tmp_path / "broken.png").write_bytes(b"not a png")
     assert cli.main(["composite", str(out), str(tmp_path / "broken.png"), "-o", str(tmp_path / "x.png")]) == 2
     assert "cannot read background" in capsys.readouterr().err
+
+
+def test_composite_paths_agree(tmp_path, rng):
+    # few lines per pixel use a gather, many lines a dense product: same numbers
+    path, _ = planted_acquisition(tmp_path / "a", n=32, k=2, sigma=0.8, h=3, w=3)
+    m = extract(path, mask="all", threshold=0.0, max_lines=4, progress=False)  # planted blocks: <= 3 lines
+    assert m.row_index.shape[-1] ** 2 <= 4 * m.n  # the gather path
+    B = rng.random((32, 32))
+    sparse = m.composite(B)
+    wide = EnvironmentMatte(**{**m.__dict__, "row_index": np.pad(m.row_index, ((0, 0), (0, 0), (0, 40)), constant_values=-1),
+                               "row_weight": np.pad(m.row_weight, ((0, 0), (0, 0), (0, 40))),
+                               "col_index": np.pad(m.col_index, ((0, 0), (0, 0), (0, 40)), constant_values=-1),
+                               "col_weight": np.pad(m.col_weight, ((0, 0), (0, 0), (0, 40)))})
+    np.testing.assert_allclose(wide.composite(B), sparse, atol=1e-5)
