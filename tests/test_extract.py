@@ -126,6 +126,7 @@ def test_simulated_scene_composite_beats_the_paper_bound(tmp_path, name):
     scene = tiny(name, res=128, n=n, spp=64, truth_spp=64, k=2, sigma=0.1)
     a = acq.open_acquisition(simulate(scene, tmp_path / name, progress=False))
     m = extract(a, progress=False)
+    low = extract(a, progress=False, threshold=0.2)
     o = oracle_matte(a, threshold=0.5)
     mask = a.truth["mask"][:]
     gt = a.truth["checker"][:]
@@ -135,6 +136,10 @@ def test_simulated_scene_composite_beats_the_paper_bound(tmp_path, name):
         oracle = float(((o.composite(B) - gt[..., j]) ** 2)[mask].mean())
         assert mse < 0.03, (e, mse, oracle)
         assert mse < 1.3 * oracle + 0.003, (e, mse, oracle)
+        # with T = 0.2 the sphere reaches the paper's 0.01 (measured 2026-12-13 with this test's
+        # settings: sphere 0.0082, goblet 0.0101 / 0.0122 / 0.0135 for squares of 8 / 16 / 32)
+        bound = {"sphere": 0.01, "goblet": 0.015}[name]
+        assert float(((low.composite(B) - gt[..., j]) ** 2)[mask].mean()) < bound, e
 
 
 # ---- errors --------------------------------------------------------------------------------
