@@ -18,8 +18,13 @@ setup() {
   # reinstall only when the project's requirements change
   stamp="$VENV/.envmatte-installed"
   if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-    "$VENV/bin/python" -m pip install --quiet --upgrade pip
-    "$VENV/bin/python" -m pip install --quiet -e '.[test]'
+    echo "installing envmatte and its dependencies into $VENV (log: $VENV/pip.log) ..."
+    if ! { "$VENV/bin/python" -m pip install --upgrade pip \
+           && "$VENV/bin/python" -m pip install -e '.[test]'; } > "$VENV/pip.log" 2>&1; then
+      tail -n 30 "$VENV/pip.log" >&2
+      echo "pip install failed; the full log is $VENV/pip.log" >&2
+      exit 1
+    fi
     touch "$stamp"
   fi
   # Mitsuba's LLVM variants need libLLVM >= 16: find it, or install Debian's libllvm19
