@@ -27,6 +27,20 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from .sweep import load_sweep, read_results, run_sweep
+
+    results = run_sweep(load_sweep(args.sweep, test=args.test), args.output, progress=not args.quiet)
+    rows = read_results(results)
+    ok = sum(r["status"] == "ok" for r in rows)
+    skipped = [r for r in rows if r["status"] == "skipped"]
+    errors = [r for r in rows if r["status"] == "error"]
+    print(f"wrote {results}: {ok} runs done, {len(skipped)} skipped, {len(errors)} failed")
+    for r in errors:
+        print(f"  failed: {r['scene']} {r['method']} k={r['k']} sigma={r['sigma_requested']}: {r['reason']}")
+    return 1 if errors else 0
+
+
 def register(sub) -> None:
     p = sub.add_parser("evaluate", help="score a matte against its simulated acquisition's ground truth")
     p.add_argument("matte")
@@ -34,3 +48,10 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.add_argument("--no-oracle", action="store_true", help="skip the separable-oracle floors")
     p.set_defaults(func=_evaluate)
+
+    p = sub.add_parser("sweep", help="run a sweep file's grid (cached, resumable) into a results table")
+    p.add_argument("sweep", help="sweep .toml file (see sweeps/)")
+    p.add_argument("-o", "--output", required=True, help="output directory (results.csv, cache/)")
+    p.add_argument("--test", action="store_true", help="use the sweep file's small [test] grid")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_sweep)

@@ -1,0 +1,297 @@
+"""Sweeps: a grid of runs declared as data, every stage cached by the content of its inputs.
+
+A sweep file (TOML)::
+
+    [grid]                      # the cross product
+    scene = ["sphere"]
+    method = ["qian", "dft"]
+    k = [1, 2]
+    sigma = [0.05, 0.1, 0.2]
+    solver = ["dgs"]
+    threshold = [0.5]
+    seed = [0]
+
+    [settings]                  # scene overrides shared by every run
+    resolution = 96
+    backdrop_res = 128
+    spp = 16
+    truth_spp = 64
+
+    [test]                      # a tiny grid for CI: replaces [grid] keys and [settings] with --test
+    grid = { sigma = [0.1] }
+    settings = { resolution = 32 }
+
+A run is skipped, with its reason recorded, when its combination is
+impossible (``k`` that does not divide ``n``, ``sigma`` outside the period,
+the DFT method, which ignores ``sigma``, asked for twice). Stages
+(acquisition, matte, metrics) are cached under ``OUT/cache`` by a hash of
+everything they depend on, so a rerun does no work and an interrupted sweep
+resumes; a corrupt entry is detected and recomputed.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from simulate import backdrops, phases
+from simulate import plan as plan_mod
+from simulate.registry import lookup
+
+GRID_KEYS = {"scene": ["sphere"], "method": ["qian"], "k": [2], "sigma": [0.1], "solver": ["dgs"],
+             "threshold": [0.5], "seed": [0]}
+SETTING_KEYS = {"resolution", "backdrop_res", "spp", "truth_spp", "max_depth", "mode"}
+
+
+class SweepError(ValueError):
+    """A sweep file that is malformed."""
+
+
+@dataclass
+class Sweep:
+    grid: dict
+    settings: dict
+    source: str = ""
+    path: Path | None = None
+    runs: list = field(default_factory=list)
+
+
+def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
+    """Read and validate a sweep file; ``test`` applies its ``[test]`` table."""
+    path = Path(path)
+    if not path.is_file():
+        msg = f"sweep file not found: {path}"
+        raise SweepError(msg)
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        msg = f"sweep {path} is not valid TOML: {err}"
+        raise SweepError(msg) from err
+    unknown = set(data) - {"grid", "settings", "test", "description"}
+    if unknown:
+        msg = f"sweep {path}: unknown tables {sorted(unknown)}; known: description, grid, settings, test"
+        raise SweepError(msg)
+    grid = {**GRID_KEYS, **data.get("grid", {})}
+    settings = dict(data.get("settings", {}))
+    if test:
+        t = data.get("test", {})
+        grid.update(t.get("grid", {}))
+        settings.update(t.get("settings", {}))
+    bad = set(grid) - set(GRID_KEYS)
+    if bad:
+        msg = f"sweep {path}: unknown grid keys {sorted(bad)}; known: {sorted(GRID_KEYS)}"
+        raise SweepError(msg)
+    bad = set(settings) - SETTING_KEYS
+    if bad:
+        msg = f"sweep {path}: unknown settings {sorted(bad)}; known: {sorted(SETTING_KEYS)}"
+        raise SweepError(msg)
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            msg = f"sweep {path}: grid.{key} must be a non-empty list, got {values!r}"
+            raise SweepError(msg)
+    return Sweep(grid=grid, settings=settings, source=text, path=path)
+
+
+def expand(sweep: Sweep) -> list[dict]:
+    """Every combination of the grid, in file order."""
+    keys = list(GRID_KEYS)
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(sweep.grid[k] for k in keys))]
+
+
+def skip_reason(run: dict, n: int, seen: set) -> str | None:
+    """Why a run cannot or need not be done (None when it should run)."""
+    from extract.methods import METHODS
+    from extract.solvers import SOLVERS
+
+    try:
+        lookup(METHODS, run["method"], "method")
+        if run["method"] == "qian":
+            lookup(SOLVERS, run["solver"], "solver")
+        backdrops.check_regions(n, run["k"])
+        phases.draw_phase_settings(run["k"], __import__("numpy").random.default_rng(0))
+        if run["method"] == "qian":
+            plan_mod.make_plan(n, run["k"], run["sigma"])
+    except (ValueError, RuntimeError) as err:
+        return str(err)
+    if run["method"] == "dft":
+        key = (run["scene"], run["k"], run["seed"], run["threshold"])
+        if key in seen:
+            return "the dft method uses all N frames whatever sigma: one run per scene, k, seed and threshold"
+        seen.add(key)
+    return None
+
+
+def digest(obj) -> str:
+    """Content hash of a JSON-able object (the cache key of a stage)."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def _versions() -> dict:
+    import numpy
+    import zarr
+
+    from simulate import __version__
+
+    out = {"envmatte": __version__, "numpy": numpy.__version__, "zarr": zarr.__version__}
+    try:
+        import drjit
+        import mitsuba
+
+        out.update(mitsuba=mitsuba.__version__, drjit=drjit.__version__)
+    except ImportError:
+        pass
+    return out
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                             cwd=Path(__file__).parent)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def full_sigma(n: int, k: int) -> float:
+    """Measurement cost of capturing every frame id (what the DFT method needs)."""
+    return phases.n_settings(k) * backdrops.period(n, k) / n
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=1, default=str))
+    os.replace(tmp, path)
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def _stage(entry: Path, make, check) -> tuple[float, bool]:
+    """Run ``make()`` unless ``entry`` holds a valid result; return (seconds, computed).
+
+    A result is valid when ``check(entry)`` succeeds and its timing record
+    exists; anything else (missing, interrupted, corrupt) is removed and redone.
+    """
+    record = entry.with_name(entry.name + ".json")
+    info = _read_json(record)
+    if info is not None and entry.exists():
+        try:
+            check(entry)
+            return float(info["seconds"]), False
+        except Exception:  # noqa: BLE001 - any failure to read means the entry is corrupt
+            pass
+    for p in (entry, record):
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+    t0 = time.perf_counter()
+    make(entry)
+    seconds = time.perf_counter() - t0
+    _write_json(record, {"seconds": seconds})
+    return seconds, True
+
+
+def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True) -> Path:
+    """Run every run of a sweep (cached), write ``OUT/results.csv`` and ``OUT/provenance.json``."""
+    from tqdm.auto import tqdm
+
+    from extract.matte import load_matte
+    from extract.pipeline import extract
+    from simulate.acquisition import open_acquisition
+    from simulate.pipeline import simulate
+    from simulate.scene import load_scene
+
+    from .metrics import evaluate
+
+    out = Path(out)
+    cache = out / "cache"
+    for sub in ("acquisitions", "mattes", "metrics"):
+        (cache / sub).mkdir(parents=True, exist_ok=True)
+    settings = dict(sweep.settings)
+    mode = settings.pop("mode", "transport")
+    versions = _versions()
+    rows, seen = [], set()
+    runs = expand(sweep)
+    for run in tqdm(runs, desc="sweep", unit="run", disable=not progress):
+        # the grid's sigma is what was asked; the metrics' sigma = m / 2n is what was captured
+        row = {("sigma_requested" if k == "sigma" else k): v for k, v in run.items()}
+        try:
+            base = load_scene(run["scene"]).override(**settings)
+            reason = skip_reason(run, base.n, seen)
+            if reason:
+                rows.append({**row, "status": "skipped", "reason": reason})
+                continue
+            sigma = run["sigma"] if run["method"] == "qian" else full_sigma(base.n, run["k"])
+            scene = base.override(k=run["k"], sigma=sigma, seed=run["seed"])
+            acq_key = digest({"scene": scene.name, "source": scene.source, "settings": settings, "mode": mode,
+                              "k": run["k"], "sigma": sigma, "seed": run["seed"], "versions": versions})
+            acq_dir = cache / "acquisitions" / acq_key
+            t_sim, _ = _stage(acq_dir, lambda p, s=scene: simulate(s, p, mode=mode, progress=False),
+                              lambda p: open_acquisition(p).truth["mask"])
+            matte_key = digest({"acq": acq_key, "method": run["method"], "solver": run["solver"],
+                                "threshold": run["threshold"]})
+            matte_dir = cache / "mattes" / f"{matte_key}.zarr"
+            t_ext, _ = _stage(matte_dir, lambda p, r=run, a=acq_dir: extract(
+                a, method=r["method"], solver=r["solver"], threshold=r["threshold"], progress=False).save(p),
+                load_matte)
+            metrics_file = cache / "metrics" / f"{matte_key}.metrics"
+            t_eval, _ = _stage(metrics_file, lambda p, m=matte_dir, a=acq_dir: _write_json(
+                p, evaluate(load_matte(m), a)), lambda p: json.loads(p.read_text())["mse"])
+            metrics = json.loads(metrics_file.read_text())
+            metrics.pop("mse_per_checkerboard", None)
+            rows.append({**row, "status": "ok", "reason": "", **metrics,
+                         "simulate_seconds": t_sim, "extract_wall_seconds": t_ext, "evaluate_seconds": t_eval,
+                         "acquisition": acq_key, "matte": matte_key})
+        except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
+            rows.append({**row, "status": "error", "reason": f"{type(err).__name__}: {err}"})
+    results = write_results(rows, out / "results.csv")
+    _write_json(out / "provenance.json", {
+        "sweep": str(sweep.path), "sweep_file": sweep.source, "settings": sweep.settings, "versions": versions,
+        "git_commit": _git_commit(), "machine": platform.platform(), "python": sys.version.split()[0],
+        "cpus": os.cpu_count(), "runs": len(rows), "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    return results
+
+
+def write_results(rows: list[dict], path: Path) -> Path:
+    """A tidy CSV, one row per run, every column any row has (atomic write)."""
+    columns = []
+    for r in rows:
+        columns += [c for c in r if c not in columns]
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+    return path
+
+
+def read_results(path: str | os.PathLike) -> list[dict]:
+    """Rows of a results table, numbers parsed."""
+    def parse(v):
+        for cast in (int, float):
+            try:
+                return cast(v)
+            except ValueError:
+                pass
+        return v
+
+    with open(path, newline="") as f:
+        return [{k: parse(v) for k, v in row.items()} for row in csv.DictReader(f)]

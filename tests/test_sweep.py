@@ -1,0 +1,113 @@
+"""Sweeps: grids as data, skip reasons, content-addressed caching, resumption, corrupt entries."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from evaluate import sweep as sw
+from simulate import cli
+
+QUICK = Path(__file__).parents[1] / "sweeps" / "quick.toml"
+
+
+def _tiny(tmp_path, **grid):
+    g = {"scene": ["sphere"], "method": ["qian", "dft"], "k": [2], "sigma": [0.25, 0.5], **grid}
+    text = "[grid]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in g.items())
+    text += "[settings]\nresolution = 24\nbackdrop_res = 32\nspp = 4\ntruth_spp = 4\n"
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return sw.load_sweep(p)
+
+
+def _mtimes(out):
+    return {p: p.stat().st_mtime_ns for p in (out / "cache").rglob("*.json")}
+
+
+def test_grid_skips_and_results(tmp_path):
+    s = _tiny(tmp_path, k=[2, 3])
+    rows = sw.read_results(sw.run_sweep(s, tmp_path / "out", progress=False))
+    assert len(rows) == 8
+    status = {(r["method"], r["k"], r["sigma_requested"]): (r["status"], r["reason"]) for r in rows}
+    assert status[("qian", 2, 0.25)][0] == "ok"
+    assert "1 or even" in status[("qian", 3, 0.5)][1]
+    assert status[("dft", 2, 0.25)][0] == "ok" and "one run per" in status[("dft", 2, 0.5)][1]
+    ok = [r for r in rows if r["status"] == "ok"]
+    for r in ok:
+        assert r["mse"] > 0 and r["m"] > 0 and r["extract_seconds"] > 0 and r["simulate_seconds"] > 0
+    dft = next(r for r in ok if r["method"] == "dft")
+    assert dft["sigma"] > 1  # every frame captured, whatever sigma the grid asked
+    prov = json.loads((tmp_path / "out" / "provenance.json").read_text())
+    assert prov["sweep_file"] and "mitsuba" in prov["versions"]
+
+
+def test_rerun_does_no_work_and_corrupt_entries_are_redone(tmp_path):
+    s = _tiny(tmp_path, method=["qian"])
+    out = tmp_path / "out"
+    first = sw.read_results(sw.run_sweep(s, out, progress=False))
+    before = _mtimes(out)
+    again = sw.read_results(sw.run_sweep(s, out, progress=False))
+    assert _mtimes(out) == before
+    assert [r["mse"] for r in again] == [r["mse"] for r in first]
+    # corrupt one metrics entry and one matte: both are detected and recomputed
+    metrics = sorted((out / "cache" / "metrics").glob("*.metrics"))[0]
+    metrics.write_text("{ garbage")
+    matte = sorted((out / "cache" / "mattes").glob("*.zarr"))[0]
+    (matte / "zarr.json").write_text("nope")
+    third = sw.read_results(sw.run_sweep(s, out, progress=False))
+    assert [r["mse"] for r in third] == pytest.approx([r["mse"] for r in first])
+    assert json.loads(metrics.read_text())["mse"] > 0
+
+
+def test_interrupted_sweep_resumes(tmp_path, monkeypatch):
+    s = _tiny(tmp_path, method=["qian"])
+    out = tmp_path / "out"
+    import extract.pipeline as ep
+
+    real = ep.extract
+    calls = []
+
+    def flaky(acq, **kw):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt("killed")  # the machine went away mid-sweep
+        return real(acq, **kw)
+
+    monkeypatch.setattr(ep, "extract", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        sw.run_sweep(s, out, progress=False)
+    done = _mtimes(out)
+    monkeypatch.setattr(ep, "extract", real)
+    rows = sw.read_results(sw.run_sweep(s, out, progress=False))
+    assert all(r["status"] == "ok" for r in rows)
+    # what was finished before the interruption was not redone
+    assert all(_mtimes(out)[p] == t for p, t in done.items())
+
+
+def test_errors_are_recorded_not_raised(tmp_path, monkeypatch):
+    s = _tiny(tmp_path, method=["qian"], sigma=[0.5])
+    import extract.pipeline as ep
+
+    def broken(acq, **kw):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(ep, "extract", broken)
+    rows = sw.read_results(sw.run_sweep(s, tmp_path / "out", progress=False))
+    assert rows[0]["status"] == "error" and "solver exploded" in rows[0]["reason"]
+
+
+@pytest.mark.parametrize("text,match", [("[grd]\n", "unknown tables"), ("[grid]\nkk = [1]\n", "unknown grid keys"),
+                                        ("[grid]\nk = 2\n", "non-empty list"), ("[settings]\nspp_ = 3\n", "unknown settings"),
+                                        ("[grid\n", "not valid TOML")])
+def test_malformed_sweeps(tmp_path, text, match):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(sw.SweepError, match=match):
+        sw.load_sweep(p)
+
+
+def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
+    s = sw.load_sweep(QUICK, test=True)
+    assert s.settings["resolution"] == 32 and s.grid["sigma"] == [0.1, 0.3]
+    assert cli.main(["sweep", str(QUICK), "-o", str(tmp_path / "q"), "--test", "-q"]) == 0
+    assert "runs done" in capsys.readouterr().out
