@@ -30,15 +30,35 @@ def _evaluate(args) -> int:
 def _sweep(args) -> int:
     from .sweep import load_sweep, read_results, run_sweep
 
+    from .report import write_report
+
     results = run_sweep(load_sweep(args.sweep, test=args.test), args.output, progress=not args.quiet)
     rows = read_results(results)
+    page = write_report(args.output, rows, json.loads((results.parent / "provenance.json").read_text()))
     ok = sum(r["status"] == "ok" for r in rows)
     skipped = [r for r in rows if r["status"] == "skipped"]
     errors = [r for r in rows if r["status"] == "error"]
     print(f"wrote {results}: {ok} runs done, {len(skipped)} skipped, {len(errors)} failed")
+    print(f"report: {page}")
     for r in errors:
         print(f"  failed: {r['scene']} {r['method']} k={r['k']} sigma={r['sigma_requested']}: {r['reason']}")
     return 1 if errors else 0
+
+
+def _report(args) -> int:
+    from pathlib import Path
+
+    from .report import write_report
+    from .sweep import read_results
+
+    out = Path(args.output)
+    if not (out / "results.csv").is_file():
+        print(f"envmatte report: error: {out / 'results.csv'} not found (run envmatte sweep first)")
+        return 2
+    prov = out / "provenance.json"
+    page = write_report(out, read_results(out / "results.csv"), json.loads(prov.read_text()) if prov.exists() else {})
+    print(f"report: {page}")
+    return 0
 
 
 def register(sub) -> None:
@@ -55,3 +75,7 @@ def register(sub) -> None:
     p.add_argument("--test", action="store_true", help="use the sweep file's small [test] grid")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_sweep)
+
+    p = sub.add_parser("report", help="regenerate a sweep's report pages from its results table")
+    p.add_argument("output", help="a sweep's output directory")
+    p.set_defaults(func=_report)

@@ -1,0 +1,43 @@
+"""Report pages: pure render functions, every referenced figure produced, regenerated from the table."""
+
+import re
+
+import numpy as np
+
+from evaluate import figures
+from evaluate.report import render_index
+from simulate import cli
+
+
+def _rows():
+    rows = []
+    for method, k, sigma, mse, t in [("qian", 1, 0.1, 0.03, 2.0), ("qian", 1, 0.2, 0.011, 2.6), ("qian", 2, 0.1, 0.02, 1.3),
+                                     ("qian", 2, 0.2, 0.010, 1.8), ("dft", 2, 1.1, 0.011, 0.4)]:
+        rows.append({"scene": "sphere", "method": method, "k": k, "sigma": sigma, "sigma_requested": sigma, "mse": mse,
+                     "extract_seconds": t, "status": "ok", "noise_floor_mse": 0.002, "oracle_mse": 0.005, "m": 10})
+    rows.append({"scene": "sphere", "method": "qian", "k": 3, "sigma_requested": 0.1, "status": "skipped",
+                 "reason": "k must be 1 or even"})
+    return rows
+
+
+def test_index_references_every_figure():
+    html, files = render_index(_rows(), {"git_commit": "abc"}, title="t")
+    refs = set(re.findall(r'src="([^"]+)"', html))
+    assert refs == set(files) and len(files) == 3
+    assert all(data[:8] == b"\x89PNG\r\n\x1a\n" for data in files.values())
+    assert "k must be 1 or even" in html and "abc" in html
+    assert "0.011" in html  # the table shows the numbers
+
+
+def test_pareto_front():
+    pts = np.array([[1.0, 5.0], [2.0, 1.0], [3.0, 2.0], [0.5, 9.0], [2.5, 0.5]])
+    assert set(figures.pareto_front(pts).tolist()) == {3, 0, 1, 4}
+
+
+def test_report_command_regenerates_from_results(tmp_path, capsys):
+    from evaluate.sweep import write_results
+
+    write_results(_rows(), tmp_path / "results.csv")
+    assert cli.main(["report", str(tmp_path)]) == 0
+    assert (tmp_path / "index.html").is_file() and (tmp_path / "sphere-mse.png").is_file()
+    assert cli.main(["report", str(tmp_path / "nothing")]) == 2
