@@ -111,3 +111,19 @@ def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
     assert s.settings["resolution"] == 32 and s.grid["sigma"] == [0.1, 0.3]
     assert cli.main(["sweep", str(QUICK), "-o", str(tmp_path / "q"), "--test", "-q"]) == 0
     assert "runs done" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1"])
+def test_shipped_sweeps_are_valid(name):
+    from simulate.scene import load_scene
+
+    path = QUICK.parent / f"{name}.toml"
+    for test in (False, True):
+        s = sw.load_sweep(path, test=test)
+        n = load_scene(s.grid["scene"][0]).override(**{k: v for k, v in s.settings.items() if k != "mode"}).n
+        runs = sw.expand(s)
+        seen = set()
+        reasons = [sw.skip_reason(r, n, seen) for r in runs]
+        assert any(r is None for r in reasons)  # something to do
+        for r in reasons:
+            assert r is None or isinstance(r, str) and r
