@@ -32,7 +32,8 @@ def _sweep(args) -> int:
 
     from .report import write_report
 
-    results = run_sweep(load_sweep(args.sweep, test=args.test), args.output, progress=not args.quiet)
+    results = run_sweep(load_sweep(args.sweep, test=args.test), args.output, progress=not args.quiet,
+                        scheduler=args.scheduler)
     rows = read_results(results)
     page = write_report(args.output, rows, json.loads((results.parent / "provenance.json").read_text()))
     ok = sum(r["status"] == "ok" for r in rows)
@@ -73,6 +74,7 @@ def register(sub) -> None:
     p.add_argument("sweep", help="sweep .toml file (see sweeps/)")
     p.add_argument("-o", "--output", required=True, help="output directory (results.csv, cache/)")
     p.add_argument("--test", action="store_true", help="use the sweep file's small [test] grid")
+    p.add_argument("--scheduler", help="Dask distributed scheduler address (workers must share OUT)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_sweep)
 

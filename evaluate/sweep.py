@@ -40,6 +40,7 @@ import platform
 import shutil
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -208,17 +209,83 @@ def _stage(entry: Path, make, check) -> tuple[float, bool]:
     return seconds, True
 
 
-def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True) -> Path:
-    """Run every run of a sweep (cached), write ``OUT/results.csv`` and ``OUT/provenance.json``."""
-    from tqdm.auto import tqdm
+def _acq_stage(scene, settings: dict, mode: str, cache: Path, versions: dict, k: int, sigma: float, seed: int):
+    """Cache key and directory of a run's acquisition."""
+    key = digest({"scene": scene.name, "source": scene.source, "settings": settings, "mode": mode,
+                  "k": k, "sigma": sigma, "seed": seed, "versions": versions})
+    return key, cache / "acquisitions" / key
 
-    from extract.matte import load_matte
-    from extract.pipeline import extract
-    from simulate.acquisition import open_acquisition
-    from simulate.pipeline import simulate
+
+def _plan_run(run: dict, settings: dict, seen: set):
+    """The scene of a run with its overrides, and why it is skipped (or None)."""
     from simulate.scene import load_scene
 
+    base = load_scene(run["scene"]).override(**settings)
+    reason = skip_reason(run, base.n, seen)
+    if reason:
+        return None, reason
+    sigma = run["sigma"] if run["method"] == "qian" else full_sigma(base.n, run["k"])
+    return base.override(k=run["k"], sigma=sigma, seed=run["seed"]), None
+
+
+#: Mitsuba/drjit renders from one thread of a process at a time (a Dask worker may run several).
+_RENDER_LOCK = threading.Lock()
+
+
+def simulate_stage(scene, settings: dict, mode: str, cache: Path, versions: dict) -> float:
+    """The acquisition of a scene (cached); returns its simulation seconds."""
+    from simulate.acquisition import open_acquisition
+    from simulate.pipeline import simulate
+
+    a = scene.acquisition
+    _, acq_dir = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
+    with _RENDER_LOCK:
+        seconds, _ = _stage(acq_dir, lambda p: simulate(scene, p, mode=mode, progress=False),
+                            lambda p: open_acquisition(p).truth["mask"])
+    return seconds
+
+
+def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: dict) -> dict:
+    """Every stage of one run (each cached); a row of the results table."""
+    from extract.matte import load_matte
+    from extract.pipeline import extract
+
     from .metrics import evaluate
+
+    # the grid's sigma is what was asked; the metrics' sigma = m / 2n is what was captured
+    row = {("sigma_requested" if k == "sigma" else k): v for k, v in run.items()}
+    try:
+        a = scene.acquisition
+        acq_key, acq_dir = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
+        t_sim = simulate_stage(scene, settings, mode, cache, versions)
+        matte_key = digest({"acq": acq_key, "method": run["method"], "solver": run["solver"],
+                            "threshold": run["threshold"]})
+        matte_dir = cache / "mattes" / f"{matte_key}.zarr"
+        t_ext, _ = _stage(matte_dir, lambda p: extract(
+            acq_dir, method=run["method"], solver=run["solver"], threshold=run["threshold"], progress=False).save(p),
+            load_matte)
+        metrics_file = cache / "metrics" / f"{matte_key}.metrics"
+        t_eval, _ = _stage(metrics_file, lambda p: _write_json(p, evaluate(load_matte(matte_dir), acq_dir)),
+                           lambda p: json.loads(p.read_text())["mse"])
+        metrics = json.loads(metrics_file.read_text())
+        metrics.pop("mse_per_checkerboard", None)
+        return {**row, "status": "ok", "reason": "", **metrics, "simulate_seconds": t_sim,
+                "extract_wall_seconds": t_ext, "evaluate_seconds": t_eval, "acquisition": acq_key, "matte": matte_key}
+    except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
+        return {**row, "status": "error", "reason": f"{type(err).__name__}: {err}"}
+
+
+def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, scheduler: str | None = None) -> Path:
+    """Run every run of a sweep (cached), write ``OUT/results.csv`` and ``OUT/provenance.json``.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:8786``): runs go
+        to its workers, which must share ``OUT``. Acquisitions are built first,
+        one task each, so no two workers simulate the same one.
+    """
+    from tqdm.auto import tqdm
 
     out = Path(out)
     cache = out / "cache"
@@ -227,46 +294,55 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True) -> Pa
     settings = dict(sweep.settings)
     mode = settings.pop("mode", "transport")
     versions = _versions()
-    rows, seen = [], set()
     runs = expand(sweep)
-    for run in tqdm(runs, desc="sweep", unit="run", disable=not progress):
-        # the grid's sigma is what was asked; the metrics' sigma = m / 2n is what was captured
-        row = {("sigma_requested" if k == "sigma" else k): v for k, v in run.items()}
+    rows, todo, seen = [None] * len(runs), [], set()
+    for i, run in enumerate(runs):
+        named = {("sigma_requested" if k == "sigma" else k): v for k, v in run.items()}
         try:
-            base = load_scene(run["scene"]).override(**settings)
-            reason = skip_reason(run, base.n, seen)
-            if reason:
-                rows.append({**row, "status": "skipped", "reason": reason})
-                continue
-            sigma = run["sigma"] if run["method"] == "qian" else full_sigma(base.n, run["k"])
-            scene = base.override(k=run["k"], sigma=sigma, seed=run["seed"])
-            acq_key = digest({"scene": scene.name, "source": scene.source, "settings": settings, "mode": mode,
-                              "k": run["k"], "sigma": sigma, "seed": run["seed"], "versions": versions})
-            acq_dir = cache / "acquisitions" / acq_key
-            t_sim, _ = _stage(acq_dir, lambda p, s=scene: simulate(s, p, mode=mode, progress=False),
-                              lambda p: open_acquisition(p).truth["mask"])
-            matte_key = digest({"acq": acq_key, "method": run["method"], "solver": run["solver"],
-                                "threshold": run["threshold"]})
-            matte_dir = cache / "mattes" / f"{matte_key}.zarr"
-            t_ext, _ = _stage(matte_dir, lambda p, r=run, a=acq_dir: extract(
-                a, method=r["method"], solver=r["solver"], threshold=r["threshold"], progress=False).save(p),
-                load_matte)
-            metrics_file = cache / "metrics" / f"{matte_key}.metrics"
-            t_eval, _ = _stage(metrics_file, lambda p, m=matte_dir, a=acq_dir: _write_json(
-                p, evaluate(load_matte(m), a)), lambda p: json.loads(p.read_text())["mse"])
-            metrics = json.loads(metrics_file.read_text())
-            metrics.pop("mse_per_checkerboard", None)
-            rows.append({**row, "status": "ok", "reason": "", **metrics,
-                         "simulate_seconds": t_sim, "extract_wall_seconds": t_ext, "evaluate_seconds": t_eval,
-                         "acquisition": acq_key, "matte": matte_key})
-        except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
-            rows.append({**row, "status": "error", "reason": f"{type(err).__name__}: {err}"})
+            scene, reason = _plan_run(run, settings, seen)
+        except Exception as err:  # noqa: BLE001 - e.g. an unknown scene: record it, go on
+            rows[i] = named | {"status": "error", "reason": f"{type(err).__name__}: {err}"}
+            continue
+        if reason:
+            rows[i] = named | {"status": "skipped", "reason": reason}
+        else:
+            todo.append((i, run, scene))
+    pairs = [(run, scene) for _, run, scene in todo]
+    if scheduler:
+        done = _run_distributed(pairs, settings, mode, cache, versions, scheduler, progress)
+    else:
+        done = [run_one(run, scene, settings, mode, cache, versions)
+                for run, scene in tqdm(pairs, desc="sweep", unit="run", disable=not progress)]
+    for (i, _, _), row in zip(todo, done, strict=True):
+        rows[i] = row
     results = write_results(rows, out / "results.csv")
     _write_json(out / "provenance.json", {
         "sweep": str(sweep.path), "sweep_file": sweep.source, "settings": sweep.settings, "versions": versions,
-        "git_commit": _git_commit(), "machine": platform.platform(), "python": sys.version.split()[0],
-        "cpus": os.cpu_count(), "runs": len(rows), "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+        "scheduler": scheduler or "local", "git_commit": _git_commit(), "machine": platform.platform(),
+        "python": sys.version.split()[0], "cpus": os.cpu_count(), "runs": len(rows),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     return results
+
+
+def _run_distributed(todo, settings, mode, cache, versions, scheduler, progress) -> list[dict]:
+    """Runs on a Dask cluster: unique acquisitions first, then every run."""
+    from dask.distributed import Client, as_completed
+    from tqdm.auto import tqdm
+
+    with Client(scheduler) as client:
+        unique = {}
+        for _, scene in todo:
+            a = scene.acquisition
+            key, _ = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
+            unique.setdefault(key, scene)
+        sims = client.map(simulate_stage, list(unique.values()), settings=settings, mode=mode, cache=cache,
+                          versions=versions, pure=False)
+        # a failed simulation is retried, and its error recorded, by the run that needs it
+        for _ in tqdm(as_completed(sims), total=len(sims), desc="simulating", disable=not progress):
+            pass
+        futures = client.map(run_one, [r for r, _ in todo], [s for _, s in todo], settings=settings, mode=mode,
+                             cache=cache, versions=versions, pure=False)
+        return client.gather(futures)
 
 
 def write_results(rows: list[dict], path: Path) -> Path:

@@ -127,3 +127,17 @@ def test_shipped_sweeps_are_valid(name):
         assert any(r is None for r in reasons)  # something to do
         for r in reasons:
             assert r is None or isinstance(r, str) and r
+
+
+def test_sweep_on_a_local_dask_cluster(tmp_path):
+    from dask.distributed import LocalCluster
+
+    s = _tiny(tmp_path, method=["qian"], k=[1, 2])
+    local = sw.read_results(sw.run_sweep(s, tmp_path / "local", progress=False))
+    # two worker processes, as on a real cluster (each process renders from one thread at a time)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        rows = sw.read_results(sw.run_sweep(s, tmp_path / "dask", progress=False, scheduler=cluster.scheduler_address))
+    assert [r["status"] for r in rows] == ["ok"] * 4
+    # same grid, same order, same numbers as the local run
+    assert [(r["k"], r["sigma_requested"]) for r in rows] == [(r["k"], r["sigma_requested"]) for r in local]
+    assert [r["mse"] for r in rows] == pytest.approx([r["mse"] for r in local])
