@@ -41,6 +41,12 @@ case "${1:-demo}" in
     ;;
   test)
     setup
+    # the report test opens pages in headless Chromium (Debian's package), when it can be had
+    if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+      echo "installing Debian's chromium for the report test (log: $VENV/apt.log) ..."
+      { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } > "$VENV/apt.log" 2>&1 \
+        || echo "could not install chromium; the browser test will be skipped" >&2
+    fi
     shift || true
     set +e
     "$VENV/bin/python" -m pytest -q "$@"
