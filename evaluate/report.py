@@ -44,7 +44,13 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
         files[f] = figures.error_vs_time(rows, name)
         figs.append({"file": f, "caption": "error against run time, Pareto front in red"})
         scene_rows = sorted((r for r in ok if r["scene"] == name), key=lambda r: (r["method"], r["k"], r["sigma"]))
-        scenes.append({"name": name, "figures": figs,
+        grid = [{"label": f"{r['method']} k={r['k']} sigma={r['sigma']:.3g}",
+                 "detail": f"{r['m']} images ({r['acquisition_minutes']:.1f} min), extraction {r['extract_seconds']:.2f} s, "
+                           f"MSE {r['mse']:.4f}",
+                 "composite": f"cache/images/{r['matte']}/composite.png", "error": f"cache/images/{r['matte']}/error.png"}
+                for r in scene_rows if r.get("matte")]
+        truth = f"cache/images/{scene_rows[0]['matte']}/truth.png" if grid else None
+        scenes.append({"name": name, "figures": figs, "grid": grid, "truth": truth,
                        "rows": [{c: _fmt(r.get(c, "")) for c in COLUMNS} for r in scene_rows]})
     html = _env().get_template("index.html").render(
         title=title, scenes=scenes, columns=COLUMNS,

@@ -269,10 +269,26 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
                            lambda p: json.loads(p.read_text())["mse"])
         metrics = json.loads(metrics_file.read_text())
         metrics.pop("mse_per_checkerboard", None)
+        images = cache / "images" / matte_key
+        _stage(images, lambda p: _write_images(p, matte_dir, acq_dir), lambda p: (p / "composite.png").stat())
         return {**row, "status": "ok", "reason": "", **metrics, "simulate_seconds": t_sim,
                 "extract_wall_seconds": t_ext, "evaluate_seconds": t_eval, "acquisition": acq_key, "matte": matte_key}
     except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
         return {**row, "status": "error", "reason": f"{type(err).__name__}: {err}"}
+
+
+def _write_images(path: Path, matte_dir: Path, acq_dir: Path) -> None:
+    """The run's truth, composite and error pictures, written atomically as a directory."""
+    from extract.matte import load_matte
+    from simulate.acquisition import open_acquisition
+
+    from .images import run_images
+
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    tmp.mkdir(parents=True, exist_ok=True)
+    for name, data in run_images(load_matte(matte_dir), open_acquisition(acq_dir)).items():
+        (tmp / f"{name}.png").write_bytes(data)
+    os.replace(tmp, path)
 
 
 def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, scheduler: str | None = None) -> Path:
@@ -289,7 +305,7 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
 
     out = Path(out)
     cache = out / "cache"
-    for sub in ("acquisitions", "mattes", "metrics"):
+    for sub in ("acquisitions", "mattes", "metrics", "images"):
         (cache / sub).mkdir(parents=True, exist_ok=True)
     settings = dict(sweep.settings)
     mode = settings.pop("mode", "transport")

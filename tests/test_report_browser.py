@@ -54,3 +54,21 @@ def test_the_browser_check_catches_broken_pages(tmp_path):
     attrs, errors = open_page(page, tmp_path / "profile")
     assert attrs.get("images-loaded") == "2"
     assert errors, "a script error must show in the console log"
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
+def test_a_real_sweep_report_loads(tmp_path):
+    from evaluate.sweep import load_sweep, run_sweep
+
+    quick = Path(__file__).parents[1] / "sweeps" / "quick.toml"
+    run_sweep(load_sweep(quick, test=True), tmp_path, progress=False)
+    from evaluate.report import write_report
+    from evaluate.sweep import read_results
+
+    rows = read_results(tmp_path / "results.csv")
+    page = write_report(tmp_path, rows, {})
+    attrs, errors = open_page(page, tmp_path / "profile", OUT / "sweep-report.png")
+    ok = sum(r["status"] == "ok" for r in rows)
+    # 3 figures, the ground truth, and a composite and an error map per run
+    assert attrs.get("images-total") == str(3 + 1 + 2 * ok) == attrs.get("images-loaded"), attrs
+    assert errors == []
