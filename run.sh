@@ -38,6 +38,7 @@ case "${1:-demo}" in
     "$VENV/bin/envmatte" simulate sphere -o out/sphere --overwrite
     "$VENV/bin/envmatte" extract out/sphere -o out/sphere-matte.zarr --overwrite
     "$VENV/bin/envmatte" composite out/sphere-matte.zarr checker:20 -o out/sphere-composite.png
+    "$VENV/bin/envmatte" sweep sweeps/quick.toml -o out/quick
     ;;
   test)
     setup

@@ -31,8 +31,30 @@ def heatmap(err: np.ndarray, mask: np.ndarray, vmax: float = 0.25) -> np.ndarray
     return rgb
 
 
+def scalar_map(values: np.ndarray, vmax: float, cmap: str = "viridis") -> np.ndarray:
+    """A float map in [0, vmax] as colours; NaN (not scored) in grey."""
+    from matplotlib import colormaps
+
+    v = np.nan_to_num(values, nan=0.0)
+    rgb = (colormaps[cmap](np.clip(v / max(vmax, 1e-12), 0, 1))[..., :3] * 255).astype(np.uint8)
+    rgb[np.isnan(values)] = 96
+    return rgb
+
+
+def mask_overlay(extracted: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """White where both masks agree on the object, red: extracted only, blue: truth only."""
+    rgb = np.zeros((*truth.shape, 3), np.uint8)
+    rgb[extracted & truth] = 255
+    rgb[extracted & ~truth] = (220, 40, 40)
+    rgb[~extracted & truth] = (40, 90, 220)
+    return rgb
+
+
 def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
-    """``truth``, ``composite`` and ``error`` PNGs for one ground-truth checkerboard."""
+    """PNGs of one run: ``truth``, ``composite``, ``error`` for one ground-truth checkerboard,
+    and the maps ``mask`` (extracted vs true), ``rho``, ``F``, ``source`` (source-location error)."""
+    from .metrics import source_errors
+
     entry = acq.manifest["truth"]["checkerboards"][checker]
     B = backdrops.checkerboard(int(acq.manifest["n"]), entry["size"], entry.get("offset", 0))
     gt = acq.truth["checker"][:][..., checker]
@@ -41,5 +63,9 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
     comp = matte.composite(B, outside=gt)
     mask = acq.truth["mask"][:]
     err = np.abs(comp - gt).mean(axis=-1)
+    rho, F = matte.rho.mean(axis=-1), matte.F.mean(axis=-1)
+    src = source_errors(matte, acq, per_pixel=True).get("source_error_map", np.full(mask.shape, np.nan))
     return {"truth": _png(to_srgb8(_rgb(gt))), "composite": _png(to_srgb8(_rgb(comp))),
-            "error": _png(heatmap(err, mask))}
+            "error": _png(heatmap(err, mask)), "mask": _png(mask_overlay(matte.mask, mask)),
+            "rho": _png(scalar_map(rho, 1.0)), "F": _png(scalar_map(F, max(float(F.max()), 1e-6))),
+            "source": _png(scalar_map(src, 8.0, "inferno"))}

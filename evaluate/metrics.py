@@ -45,13 +45,14 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
     return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
 
 
-def source_errors(matte, acq: Acquisition, channel: int = 0) -> dict:
+def source_errors(matte, acq: Acquisition, channel: int = 0, per_pixel: bool = False) -> dict:
     """Source-location error and support coverage over the pixels both masks share.
 
     ``source_error_px``: mean distance, in backdrop pixels, between the
     extracted and the true transport's weighted centroid. ``support_coverage``:
     mean fraction of a pixel's true transport weight that falls on texels the
-    matte gives weight (``W_row(r) W_col(c) > 0``).
+    matte gives weight (``W_row(r) W_col(c) > 0``). With ``per_pixel``, also
+    ``source_error_map``: the distance per image pixel (NaN where not scored).
     """
     n = matte.n
     T = acq.transport(channel).tocsr()
@@ -79,8 +80,13 @@ def source_errors(matte, acq: Acquisition, channel: int = 0) -> dict:
     covered = row_in[Tp.row, Tp.col // n] & col_in[Tp.row, Tp.col % n]
     cov = np.bincount(Tp.row, weights=Tp.data * covered, minlength=len(px)) / tot
     dist = np.linalg.norm(est - true, axis=1)
-    return {"source_error_px": float(dist.mean()), "source_error_median_px": float(np.median(dist)),
-            "support_coverage": float(cov.mean())}
+    out = {"source_error_px": float(dist.mean()), "source_error_median_px": float(np.median(dist)),
+           "support_coverage": float(cov.mean())}
+    if per_pixel:
+        emap = np.full(h * w, np.nan)
+        emap[px] = dist
+        out["source_error_map"] = emap.reshape(h, w)
+    return out
 
 
 def evaluate(matte, acquisition, oracle: bool = True) -> dict:

@@ -61,10 +61,24 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
     return html, files
 
 
+MAPS = ["composite", "error", "mask", "rho", "F", "source"]
+
+
+def render_scene(rows: list[dict], scene: str) -> str:
+    """A scene's page: the maps of every run (from the sweep's cached images)."""
+    ok = sorted((r for r in rows if r.get("status") == "ok" and r["scene"] == scene and r.get("matte")),
+                key=lambda r: (r["method"], r["k"], r["sigma"]))
+    runs = [{"label": f"{r['method']} k={r['k']} sigma={r['sigma']:.3g}", "mse": _fmt(r["mse"]),
+             "dir": f"cache/images/{r['matte']}"} for r in ok]
+    return _env().get_template("scene.html").render(scene=scene, runs=runs, maps=MAPS)
+
+
 def write_report(out: str | os.PathLike, rows: list[dict], provenance: dict | None = None) -> Path:
-    """Render and write ``OUT/index.html`` with its figures."""
+    """Render and write ``OUT/index.html``, one page per scene, and the figures."""
     out = Path(out)
     html, files = render_index(rows, provenance, title=out.name)
+    for name in sorted({r["scene"] for r in rows if r.get("status") == "ok"}):
+        files[f"scene-{name}.html"] = render_scene(rows, name).encode()
     for name, data in files.items():
         (out / name).write_bytes(data)
     tmp = out / f"index.html.tmp-{os.getpid()}"

@@ -270,11 +270,22 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
         metrics = json.loads(metrics_file.read_text())
         metrics.pop("mse_per_checkerboard", None)
         images = cache / "images" / matte_key
-        _stage(images, lambda p: _write_images(p, matte_dir, acq_dir), lambda p: (p / "composite.png").stat())
+        _stage(images, lambda p: _write_images(p, matte_dir, acq_dir), _check_images)
         return {**row, "status": "ok", "reason": "", **metrics, "simulate_seconds": t_sim,
                 "extract_wall_seconds": t_ext, "evaluate_seconds": t_eval, "acquisition": acq_key, "matte": matte_key}
     except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
         return {**row, "status": "error", "reason": f"{type(err).__name__}: {err}"}
+
+
+#: Pictures every run's image entry holds (see evaluate.images.run_images).
+IMAGES = ("truth", "composite", "error", "mask", "rho", "F", "source")
+
+
+def _check_images(path: Path) -> None:
+    missing = [name for name in IMAGES if not (path / f"{name}.png").is_file()]
+    if missing:
+        msg = f"{path} lacks {missing}"
+        raise FileNotFoundError(msg)
 
 
 def _write_images(path: Path, matte_dir: Path, acq_dir: Path) -> None:

@@ -72,3 +72,6 @@ def test_a_real_sweep_report_loads(tmp_path):
     # 3 figures, the ground truth, and a composite and an error map per run
     assert attrs.get("images-total") == str(3 + 1 + 2 * ok) == attrs.get("images-loaded"), attrs
     assert errors == []
+    attrs, errors = open_page(tmp_path / "scene-sphere.html", tmp_path / "profile")
+    assert attrs.get("images-total") == str(6 * ok) == attrs.get("images-loaded"), attrs
+    assert errors == []
