@@ -232,20 +232,32 @@ def _plan_run(run: dict, settings: dict, seen: set):
 _RENDER_LOCK = threading.Lock()
 
 
-def simulate_stage(scene, settings: dict, mode: str, cache: Path, versions: dict) -> float:
-    """The acquisition of a scene (cached); returns its simulation seconds."""
+def truth_key(scene, settings: dict, mode: str, versions: dict) -> str:
+    """What an acquisition's transport and ground truth depend on: not ``k``, not ``sigma``."""
+    return digest({"scene": scene.name, "source": scene.source, "settings": settings, "mode": mode,
+                   "seed": scene.render["seed"], "versions": versions})
+
+
+def simulate_stage(scene, settings: dict, mode: str, cache: Path, versions: dict, reuse: Path | None = None) -> float:
+    """The acquisition of a scene (cached); returns its simulation seconds.
+
+    ``reuse``: a finished acquisition with the same :func:`truth_key`, whose
+    transport and ground truth are copied instead of traced and rendered again.
+    """
     from simulate.acquisition import open_acquisition
     from simulate.pipeline import simulate
 
     a = scene.acquisition
     _, acq_dir = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
+    donor = reuse if reuse is not None and (Path(reuse).with_name(Path(reuse).name + ".json")).exists() else None
     with _RENDER_LOCK:
-        seconds, _ = _stage(acq_dir, lambda p: simulate(scene, p, mode=mode, progress=False),
+        seconds, _ = _stage(acq_dir, lambda p: simulate(scene, p, mode=mode, progress=False, reuse=donor),
                             lambda p: open_acquisition(p).truth["mask"])
     return seconds
 
 
-def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: dict) -> dict:
+def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: dict,
+            reuse: Path | None = None) -> dict:
     """Every stage of one run (each cached); a row of the results table."""
     from extract.matte import load_matte
     from extract.pipeline import extract
@@ -257,7 +269,7 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
     try:
         a = scene.acquisition
         acq_key, acq_dir = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
-        t_sim = simulate_stage(scene, settings, mode, cache, versions)
+        t_sim = simulate_stage(scene, settings, mode, cache, versions, reuse)
         matte_key = digest({"acq": acq_key, "method": run["method"], "solver": run["solver"],
                             "threshold": run["threshold"]})
         matte_dir = cache / "mattes" / f"{matte_key}.zarr"
@@ -338,8 +350,13 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
     if scheduler:
         done = _run_distributed(pairs, settings, mode, cache, versions, scheduler, progress)
     else:
-        done = [run_one(run, scene, settings, mode, cache, versions)
-                for run, scene in tqdm(pairs, desc="sweep", unit="run", disable=not progress)]
+        donors, done = {}, []
+        for run, scene in tqdm(pairs, desc="sweep", unit="run", disable=not progress):
+            key = truth_key(scene, settings, mode, versions)
+            row = run_one(run, scene, settings, mode, cache, versions, reuse=donors.get(key))
+            if row["status"] == "ok":
+                donors.setdefault(key, cache / "acquisitions" / row["acquisition"])
+            done.append(row)
     for (i, _, _), row in zip(todo, done, strict=True):
         rows[i] = row
     results = write_results(rows, out / "results.csv")
@@ -351,6 +368,11 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
     return results
 
 
+def _simulate_task(scene, reuse, settings, mode, cache, versions) -> float:
+    """:func:`simulate_stage` with the donor second, so ``client.map`` can map it."""
+    return simulate_stage(scene, settings, mode, cache, versions, reuse)
+
+
 def _run_distributed(todo, settings, mode, cache, versions, scheduler, progress) -> list[dict]:
     """Runs on a Dask cluster: unique acquisitions first, then every run."""
     from dask.distributed import Client, as_completed
@@ -360,13 +382,22 @@ def _run_distributed(todo, settings, mode, cache, versions, scheduler, progress)
         unique = {}
         for _, scene in todo:
             a = scene.acquisition
-            key, _ = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
-            unique.setdefault(key, scene)
-        sims = client.map(simulate_stage, list(unique.values()), settings=settings, mode=mode, cache=cache,
-                          versions=versions, pure=False)
-        # a failed simulation is retried, and its error recorded, by the run that needs it
-        for _ in tqdm(as_completed(sims), total=len(sims), desc="simulating", disable=not progress):
-            pass
+            key, path = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
+            unique.setdefault(key, (scene, path))
+        # first one acquisition per ground truth, then the others reuse it
+        donors, rest = {}, []
+        for scene, path in unique.values():
+            tk = truth_key(scene, settings, mode, versions)
+            if tk in donors:
+                rest.append((scene, donors[tk][1]))
+            else:
+                donors[tk] = (scene, path)
+        for batch in ([(s, None) for s, _ in donors.values()], rest):
+            sims = client.map(_simulate_task, [s for s, _ in batch], [r for _, r in batch], settings=settings,
+                              mode=mode, cache=cache, versions=versions, pure=False)
+            # a failed simulation is retried, and its error recorded, by the run that needs it
+            for _ in tqdm(as_completed(sims), total=len(sims), desc="simulating", disable=not progress):
+                pass
         futures = client.map(run_one, [r for r, _ in todo], [s for _, s in todo], settings=settings, mode=mode,
                              cache=cache, versions=versions, pure=False)
         return client.gather(futures)

@@ -119,6 +119,22 @@ class Acquisition:
         return read_sparse(self.truth, f"transport/{self.manifest['channels'][channel]}")
 
 
+def transports(a: Acquisition) -> list:
+    """The true transport of every channel, as :class:`simulate.transport.Transport` objects."""
+    from .transport import Transport
+
+    t = a.truth
+    if t is None:
+        msg = f"{a.path} has no ground truth (truth.zarr)"
+        raise AcquisitionError(msg)
+    h, w, _ = a.shape
+    F, cov = t["F"][:], t["coverage"][:].ravel().astype(float)
+    cut_f, cut_e = t["cut_fraction"][:], t["cut_energy"][:]
+    return [Transport(a.transport(c).astype(np.float64), F[..., c].ravel().astype(float), cov,
+                      cut_f[..., c].ravel().astype(float), cut_e[..., c].ravel().astype(float), w, h,
+                      int(a.manifest["n"])) for c in range(a.shape[2])]
+
+
 def validate_manifest(m: dict, where: str) -> None:
     """Raise AcquisitionError naming the first problem in a manifest."""
     check_format(m, FORMAT, VERSION, where, "acquisition", AcquisitionError)

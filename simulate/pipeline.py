@@ -11,6 +11,7 @@ renamed into place at the end.
 from __future__ import annotations
 
 import datetime
+import json
 import os
 import platform
 import shutil
@@ -32,7 +33,7 @@ CUT_WARN = 0.005
 
 
 def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: bool = False,
-             progress: bool = True) -> Path:
+             progress: bool = True, reuse: str | os.PathLike | None = None) -> Path:
     """Simulate a complete environment-matting acquisition of ``scene``.
 
     Parameters
@@ -45,6 +46,11 @@ def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: 
         How the captured frames are rendered.
     overwrite : bool
         Replace an existing directory at ``out``.
+    reuse : path, optional
+        An acquisition of the same scene, settings, seed and mode (any ``k``
+        and ``sigma``): its transport, reference frames and ground truth do not
+        depend on ``k`` or ``sigma``, so they are copied instead of traced and
+        rendered again. The result is identical to a fresh simulation.
 
     Returns
     -------
@@ -64,7 +70,7 @@ def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: 
         shutil.rmtree(tmp)
     tmp.mkdir()
     try:
-        manifest = _run(scene, plan, mode_cls, tmp, progress)
+        manifest = _run(scene, plan, mode_cls, tmp, progress, reuse)
         acq.write_manifest(tmp, manifest)
         acq.commit(tmp, out, overwrite)
     except BaseException:
@@ -90,25 +96,54 @@ def _render_into(path, mode, entries, scene, desc, progress):
     return arr
 
 
-def _run(scene, plan, mode_cls, tmp: Path, progress: bool) -> dict:
+def _donor(scene, mode_name: str, reuse) -> acq.Acquisition:
+    """An acquisition whose k- and sigma-independent parts this scene may reuse."""
+    donor = acq.open_acquisition(reuse)
+    prov = donor.manifest.get("provenance", {})
+    mine = {"scene_file": scene.source, "objects": scene.objects, "render": scene.render, "mode": mode_name}
+    theirs = {key: prov.get(key) for key in mine}
+    mine = json.loads(json.dumps(mine))
+    for key in ("camera", "backdrop", "ambient"):
+        mine[key], theirs[key] = json.loads(json.dumps(getattr(scene, key))), donor.manifest.get(key)
+    mine["channels"], theirs["channels"] = json.loads(json.dumps(scene.channels)), donor.manifest.get("channel_spectra")
+    differ = sorted(key for key in mine if mine[key] != theirs[key])
+    if differ or donor.truth is None:
+        msg = f"cannot reuse {reuse}: it differs in {differ or ['ground truth (none)']}"
+        raise ValueError(msg)
+    return donor
+
+
+def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
     w, h = scene.resolution
     names = [c["name"] for c in scene.channels]
     seed = scene.render["seed"]
     # The reference traces the same camera samples: a real pixel's footprint on the monitor
     # is fixed, so where the object is absent both captures agree (sensor noise is separate).
     ref_seed = seed
-    truth_T = _trace(scene, True, seed, "tracing transport", progress)
-    ref_T = _trace(scene, False, ref_seed, "tracing backdrop-only transport", progress)
+    ref_entries = [e for e in plan.frames if e["family"] != "frequency"]
+    donor = _donor(scene, mode_cls.name, reuse) if reuse is not None else None
+    if donor is not None:
+        truth_T = acq.transports(donor)
+        for part in ("truth.zarr", "reference.zarr"):
+            shutil.copytree(donor.path / part, tmp / part)
+    else:
+        truth_T = _trace(scene, True, seed, "tracing transport", progress)
 
     if mode_cls is modes.TransportMode:
-        mode, ref_mode = modes.TransportMode(scene, transports=truth_T), modes.TransportMode(scene, transports=ref_T)
+        mode = modes.TransportMode(scene, transports=truth_T)
     else:
-        mode, ref_mode = modes.DirectMode(scene, True), modes.DirectMode(scene, False, seed=ref_seed)
+        mode = modes.DirectMode(scene, True)
     frames = _render_into(tmp / "frames.zarr", mode, plan.frames, scene, f"rendering frames ({mode.name})", progress)
-    ref_entries = [e for e in plan.frames if e["family"] != "frequency"]
-    _render_into(tmp / "reference.zarr", ref_mode, ref_entries, scene, "rendering reference frames", progress)
-
-    truth, truth_info = _write_truth(scene, truth_T, tmp / "truth.zarr", progress)
+    if donor is None:
+        if mode_cls is modes.TransportMode:
+            ref_mode = modes.TransportMode(scene, transports=_trace(scene, False, ref_seed,
+                                                                    "tracing backdrop-only transport", progress))
+        else:
+            ref_mode = modes.DirectMode(scene, False, seed=ref_seed)
+        _render_into(tmp / "reference.zarr", ref_mode, ref_entries, scene, "rendering reference frames", progress)
+        truth, truth_info = _write_truth(scene, truth_T, tmp / "truth.zarr", progress)
+    else:
+        truth, truth_info = zarr.open_group(str(tmp / "truth.zarr"), mode="r"), donor.manifest["truth"]
     preview.write(tmp / "preview.png", truth["checker"][..., 0], frames, plan.frames)
 
     import drjit

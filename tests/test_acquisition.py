@@ -226,3 +226,16 @@ def test_scene_with_a_broken_mesh_fails_clearly(tmp_path, capsys):
     scene.write_text(scene.read_text().replace("holey", "torn"))
     assert cli.main([*args[:3], str(tmp_path / "torn-out"), *args[4:]]) == 2
     assert "repair (filled holes) left holes" in capsys.readouterr().err
+
+
+def test_reusing_the_truth_gives_the_same_acquisition(acquired, tmp_path):
+    # the transport, reference frames and ground truth do not depend on k or sigma
+    out, scene = acquired
+    other = scene.override(k=4, sigma=0.8)
+    fresh = acq.open_acquisition(simulate(other, tmp_path / "fresh", progress=False))
+    reused = acq.open_acquisition(simulate(other, tmp_path / "reused", progress=False, reuse=out))
+    np.testing.assert_allclose(reused.frames[:], fresh.frames[:], atol=1e-6)
+    np.testing.assert_array_equal(reused.truth["checker"][:], fresh.truth["checker"][:])
+    assert reused.entries == fresh.entries
+    with pytest.raises(ValueError, match="differs in"):
+        simulate(other.override(spp=3), tmp_path / "bad", progress=False, reuse=out)

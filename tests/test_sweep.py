@@ -141,3 +141,16 @@ def test_sweep_on_a_local_dask_cluster(tmp_path):
     # same grid, same order, same numbers as the local run
     assert [(r["k"], r["sigma_requested"]) for r in rows] == [(r["k"], r["sigma_requested"]) for r in local]
     assert [r["mse"] for r in rows] == pytest.approx([r["mse"] for r in local])
+
+
+def test_one_ground_truth_serves_every_k_and_sigma(tmp_path, monkeypatch):
+    import simulate.pipeline as sp
+
+    calls = []
+    real = sp._write_truth
+    monkeypatch.setattr(sp, "_write_truth", lambda *a, **k: calls.append(1) or real(*a, **k))
+    s = _tiny(tmp_path, method=["qian"], k=[1, 2])
+    rows = sw.read_results(sw.run_sweep(s, tmp_path / "out", progress=False))
+    assert [r["status"] for r in rows] == ["ok"] * 4
+    assert len(calls) == 1  # four acquisitions, one transport trace and one set of truth renders
+    assert len({r["acquisition"] for r in rows}) == 4
