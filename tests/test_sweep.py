@@ -113,7 +113,7 @@ def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
     assert "runs done" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1"])
+@pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings"])
 def test_shipped_sweeps_are_valid(name):
     from simulate.scene import load_scene
 
