@@ -42,11 +42,3 @@ def top(w: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray]:
     val = np.divide(val, total, out=np.zeros_like(val), where=total > 0)
     idx = np.where(val > 0, idx, -1)
     return idx.astype(np.int32), val.astype(np.float32)
-
-
-def outer_transport(ri, rw, ci, cw, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. (4) for one pixel: texel indices ``r * n + c`` and weights ``W_row(r) W_col(c)``."""
-    keep_r, keep_c = ri >= 0, ci >= 0
-    r, c = ri[keep_r], ci[keep_c]
-    w = np.outer(rw[keep_r], cw[keep_c])
-    return (r[:, None] * n + c[None, :]).ravel(), w.ravel()
