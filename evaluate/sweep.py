@@ -145,7 +145,13 @@ def _versions() -> dict:
 
     from simulate import __version__
 
-    out = {"envmatte": __version__, "numpy": numpy.__version__, "zarr": zarr.__version__}
+    # the code itself: any edit to the packages invalidates cached results
+    src = hashlib.sha256()
+    for pkg in ("simulate", "extract", "evaluate"):
+        for f in sorted((Path(__file__).parents[1] / pkg).rglob("*.py")):
+            src.update(f.read_bytes())
+    out = {"envmatte": __version__, "source": src.hexdigest()[:16], "numpy": numpy.__version__,
+           "zarr": zarr.__version__}
     try:
         import drjit
         import mitsuba

@@ -92,7 +92,15 @@ def region_weights(Xq: np.ndarray, Q: np.ndarray | None, lam: float = 1e-3) -> n
     mag = np.abs(Xq).max(axis=2)
     nz = mag > NEGLIGIBLE * mag.max(axis=1, keepdims=True)
     if nz.any():
-        alpha[nz] = nonneg_lasso(Q, epsilon(Xq[nz]), lam=lam)
+        eps = epsilon(Xq[nz])
+        # Q is square and non-singular (rule 1): Q alpha = epsilon has one solution; where it is
+        # non-negative it solves Eq. (8) outright, and only the rest needs the relaxed problem
+        direct = np.linalg.solve(Q, eps.T).T
+        feasible = np.all(direct >= -1e-9 * np.abs(eps).max(axis=1, keepdims=True), axis=1)
+        out = np.maximum(direct, 0.0)
+        if (~feasible).any():
+            out[~feasible] = nonneg_lasso(Q, eps[~feasible], lam=lam)
+        alpha[nz] = out
     return alpha
 
 
