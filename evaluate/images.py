@@ -50,9 +50,48 @@ def mask_overlay(extracted: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return rgb
 
 
+#: Zoom-box colours (the paper's Fig. 3 uses a red and a blue box).
+BOX_COLOURS = ((230, 40, 40), (40, 110, 240))
+
+
+def zoom_boxes(mask: np.ndarray, frac: float = 0.25) -> list[tuple[int, int, int, int]]:
+    """Two square boxes ``(y0, y1, x0, x1)`` on the object: around its centre and its upper edge.
+
+    Chosen from the true mask only, so every run of a scene is zoomed at the same places.
+    """
+    h, w = mask.shape
+    side = max(4, int(frac * min(h, w)))
+    ys, xs = np.nonzero(mask) if mask.any() else (np.array([h // 2]), np.array([w // 2]))
+    centres = [(int(ys.mean()), int(xs.mean())), (int(np.percentile(ys, 10)), int(xs.mean()))]
+    boxes = []
+    for cy, cx in centres:
+        y0 = int(np.clip(cy - side // 2, 0, h - side))
+        x0 = int(np.clip(cx - side // 2, 0, w - side))
+        boxes.append((y0, y0 + side, x0, x0 + side))
+    return boxes
+
+
+def draw_boxes(rgb: np.ndarray, boxes) -> np.ndarray:
+    """Outline each box in its colour (one pixel wide)."""
+    out = rgb.copy()
+    for (y0, y1, x0, x1), colour in zip(boxes, BOX_COLOURS, strict=False):
+        out[y0, x0:x1] = out[y1 - 1, x0:x1] = colour
+        out[y0:y1, x0] = out[y0:y1, x1 - 1] = colour
+    return out
+
+
+def zoom(rgb: np.ndarray, box, size: int = 96) -> np.ndarray:
+    """A box's crop enlarged to ``size`` pixels (nearest neighbour: pixels stay visible)."""
+    y0, y1, x0, x1 = box
+    crop = rgb[y0:y1, x0:x1]
+    reps = max(1, size // crop.shape[0])
+    return np.repeat(np.repeat(crop, reps, axis=0), reps, axis=1)
+
+
 def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
-    """PNGs of one run: ``truth``, ``composite``, ``error`` for one ground-truth checkerboard,
-    and the maps ``mask`` (extracted vs true), ``rho``, ``F``, ``source`` (source-location error)."""
+    """PNGs of one run: ``truth``, ``composite`` (zoom boxes drawn), ``error`` for one ground-truth
+    checkerboard, ``zoom0``/``zoom1`` (the boxes enlarged: truth left, composite right), and the
+    maps ``mask`` (extracted vs true), ``rho``, ``F``, ``source`` (source-location error)."""
     from .metrics import source_errors
 
     entry = acq.manifest["truth"]["checkerboards"][checker]
@@ -65,7 +104,11 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
     err = np.abs(comp - gt).mean(axis=-1)
     rho, F = matte.rho.mean(axis=-1), matte.F.mean(axis=-1)
     src = source_errors(matte, acq, per_pixel=True).get("source_error_map", np.full(mask.shape, np.nan))
-    return {"truth": _png(to_srgb8(_rgb(gt))), "composite": _png(to_srgb8(_rgb(comp))),
+    boxes = zoom_boxes(mask)
+    truth8, comp8 = to_srgb8(_rgb(gt)), to_srgb8(_rgb(comp))
+    zooms = {f"zoom{i}": _png(np.concatenate([zoom(truth8, b), np.full((zoom(truth8, b).shape[0], 4, 3), 255, np.uint8),
+                                              zoom(comp8, b)], axis=1)) for i, b in enumerate(boxes)}
+    return {"truth": _png(draw_boxes(truth8, boxes)), "composite": _png(draw_boxes(comp8, boxes)), **zooms,
             "error": _png(heatmap(err, mask)), "mask": _png(mask_overlay(matte.mask, mask)),
             "rho": _png(scalar_map(rho, 1.0)), "F": _png(scalar_map(F, max(float(F.max()), 1e-6))),
             "source": _png(scalar_map(src, 8.0, "inferno"))}

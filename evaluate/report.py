@@ -47,7 +47,8 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
         grid = [{"label": f"{r['method']} k={r['k']} sigma={r['sigma']:.3g}",
                  "detail": f"{r['m']} images ({r['acquisition_minutes']:.1f} min), extraction {r['extract_seconds']:.2f} s, "
                            f"MSE {r['mse']:.4f}",
-                 "composite": f"cache/images/{r['matte']}/composite.png", "error": f"cache/images/{r['matte']}/error.png"}
+                 "composite": f"cache/images/{r['matte']}/composite.png", "error": f"cache/images/{r['matte']}/error.png",
+                 "zooms": [f"cache/images/{r['matte']}/zoom{i}.png" for i in range(2)]}
                 for r in scene_rows if r.get("matte")]
         truth = f"cache/images/{scene_rows[0]['matte']}/truth.png" if grid else None
         scenes.append({"name": name, "figures": figs, "grid": grid, "truth": truth,

@@ -296,7 +296,7 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
 
 
 #: Pictures every run's image entry holds (see evaluate.images.run_images).
-IMAGES = ("truth", "composite", "error", "mask", "rho", "F", "source")
+IMAGES = ("truth", "composite", "error", "zoom0", "zoom1", "mask", "rho", "F", "source")
 
 
 def _check_images(path: Path) -> None:

@@ -41,3 +41,20 @@ def test_report_command_regenerates_from_results(tmp_path, capsys):
     assert cli.main(["report", str(tmp_path)]) == 0
     assert (tmp_path / "index.html").is_file() and (tmp_path / "sphere-mse.png").is_file()
     assert cli.main(["report", str(tmp_path / "nothing")]) == 2
+
+
+def test_zoom_boxes_sit_on_the_object():
+    from evaluate.images import draw_boxes, zoom, zoom_boxes
+
+    mask = np.zeros((40, 60), bool)
+    mask[10:30, 20:50] = True
+    boxes = zoom_boxes(mask)
+    assert len(boxes) == 2
+    for y0, y1, x0, x1 in boxes:
+        assert 0 <= y0 < y1 <= 40 and 0 <= x0 < x1 <= 60 and y1 - y0 == x1 - x0
+        assert mask[(y0 + y1) // 2, (x0 + x1) // 2]
+    rgb = np.zeros((40, 60, 3), np.uint8)
+    drawn = draw_boxes(rgb, boxes)
+    colours = {tuple(c) for c in drawn.reshape(-1, 3)}
+    assert {(230, 40, 40), (40, 110, 240)} <= colours
+    assert zoom(rgb, boxes[0], size=96).shape[0] >= 90

@@ -69,8 +69,8 @@ def test_a_real_sweep_report_loads(tmp_path):
     page = write_report(tmp_path, rows, {})
     attrs, errors = open_page(page, tmp_path / "profile", OUT / "sweep-report.png")
     ok = sum(r["status"] == "ok" for r in rows)
-    # 3 figures, the ground truth, and a composite and an error map per run
-    assert attrs.get("images-total") == str(3 + 1 + 2 * ok) == attrs.get("images-loaded"), attrs
+    # 3 figures, the ground truth, and a composite, an error map and two zooms per run
+    assert attrs.get("images-total") == str(3 + 1 + 4 * ok) == attrs.get("images-loaded"), attrs
     assert errors == []
     attrs, errors = open_page(tmp_path / "scene-sphere.html", tmp_path / "profile")
     assert attrs.get("images-total") == str(6 * ok) == attrs.get("images-loaded"), attrs
