@@ -11,6 +11,8 @@ Eq. (4)), the error of the row-times-column model alone.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from extract.oracle import oracle_matte
@@ -32,6 +34,23 @@ def composite_errors(matte, acq: Acquisition, mask: np.ndarray) -> list[float]:
         diff = (matte.composite(B) - gt[..., j]) ** 2
         out.append(float(diff[mask].mean()) if mask.any() else 0.0)
     return out
+
+
+_ORACLE_FLOORS: dict = {}
+
+
+def oracle_floor(acq: Acquisition, threshold: float, mask: np.ndarray) -> float:
+    """Mean composite MSE of the separable oracle, memoised per ground truth and threshold.
+
+    The oracle depends on the ground truth only, which every ``k`` and ``sigma`` of a
+    scene share (a sweep copies it), so it is computed once per truth, not once per run.
+    """
+    prov = acq.manifest.get("provenance", {})
+    key = json.dumps([acq.manifest["truth"], prov.get("scene_file"), prov.get("render"), acq.manifest["n"],
+                      float(threshold)], sort_keys=True, default=str)
+    if key not in _ORACLE_FLOORS:
+        _ORACLE_FLOORS[key] = float(np.mean(composite_errors(oracle_matte(acq, threshold), acq, mask)))
+    return _ORACLE_FLOORS[key]
 
 
 def psnr(mse: float) -> float:
@@ -118,8 +137,8 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
            "noise_floor_mse": float(np.mean(acq.manifest["truth"]["noise_floor_mse"]))}
     if oracle:
         T = matte.meta.get("threshold", 0.5)
-        out["oracle_mse"] = float(np.mean(composite_errors(oracle_matte(acq, 0.0), acq, mask)))
-        out["oracle_threshold_mse"] = float(np.mean(composite_errors(oracle_matte(acq, T), acq, mask)))
+        out["oracle_mse"] = oracle_floor(acq, 0.0, mask)
+        out["oracle_threshold_mse"] = oracle_floor(acq, T, mask)
     out["mask_iou"] = mask_iou(matte.mask, mask)
     out["rho_error"] = float(np.abs(matte.rho - truth["rho"][:])[mask].mean()) if mask.any() else 0.0
     out["F_error"] = float(np.abs(matte.F - truth["F"][:])[mask].mean()) if mask.any() else 0.0

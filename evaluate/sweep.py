@@ -46,6 +46,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from simulate import backdrops, phases
 from simulate import plan as plan_mod
 from simulate.registry import lookup
@@ -121,7 +123,7 @@ def skip_reason(run: dict, n: int, seen: set) -> str | None:
         if run["method"] == "qian":
             lookup(SOLVERS, run["solver"], "solver")
         backdrops.check_regions(n, run["k"])
-        phases.draw_phase_settings(run["k"], __import__("numpy").random.default_rng(0))
+        phases.draw_phase_settings(run["k"], np.random.default_rng(0))
         if run["method"] == "qian":
             plan_mod.make_plan(n, run["k"], run["sigma"])
     except (ValueError, RuntimeError) as err:
@@ -215,10 +217,11 @@ def _stage(entry: Path, make, check) -> tuple[float, bool]:
     return seconds, True
 
 
-def _acq_stage(scene, settings: dict, mode: str, cache: Path, versions: dict, k: int, sigma: float, seed: int):
-    """Cache key and directory of a run's acquisition."""
+def _acq_stage(scene, settings: dict, mode: str, cache: Path, versions: dict):
+    """Cache key and directory of a run's acquisition (its scene carries k, sigma and seed)."""
+    a = scene.acquisition
     key = digest({"scene": scene.name, "source": scene.source, "settings": settings, "mode": mode,
-                  "k": k, "sigma": sigma, "seed": seed, "versions": versions})
+                  "k": a["k"], "sigma": a["sigma"], "seed": scene.render["seed"], "versions": versions})
     return key, cache / "acquisitions" / key
 
 
@@ -253,8 +256,7 @@ def simulate_stage(scene, settings: dict, mode: str, cache: Path, versions: dict
     from simulate.acquisition import open_acquisition
     from simulate.pipeline import simulate
 
-    a = scene.acquisition
-    _, acq_dir = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
+    _, acq_dir = _acq_stage(scene, settings, mode, cache, versions)
     donor = reuse if reuse is not None and (Path(reuse).with_name(Path(reuse).name + ".json")).exists() else None
     with _RENDER_LOCK:
         seconds, _ = _stage(acq_dir, lambda p: simulate(scene, p, mode=mode, progress=False, reuse=donor),
@@ -273,8 +275,7 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
     # the grid's sigma is what was asked; the metrics' sigma = m / 2n is what was captured
     row = {("sigma_requested" if k == "sigma" else k): v for k, v in run.items()}
     try:
-        a = scene.acquisition
-        acq_key, acq_dir = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
+        acq_key, acq_dir = _acq_stage(scene, settings, mode, cache, versions)
         t_sim = simulate_stage(scene, settings, mode, cache, versions, reuse)
         matte_key = digest({"acq": acq_key, "method": run["method"], "solver": run["solver"],
                             "threshold": run["threshold"]})
@@ -387,8 +388,7 @@ def _run_distributed(todo, settings, mode, cache, versions, scheduler, progress)
     with Client(scheduler) as client:
         unique = {}
         for _, scene in todo:
-            a = scene.acquisition
-            key, path = _acq_stage(scene, settings, mode, cache, versions, a["k"], a["sigma"], scene.render["seed"])
+            key, path = _acq_stage(scene, settings, mode, cache, versions)
             unique.setdefault(key, (scene, path))
         # first one acquisition per ground truth, then the others reuse it
         donors, rest = {}, []
