@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import devices
 from . import plan as plan_mod
 
 
@@ -31,14 +32,20 @@ class Backdrops:
     images: np.ndarray
 
 
-def group(entries: list[dict], n: int) -> Backdrops:
-    """Encode frame entries for :func:`compose`."""
+def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops:
+    """Encode frame entries for :func:`compose`.
+
+    ``display`` (a scene's ``[display]`` table) maps pattern values to the
+    radiance the monitor emits (:func:`simulate.devices.show`); it acts on each
+    value, so a row pattern stays a row pattern.
+    """
     V = np.zeros((1 + 2 * n, len(entries)))
     image_index, images = [], []
     for j, e in enumerate(entries):
         kind, v = plan_mod.profile(e, n)
+        v = devices.show(v, display)
         if kind == "const":
-            V[0, j] = v
+            V[0, j] = float(v)
         elif kind == "row":
             V[1:n + 1, j] = v
         elif kind == "col":

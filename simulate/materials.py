@@ -34,11 +34,28 @@ def sellmeier(wavelength_nm, B, C) -> np.ndarray:
     return np.sqrt(n2)
 
 
+def cauchy(wavelength_nm, A: float, B: float = 0.0, C: float = 0.0) -> np.ndarray:
+    r"""Refractive index from Cauchy's law (simple glasses over the visible range).
+
+    Notes
+    -----
+    :math:`n(\lambda) = A + B / \lambda^2 + C / \lambda^4`, with :math:`\lambda` in micrometres.
+    """
+    l2 = (np.asarray(wavelength_nm, dtype=float) / 1000.0) ** 2
+    return A + B / l2 + C / l2**2
+
+
+def abbe(material: dict) -> float:
+    """Abbe number ``V_d = (n_d - 1) / (n_F - n_C)`` (d, F, C lines: 587.56, 486.13, 656.27 nm)."""
+    return (ior(material, 587.56) - 1.0) / (ior(material, 486.13) - ior(material, 656.27))
+
+
 def ior(material: dict, wavelength_nm: float) -> float:
     """IOR of a dielectric material table at one wavelength.
 
     The table gives ``ior`` (no dispersion), ``glass`` (a name in
-    :data:`SELLMEIER`) or ``sellmeier = {B = [...], C = [...]}``.
+    :data:`SELLMEIER`), ``sellmeier = {B = [...], C = [...]}`` or
+    ``cauchy = {A = ..., B = ...}``.
     """
     if "ior" in material:
         return float(material["ior"])
@@ -51,7 +68,10 @@ def ior(material: dict, wavelength_nm: float) -> float:
     if "sellmeier" in material:
         s = material["sellmeier"]
         return float(sellmeier(wavelength_nm, s["B"], s["C"]))
-    msg = f"dielectric material needs 'ior', 'glass' or 'sellmeier', got keys {sorted(material)}"
+    if "cauchy" in material:
+        c = material["cauchy"]
+        return float(cauchy(wavelength_nm, c["A"], c.get("B", 0.0), c.get("C", 0.0)))
+    msg = f"dielectric material needs 'ior', 'glass', 'sellmeier' or 'cauchy', got keys {sorted(material)}"
     raise ValueError(msg)
 
 

@@ -12,9 +12,11 @@ supporting slice assignment (a zarr array, or numpy).
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
-from . import compose, mitsuba_scene, seeds, transport
+from . import compose, devices, materials, mitsuba_scene, seeds, transport
 from . import plan as plan_mod
 from .backend import mitsuba
 from .registry import lookup
@@ -37,16 +39,46 @@ def channel_weights(scene) -> list[dict[float, float]]:
     return out
 
 
+def optics(scene, with_objects: bool = True) -> dict[float, str]:
+    """For each wavelength bin, a key of what the scene's optics are at that wavelength.
+
+    Bins with equal keys (every object's BSDF the same, e.g. no dispersion) have
+    identical transports: they are traced or rendered once.
+    """
+    objects = scene.objects if with_objects else []
+    return {wl: json.dumps([materials.bsdf(o["material"], wl) for o in objects], sort_keys=True)
+            for wl in scene.bins()}
+
+
+def distinct_bins(scene, with_objects: bool = True) -> dict[float, float]:
+    """Map every wavelength bin to the representative bin it shares optics with."""
+    first, out = {}, {}
+    for wl, key in optics(scene, with_objects).items():
+        out[wl] = first.setdefault(key, wl)
+    return out
+
+
+def trace_count(scene, with_objects: bool = True) -> int:
+    """Number of transports a scene needs traced (one per distinct optics)."""
+    return len(set(distinct_bins(scene, with_objects).values()))
+
+
 def trace_channels(scene, with_objects: bool = True, seed: int | None = None, spp: int | None = None,
                    progress=None) -> list[transport.Transport]:
-    """Transport of every channel: the weighted sum of its wavelength bins' transports."""
+    """Transport of every channel: the weighted sum of its wavelength bins' transports.
+
+    Only bins with distinct optics are traced (:func:`distinct_bins`): a
+    scene without dispersion traces once, however many channels it has.
+    """
     seed = scene.render["seed"] if seed is None else seed
     spp = scene.render["spp"] if spp is None else spp
-    per_bin = {}
-    for wl in scene.bins():
+    rep = distinct_bins(scene, with_objects)
+    traced = {}
+    for wl in sorted(set(rep.values())):
         mi_scene = mitsuba_scene.load(scene, wl, with_objects)
-        per_bin[wl] = transport.trace(mi_scene, scene.n, spp, scene.render["max_depth"],
-                                      scene.ambient["radiance"], seed=seed, progress=progress)
+        traced[wl] = transport.trace(mi_scene, scene.n, spp, scene.render["max_depth"],
+                                     scene.ambient["radiance"], seed=seed, progress=progress)
+    per_bin = {wl: traced[r] for wl, r in rep.items()}
     result = []
     for weights in channel_weights(scene):
         parts = [per_bin[wl].scaled(w) for wl, w in weights.items()]
@@ -57,20 +89,34 @@ def trace_channels(scene, with_objects: bool = True, seed: int | None = None, sp
     return result
 
 
+def _devices(scene, use: bool):
+    """The scene's display and sensor tables, or ``(None, None)`` for ideal devices (ground truth)."""
+    return (scene.display, scene.sensor) if use else (None, None)
+
+
+def _sensor_rng(scene, stream: str, block: int) -> np.random.Generator:
+    return np.random.default_rng(seeds.derive(scene.sensor["seed"], scene.render["seed"], stream, block))
+
+
 class TransportMode:
-    """Frames composed from traced transports (exact by linearity)."""
+    """Frames composed from traced transports (exact by linearity).
+
+    With ``devices`` the scene's display shapes every pattern and its camera
+    records every frame (:mod:`simulate.devices`); without, both are ideal.
+    """
 
     name = "transport"
 
-    def __init__(self, scene, with_objects: bool = True, transports=None, progress=None):
+    def __init__(self, scene, with_objects: bool = True, transports=None, progress=None, devices: bool = True):
         self.scene = scene
+        self.display, self.sensor = _devices(scene, devices)
         self.transports = transports if transports is not None else trace_channels(
             scene, with_objects, progress=progress)
 
-    def write(self, entries: list[dict], out, progress=None) -> None:
+    def write(self, entries: list[dict], out, progress=None, stream: str = "frames") -> None:
         w, h = self.scene.resolution
         n = self.scene.n
-        b = compose.group(entries, n)
+        b = compose.group(entries, n, self.display)
         R = compose.marginal_operators(n)
         margins = [(t.T @ R).tocsr() for t in self.transports]
         for y0 in range(0, h, TILE):
@@ -78,6 +124,7 @@ class TransportMode:
             p = slice(y0 * w, y1 * w)
             block = np.stack([compose.compose(t.T[p], t.F[p], b, margins[c][p])
                               for c, t in enumerate(self.transports)], axis=1)
+            block = devices.capture(block, self.sensor, _sensor_rng(self.scene, stream, y0))
             out[y0:y1, :, :, :] = block.reshape(y1 - y0, w, len(self.transports), -1)
             if progress is not None:
                 progress(len(entries) * (y1 - y0) / h)
@@ -88,37 +135,58 @@ class DirectMode:
 
     name = "direct"
 
-    def __init__(self, scene, with_objects: bool = True, spp: int | None = None, seed: int | None = None):
+    def __init__(self, scene, with_objects: bool = True, spp: int | None = None, seed: int | None = None,
+                 devices: bool = True):
         self.scene = scene
+        self.display, self.sensor = _devices(scene, devices)
         self.spp = scene.render["spp"] if spp is None else spp
         self.seed = scene.render["seed"] if seed is None else seed
         self.mi, _ = mitsuba(jit_required=False)
         self.weights = channel_weights(scene)
+        self.rep = distinct_bins(scene, with_objects)
         self.scenes = {}
-        for wl in scene.bins():
+        for wl in sorted(set(self.rep.values())):
             s = self.mi.load_dict(mitsuba_scene.scene_dict(scene, wl, with_objects, jit_required=False))
             self.scenes[wl] = (s, self.mi.traverse(s))
 
-    def render(self, backdrop: np.ndarray, seed: int) -> np.ndarray:
-        """One frame ``(height, width, channels)`` in front of a backdrop image.
-
-        Large ``spp`` is split into passes of at most ``transport.WAVEFRONT``
-        samples (an LLVM render holds every sample's state at once).
-        """
+    def _render_bin(self, wl: float, backdrop: np.ndarray, seed: int) -> np.ndarray:
+        # Large spp is split into passes of at most transport.WAVEFRONT samples
+        # (an LLVM render holds every sample's state at once).
         w, h = self.scene.resolution
         per_pass = max(1, min(self.spp, transport.WAVEFRONT // (w * h)))
         passes = [per_pass] * (self.spp // per_pass) + ([self.spp % per_pass] if self.spp % per_pass else [])
-        per_bin = {}
-        for wl, (s, params) in self.scenes.items():
-            mitsuba_scene.set_backdrop(s, backdrop, params)
-            acc = 0.0
-            for i, spp in enumerate(passes):
-                sub = seeds.derive(int(seed), "pass", i) if len(passes) > 1 else int(seed)
-                acc = acc + spp * np.asarray(self.mi.render(s, spp=spp, seed=sub))[..., 0]
-            per_bin[wl] = acc / self.spp
-        return np.stack([sum(wt * per_bin[wl] for wl, wt in w.items()) for w in self.weights], axis=-1)
+        s, params = self.scenes[wl]
+        mitsuba_scene.set_backdrop(s, backdrop, params)
+        acc = 0.0
+        for i, spp in enumerate(passes):
+            sub = seeds.derive(int(seed), "pass", i) if len(passes) > 1 else int(seed)
+            acc = acc + spp * np.asarray(self.mi.render(s, spp=spp, seed=sub))[..., 0]
+        return acc / self.spp
 
-    def write(self, entries: list[dict], out, progress=None) -> None:
+    def render(self, backdrop: np.ndarray, seed: int) -> np.ndarray:
+        """One frame ``(height, width, channels)`` in front of a backdrop image (emitted radiance).
+
+        ``backdrop`` is ``(n, n)``, shown in every channel, or ``(n, n, channels)``:
+        channel ``c`` sees ``backdrop[..., c]`` (its primary's part of a colour image).
+        """
+        backdrop = np.asarray(backdrop, dtype=float)
+        per_channel = backdrop.ndim == 3
+        if per_channel and backdrop.shape[2] != len(self.weights):
+            msg = f"a per-channel backdrop needs {len(self.weights)} channels, got {backdrop.shape[2]}"
+            raise ValueError(msg)
+        cache, out = {}, []
+        for c, weights in enumerate(self.weights):
+            img = backdrop[..., c] if per_channel else backdrop
+            total = 0.0
+            for wl, wt in weights.items():
+                key = (self.rep[wl], c if per_channel else -1)
+                if key not in cache:
+                    cache[key] = self._render_bin(self.rep[wl], img, seed)
+                total = total + wt * cache[key]
+            out.append(total)
+        return np.stack(out, axis=-1)
+
+    def write(self, entries: list[dict], out, progress=None, stream: str = "frames") -> None:
         n = self.scene.n
         w, h = self.scene.resolution
         for j0 in range(0, len(entries), FRAME_BLOCK):
@@ -126,10 +194,11 @@ class DirectMode:
             buf = np.empty((h, w, len(self.weights), len(chunk)), np.float32)
             for j, e in enumerate(chunk):
                 # a fresh seed per frame: independent noise, as in a real capture
-                buf[..., j] = self.render(plan_mod.image(e, n), seed=seeds.derive(self.seed, "frame", j0 + j))
+                buf[..., j] = self.render(devices.show(plan_mod.image(e, n), self.display),
+                                          seed=seeds.derive(self.seed, "frame", j0 + j))
                 if progress is not None:
                     progress(1)
-            out[:, :, :, j0:j0 + len(chunk)] = buf
+            out[:, :, :, j0:j0 + len(chunk)] = devices.capture(buf, self.sensor, _sensor_rng(self.scene, stream, j0))
 
 
 MODES = {"transport": TransportMode, "direct": DirectMode}

@@ -84,15 +84,15 @@ def _bar(total, desc, enabled, unit="frame"):
 
 
 def _trace(scene, with_objects, seed, desc, progress):
-    with _bar(scene.render["spp"] * len(scene.bins()), desc, progress, unit="spp") as bar:
+    with _bar(scene.render["spp"] * modes.trace_count(scene, with_objects), desc, progress, unit="spp") as bar:
         return modes.trace_channels(scene, with_objects, seed=seed, progress=bar.update)
 
 
-def _render_into(path, mode, entries, scene, desc, progress):
+def _render_into(path, mode, entries, scene, desc, progress, stream="frames"):
     w, h = scene.resolution
     arr = acq.create_frames(path, h, w, len(scene.channels), len(entries))
     with _bar(len(entries), desc, progress) as bar:
-        mode.write(entries, arr, progress=bar.update)
+        mode.write(entries, arr, progress=bar.update, stream=stream)
     return arr
 
 
@@ -122,9 +122,12 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
     ref_seed = seed
     ref_entries = [e for e in plan.frames if e["family"] != "frequency"]
     donor = _donor(scene, mode_cls.name, reuse) if reuse is not None else None
+    # the reference frames pass through the display and camera: reusable only when those match
+    same_devices = donor is not None and all(donor.manifest.get(key) == json.loads(json.dumps(getattr(scene, key)))
+                                             for key in ("display", "sensor"))
     if donor is not None:
         truth_T = acq.transports(donor)
-        for part in ("truth.zarr", "reference.zarr"):
+        for part in ("truth.zarr", "reference.zarr") if same_devices else ("truth.zarr",):
             shutil.copytree(donor.path / part, tmp / part)
     else:
         truth_T = _trace(scene, True, seed, "tracing transport", progress)
@@ -134,13 +137,15 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
     else:
         mode = modes.DirectMode(scene, True)
     frames = _render_into(tmp / "frames.zarr", mode, plan.frames, scene, f"rendering frames ({mode.name})", progress)
-    if donor is None:
+    if not same_devices:
         if mode_cls is modes.TransportMode:
             ref_mode = modes.TransportMode(scene, transports=_trace(scene, False, ref_seed,
                                                                     "tracing backdrop-only transport", progress))
         else:
             ref_mode = modes.DirectMode(scene, False, seed=ref_seed)
-        _render_into(tmp / "reference.zarr", ref_mode, ref_entries, scene, "rendering reference frames", progress)
+        _render_into(tmp / "reference.zarr", ref_mode, ref_entries, scene, "rendering reference frames", progress,
+                     stream="reference")
+    if donor is None:
         truth, truth_info = _write_truth(scene, truth_T, tmp / "truth.zarr", progress)
     else:
         truth, truth_info = zarr.open_group(str(tmp / "truth.zarr"), mode="r"), donor.manifest["truth"]
@@ -159,7 +164,8 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
         "reference": [dict(e, index=i) for i, e in enumerate(ref_entries)],
         "plan": plan.params(),
         "camera": scene.camera, "backdrop": scene.backdrop, "ambient": scene.ambient,
-        "channel_spectra": scene.channels,
+        "channel_spectra": scene.channels, "spectra": scene.spectra,
+        "display": scene.display, "sensor": scene.sensor,
         "truth": truth_info,
         "provenance": {
             "source": "simulated", "scene": scene.name, "scene_path": str(scene.path) if scene.path else None,
@@ -197,7 +203,8 @@ def _write_truth(scene, transports, path: Path, progress: bool):
     entries = [{"family": "checkerboard", "size": s} for s in sizes]
     spp, seed = scene.render["truth_spp"], scene.render["seed"]
     renders = {}
-    renderer = modes.DirectMode(scene, True, spp=spp)
+    # the ground truth is what an ideal display and camera would see
+    renderer = modes.DirectMode(scene, True, spp=spp, devices=False)
     for name in ("checker", "checker_repeat"):
         renderer.seed = seeds.derive(seed, name)  # independent renders for the noise floor
         arr = g.create_array(name, shape=(*shape, len(entries)), dtype="float32",
@@ -207,9 +214,11 @@ def _write_truth(scene, transports, path: Path, progress: bool):
         renders[name] = arr[:]
     diff = (renders["checker"] - renders["checker_repeat"]) ** 2
     floor = [float(diff[mask][:, :, j].mean()) if mask.any() else 0.0 for j in range(len(entries))]
+    colour = _write_colour_truth(scene, renderer, g, mask, progress) if len(transports) > 1 else None
 
     worst = float(cut_energy[mask].mean()) if mask.any() else 0.0
     info = {
+        **({"colour": colour} if colour else {}),
         "checkerboards": entries,
         "checker_spp": spp,
         "noise_floor_mse": floor,
@@ -224,4 +233,27 @@ def _write_truth(scene, transports, path: Path, progress: bool):
             f"({cut_frac[mask].mean():.1%} of its samples); raise render.max_depth (--max-depth)",
             stacklevel=3)
     return g, info
+
+
+def _write_colour_truth(scene, renderer, g, mask, progress) -> dict:
+    """Direct renders in front of colour backdrops, twice (noise floor), each channel seeing its primaries."""
+    from . import testimages
+
+    mix = testimages.channel_mix(scene)
+    display = scene.spectra["display"]
+    entries = [{"name": name} for name in testimages.NAMES]
+    w, h = scene.resolution
+    renders = {}
+    for name in ("colour", "colour_repeat"):
+        arr = np.empty((h, w, len(mix), len(entries)), np.float32)
+        with _bar(len(entries), f"rendering colour ground truth ({name})", progress) as bar:
+            for j, e in enumerate(entries):
+                rgb = testimages.colour_backdrop(e["name"], scene.n, display)
+                arr[..., j] = renderer.render(rgb @ mix.T, seed=seeds.derive(scene.render["seed"], name, j))
+                bar.update(1)
+        g.create_array(name, data=arr)
+        renders[name] = arr
+    diff = (renders["colour"] - renders["colour_repeat"]) ** 2
+    floor = [float(diff[mask][:, :, j].mean()) if mask.any() else 0.0 for j in range(len(entries))]
+    return {"backdrops": entries, "mix": mix.tolist(), "display": display, "noise_floor_mse": floor}
 

@@ -25,9 +25,16 @@ DEFAULTS = {
     "ambient": {"radiance": 0.05},
     "render": {"spp": 16, "max_depth": 16, "seed": 0, "truth_spp": 256},
     "acquisition": {"k": 2, "sigma": 0.1, "o": 11, "checker_sizes": [8, 16, 32]},
+    "spectra": {"display": "Apple Studio Display", "sensor": "mono", "bins": "auto"},
+    "display": {"gamma": 1.0, "precompensate": False, "black_level": 0.0, "bits": 0},
+    "sensor": {"shot_noise": False, "full_well": 20000.0, "read_noise": 0.0, "exposure": 1.0,
+               "bits": 0, "saturate": False, "seed": 0},
     "channels": [{"name": "mono", "wavelengths": [550.0], "weights": [1.0]}],
     "objects": [],
 }
+CHANNEL_KEYS = {"name", "wavelengths", "weights", "primary", "sensor_channel", "bins"}
+#: Wavelength bins per channel when ``spectra.bins = "auto"`` and an object is dispersive.
+AUTO_BINS = 3
 OBJECT_KEYS = {"name", "mesh", "material", "transform"}
 TRANSFORM_KEYS = {"translate", "rotate", "scale"}
 
@@ -48,6 +55,9 @@ class Scene:
     ambient: dict
     render: dict
     acquisition: dict
+    spectra: dict
+    display: dict
+    sensor: dict
     channels: list
     objects: list
     source: str = field(default="", repr=False)
@@ -81,8 +91,51 @@ class Scene:
         for key in ("k", "sigma"):
             if kw.get(key) is not None:
                 s.acquisition[key] = kw[key]
+        for table in ("display", "sensor"):
+            if kw.get(table) is not None:
+                extra = set(kw[table]) - set(DEFAULTS[table])
+                if extra:
+                    raise SceneError(f"unknown {table} keys {sorted(extra)}; known: {sorted(DEFAULTS[table])}")
+                getattr(s, table).update(kw[table])
+        if kw.get("gamma") is not None:
+            s.display["gamma"] = kw["gamma"]
+        if kw.get("precompensate") is not None:
+            s.display["precompensate"] = bool(kw["precompensate"])
+        if kw.get("noise") is not None:
+            from .devices import noise_sensor
+
+            try:
+                s.sensor = noise_sensor(kw["noise"], s.sensor)
+            except ValueError as err:
+                raise SceneError(f"scene {s.name!r}: {err}") from err
+        if kw.get("dispersion") is False:
+            s.objects = [without_dispersion(o) for o in s.objects]
+        if kw.get("channels") not in (None, "scene"):
+            if kw["channels"] != "mono":
+                raise SceneError(f"channels override must be 'scene' or 'mono', got {kw['channels']!r}")
+            # the display's white to a monochrome camera: one channel over the whole spectrum
+            s.channels = [{"name": "mono", "primary": "white"}]
         validate(s)
         return s
+
+    def dispersive(self) -> bool:
+        """Whether any object's IOR depends on wavelength."""
+        from .materials import is_dispersive
+
+        return any(is_dispersive(o["material"]) for o in self.objects)
+
+
+#: Wavelength (nm) at which a dispersion-free variant takes each glass's IOR: the helium d line (n_d).
+D_LINE = 587.56
+
+
+def without_dispersion(obj: dict) -> dict:
+    """An object whose dispersive glass is replaced by its fixed IOR ``n_d`` (the usual catalogue index)."""
+    from .materials import ior, is_dispersive
+
+    if not is_dispersive(obj["material"]):
+        return obj
+    return {**obj, "material": {"type": "dielectric", "ior": round(ior(obj["material"], D_LINE), 6)}}
 
 
 def builtin_dir():
@@ -190,17 +243,30 @@ def validate(s: Scene) -> None:
         raise SceneError(f"scene {s.name!r}: acquisition.checker_sizes must be a non-empty list")
     for v in sizes:
         _positive(s, "acquisition.checker_sizes", v, integer=True)
-    _validate_channels(s)
     _validate_objects(s)
+    _validate_channels(s)
+    _validate_materials(s)
+    _validate_devices(s)
 
 
 def _validate_channels(s: Scene) -> None:
+    from . import spectra
+
     if not isinstance(s.channels, list) or not s.channels:
         raise SceneError(f"scene {s.name!r}: [[channels]] must list at least one channel")
+    sp = s.spectra
+    if sp["bins"] == "auto":
+        sp["bins"] = AUTO_BINS if s.dispersive() else 1
+    _positive(s, "spectra.bins", sp["bins"], integer=True)
     names = set()
-    for c in s.channels:
-        if set(c) - {"name", "wavelengths", "weights"} or "name" not in c or "wavelengths" not in c:
-            raise SceneError(f"scene {s.name!r}: a channel needs name and wavelengths (and optional weights), got {c!r}")
+    for i, c in enumerate(s.channels):
+        if not isinstance(c, dict) or set(c) - CHANNEL_KEYS or "name" not in c or not ({"wavelengths", "primary"} & set(c)):
+            raise SceneError(f"scene {s.name!r}: a channel needs a name and either wavelengths (with optional "
+                             f"weights) or a display primary (with optional sensor_channel, bins), got {c!r}")
+        try:
+            c = s.channels[i] = spectra.resolve_channel(c, sp)
+        except spectra.SpectrumError as err:
+            raise SceneError(f"scene {s.name!r}: channel {c['name']!r}: {err}") from err
         if c["name"] in names:
             raise SceneError(f"scene {s.name!r}: duplicate channel name {c['name']!r}")
         names.add(c["name"])
@@ -215,9 +281,17 @@ def _validate_channels(s: Scene) -> None:
             raise SceneError(f"scene {s.name!r}: channel {c['name']!r} weights must be >= 0 and not all zero")
 
 
-def _validate_objects(s: Scene) -> None:
-    from . import materials
+def _validate_devices(s: Scene) -> None:
+    from . import devices
 
+    try:
+        devices.check_display(s.display)
+        devices.check_sensor(s.sensor)
+    except ValueError as err:
+        raise SceneError(f"scene {s.name!r}: {err}") from err
+
+
+def _validate_objects(s: Scene) -> None:
     if not isinstance(s.objects, list):
         raise SceneError(f"scene {s.name!r}: [[objects]] must be an array of tables")
     for i, o in enumerate(s.objects):
@@ -232,8 +306,15 @@ def _validate_objects(s: Scene) -> None:
         t = o.setdefault("transform", {})
         if set(t) - TRANSFORM_KEYS:
             raise SceneError(f"scene {s.name!r}: object {label!r} transform keys must be in {sorted(TRANSFORM_KEYS)}")
+
+
+def _validate_materials(s: Scene) -> None:
+    """Every object's BSDF at every wavelength bin (an IOR out of range names its wavelength)."""
+    from . import materials
+
+    for o in s.objects:
         try:
             for wl in s.bins():
                 materials.bsdf(o["material"], wl)
         except ValueError as err:
-            raise SceneError(f"scene {s.name!r}: object {label!r}: {err}") from err
+            raise SceneError(f"scene {s.name!r}: object {o['name']!r}: {err}") from err

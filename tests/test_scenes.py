@@ -30,7 +30,8 @@ def test_builtin_scene_meshes_are_valid(name):
 
 def test_trophy_is_dispersive():
     s = load_scene("trophy")
-    assert len(s.channels) == 3 and len(s.bins()) == 3
+    assert len(s.channels) == 3 and len(s.bins()) == 9  # three bins per primary
+    assert [c["primary"] for c in s.channels] == ["red", "green", "blue"]
     mat = s.objects[0]["material"]
     assert materials.is_dispersive(mat)
     # normal dispersion: blue bends more than red
