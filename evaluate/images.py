@@ -111,4 +111,35 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
     return {"truth": _png(draw_boxes(truth8, boxes)), "composite": _png(draw_boxes(comp8, boxes)), **zooms,
             "error": _png(heatmap(err, mask)), "mask": _png(mask_overlay(matte.mask, mask)),
             "rho": _png(scalar_map(rho, 1.0)), "F": _png(scalar_map(F, max(float(F.max()), 1e-6))),
-            "source": _png(scalar_map(src, 8.0, "inferno"))}
+            "source": _png(scalar_map(src, 8.0, "inferno")), **colour_images(matte, acq)}
+
+
+def channels_to_srgb(img: np.ndarray, mix: np.ndarray, display: str) -> np.ndarray:
+    """Per-channel images ``(h, w, c)`` to 8-bit sRGB: display RGB recovered through the channel mix."""
+    from simulate.spectra import to_srgb
+
+    mix = np.asarray(mix, dtype=float)
+    if mix.shape[0] == 3 and abs(np.linalg.det(mix)) > 1e-6:
+        rgb = img @ np.linalg.inv(mix).T
+    else:  # fewer channels than primaries: a grey picture of what the camera saw
+        rgb = np.repeat(img.mean(axis=-1, keepdims=True), 3, axis=-1)
+    return to_srgb(rgb, display)
+
+
+def colour_images(matte, acq) -> dict[str, bytes]:
+    """``colour_truth``/``colour_composite`` (test image) and ``checker_truth``/``checker_composite``
+    (colour checkerboard) in sRGB, for acquisitions with a colour ground truth; else nothing."""
+    from .metrics import colour_backdrops
+
+    pairs = colour_backdrops(acq)
+    if not pairs:
+        return {}
+    info = acq.manifest["truth"]["colour"]
+    gt = acq.truth["colour"][:]
+    out = {}
+    for j, (name, B) in enumerate(pairs):
+        prefix = "colour" if name == "test-image" else "checker"
+        comp = matte.composite(B, outside=gt[..., j])
+        out[f"{prefix}_truth"] = _png(channels_to_srgb(gt[..., j], info["mix"], info["display"]))
+        out[f"{prefix}_composite"] = _png(channels_to_srgb(comp, info["mix"], info["display"]))
+    return out

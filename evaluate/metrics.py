@@ -23,17 +23,51 @@ from simulate.acquisition import Acquisition, AcquisitionError, open_acquisition
 FRAMES_PER_MINUTE = 120
 
 
-def composite_errors(matte, acq: Acquisition, mask: np.ndarray) -> list[float]:
-    """MSE over ``mask`` of the matte's composite against each ground-truth checkerboard render."""
+def composite_errors(matte, acq: Acquisition, mask: np.ndarray, per_channel: bool = False) -> list:
+    """MSE over ``mask`` of the matte's composite against each ground-truth checkerboard render.
+
+    With ``per_channel``, one list of per-channel MSEs per checkerboard.
+    """
     truth = acq.truth
     gt = truth["checker"][:]
     n = int(acq.manifest["n"])
     out = []
     for j, entry in enumerate(acq.manifest["truth"]["checkerboards"]):
         B = backdrops.checkerboard(n, entry["size"], entry.get("offset", 0))
-        diff = (matte.composite(B) - gt[..., j]) ** 2
-        out.append(float(diff[mask].mean()) if mask.any() else 0.0)
+        out.append(_masked_mse(matte.composite(B), gt[..., j], mask, per_channel))
     return out
+
+
+def _masked_mse(a: np.ndarray, b: np.ndarray, mask: np.ndarray, per_channel: bool):
+    if not mask.any():
+        return [0.0] * a.shape[-1] if per_channel else 0.0
+    d = ((a - b) ** 2)[mask]  # (pixels, channels)
+    return d.mean(axis=0).tolist() if per_channel else float(d.mean())
+
+
+def colour_backdrops(acq: Acquisition) -> list[tuple[str, np.ndarray]]:
+    """The colour ground truth's backdrops as each channel sees them: ``(name, (n, n, channels))``."""
+    from simulate import testimages
+
+    info = acq.manifest["truth"].get("colour")
+    if not info:
+        return []
+    mix = np.asarray(info["mix"])
+    n = int(acq.manifest["n"])
+    return [(e["name"], testimages.colour_backdrop(e["name"], n, info["display"]) @ mix.T) for e in info["backdrops"]]
+
+
+def colour_errors(matte, acq: Acquisition, mask: np.ndarray) -> dict:
+    """Per-channel MSE of the matte's composites in front of the colour backdrops (empty without colour truth)."""
+    pairs = colour_backdrops(acq)
+    if not pairs:
+        return {}
+    gt = acq.truth["colour"][:]
+    per = np.array([_masked_mse(matte.composite(B), gt[..., j], mask, True) for j, (_, B) in enumerate(pairs)])
+    info = acq.manifest["truth"]["colour"]
+    return {"colour_mse": float(per.mean()), "colour_mse_per_channel": per.mean(axis=0).tolist(),
+            "colour_mse_per_backdrop": per.mean(axis=1).tolist(),
+            "colour_noise_floor_mse": float(np.mean(info["noise_floor_mse"]))}
 
 
 _ORACLE_FLOORS: dict = {}
@@ -114,8 +148,11 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
     Returns
     -------
     dict
-        ``mse`` (mean over the ground-truth checkerboards), ``mse_per_checkerboard``,
-        ``psnr``, ``noise_floor_mse``, ``oracle_mse`` (separable oracle, no
+        ``mse`` (mean over the ground-truth checkerboards and channels),
+        ``mse_per_checkerboard``, ``mse_per_channel``, ``psnr``; for colour
+        acquisitions ``colour_mse`` (composites in front of the colour
+        checkerboard and the test image), ``colour_mse_per_channel``,
+        ``colour_mse_per_backdrop``, ``colour_noise_floor_mse``; ``noise_floor_mse``, ``oracle_mse`` (separable oracle, no
         threshold) and ``oracle_threshold_mse`` (with the matte's threshold),
         ``mask_iou``, ``rho_error``, ``F_error`` (mean absolute, over the true
         mask), ``source_error_px``, ``support_coverage``, ``low_confidence``
@@ -131,10 +168,13 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
         raise ValueError(msg)
     truth = acq.truth
     mask = truth["mask"][:]
-    per = composite_errors(matte, acq, mask)
-    mse = float(np.mean(per))
-    out = {"mse": mse, "mse_per_checkerboard": per, "psnr": psnr(mse),
+    per = np.array(composite_errors(matte, acq, mask, per_channel=True))  # (checkerboards, channels)
+    mse = float(per.mean())
+    out = {"mse": mse, "mse_per_checkerboard": per.mean(axis=1).tolist(),
+           "mse_per_channel": per.mean(axis=0).tolist(), "psnr": psnr(mse),
            "noise_floor_mse": float(np.mean(acq.manifest["truth"]["noise_floor_mse"]))}
+    out["channels"] = list(acq.manifest["channels"])
+    out.update(colour_errors(matte, acq, mask))
     if oracle:
         T = matte.meta.get("threshold", 0.5)
         out["oracle_mse"] = oracle_floor(acq, 0.0, mask)

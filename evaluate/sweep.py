@@ -53,8 +53,17 @@ from simulate import plan as plan_mod
 from simulate.registry import lookup
 
 GRID_KEYS = {"scene": ["sphere"], "method": ["qian"], "k": [2], "sigma": [0.1], "solver": ["dgs"],
-             "threshold": [0.5], "seed": [0]}
-SETTING_KEYS = {"resolution", "backdrop_res", "spp", "truth_spp", "max_depth", "mode"}
+             "threshold": [0.5], "seed": [0], "noise": [0.0], "gamma": ["scene"], "precompensate": ["scene"],
+             "dispersion": [True], "channels": ["scene"]}
+#: Grid keys that change the scene itself (passed to ``Scene.override``), and their meaning.
+VARIANT_KEYS = {
+    "noise": "camera shot noise: its standard deviation at full-scale intensity (0 = the scene's sensor)",
+    "gamma": "display gamma (1 = linear, or 'srgb'; 'scene' = the scene's display)",
+    "precompensate": "show the patterns pre-compensated for the display gamma ('scene' = the scene's choice)",
+    "dispersion": "false replaces each dispersive glass by its fixed IOR n_d",
+    "channels": "'scene' (the scene's channels) or 'mono' (one monochrome channel of white patterns)",
+}
+SETTING_KEYS = {"resolution", "backdrop_res", "spp", "truth_spp", "max_depth", "mode", "display", "sensor"}
 
 
 class SweepError(ValueError):
@@ -129,9 +138,9 @@ def skip_reason(run: dict, n: int, seen: set) -> str | None:
     except (ValueError, RuntimeError) as err:
         return str(err)
     if run["method"] == "dft":
-        key = (run["scene"], run["k"], run["seed"], run["threshold"])
+        key = (run["scene"], run["k"], run["seed"], run["threshold"], *(str(run[k]) for k in VARIANT_KEYS))
         if key in seen:
-            return "the dft method uses all N frames whatever sigma: one run per scene, k, seed and threshold"
+            return "the dft method uses all N frames whatever sigma: one run per scene, k, seed, threshold and variant"
         seen.add(key)
     return None
 
@@ -217,11 +226,22 @@ def _stage(entry: Path, make, check) -> tuple[float, bool]:
     return seconds, True
 
 
+def scene_data(scene, devices: bool = True) -> dict:
+    """Everything a scene's simulation depends on (after overrides and variants), as plain data.
+
+    Without ``devices``: what its transport and ground truth depend on (the
+    display and camera shape only the captured frames).
+    """
+    keys = ["camera", "backdrop", "ambient", "render", "spectra", "channels", "objects"]
+    keys += ["display", "sensor"] if devices else []
+    return {"scene": scene.name, "source": scene.source, **{k: getattr(scene, k) for k in keys}}
+
+
 def _acq_stage(scene, settings: dict, mode: str, cache: Path, versions: dict):
     """Cache key and directory of a run's acquisition (its scene carries k, sigma and seed)."""
     a = scene.acquisition
-    key = digest({"scene": scene.name, "source": scene.source, "settings": settings, "mode": mode,
-                  "k": a["k"], "sigma": a["sigma"], "seed": scene.render["seed"], "versions": versions})
+    key = digest({"scene": scene_data(scene), "settings": settings, "mode": mode,
+                  "k": a["k"], "sigma": a["sigma"], "versions": versions})
     return key, cache / "acquisitions" / key
 
 
@@ -233,8 +253,18 @@ def _plan_run(run: dict, settings: dict, seen: set):
     reason = skip_reason(run, base.n, seen)
     if reason:
         return None, reason
+    if run["dispersion"] is False and not base.dispersive():
+        return None, "dispersion = false changes nothing: the scene has no dispersive glass"
     sigma = run["sigma"] if run["method"] == "qian" else full_sigma(base.n, run["k"])
-    return base.override(k=run["k"], sigma=sigma, seed=run["seed"]), None
+    return base.override(k=run["k"], sigma=sigma, seed=run["seed"], **variant(run)), None
+
+
+def variant(run: dict) -> dict:
+    """A run's :data:`VARIANT_KEYS` as ``Scene.override`` arguments ('scene' and noise 0 keep the scene's own)."""
+    out = {k: (None if run[k] == "scene" else run[k]) for k in VARIANT_KEYS}
+    if out["noise"] == 0:
+        out["noise"] = None
+    return out
 
 
 #: Mitsuba/drjit renders from one thread of a process at a time (a Dask worker may run several).
@@ -242,9 +272,9 @@ _RENDER_LOCK = threading.Lock()
 
 
 def truth_key(scene, settings: dict, mode: str, versions: dict) -> str:
-    """What an acquisition's transport and ground truth depend on: not ``k``, not ``sigma``."""
-    return digest({"scene": scene.name, "source": scene.source, "settings": settings, "mode": mode,
-                   "seed": scene.render["seed"], "versions": versions})
+    """What an acquisition's transport and ground truth depend on: not ``k``, ``sigma``, display or camera."""
+    return digest({"scene": scene_data(scene, devices=False), "settings": settings, "mode": mode,
+                   "versions": versions})
 
 
 def simulate_stage(scene, settings: dict, mode: str, cache: Path, versions: dict, reuse: Path | None = None) -> float:
@@ -286,14 +316,23 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
         metrics_file = cache / "metrics" / f"{matte_key}.metrics"
         t_eval, _ = _stage(metrics_file, lambda p: _write_json(p, evaluate(load_matte(matte_dir), acq_dir)),
                            lambda p: json.loads(p.read_text())["mse"])
-        metrics = json.loads(metrics_file.read_text())
-        metrics.pop("mse_per_checkerboard", None)
+        metrics = _flat(json.loads(metrics_file.read_text()))
         images = cache / "images" / matte_key
         _stage(images, lambda p: _write_images(p, matte_dir, acq_dir), _check_images)
         return {**row, "status": "ok", "reason": "", **metrics, "simulate_seconds": t_sim,
                 "extract_wall_seconds": t_ext, "evaluate_seconds": t_eval, "acquisition": acq_key, "matte": matte_key}
     except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
         return {**row, "status": "error", "reason": f"{type(err).__name__}: {err}"}
+
+
+def _flat(metrics: dict) -> dict:
+    """Metrics as table columns: per-channel lists become ``mse_<channel>`` columns, other lists go."""
+    names = metrics.pop("channels", [])
+    for key in ("mse_per_channel", "colour_mse_per_channel"):
+        values = metrics.pop(key, None)
+        if values is not None and len(names) > 1:
+            metrics.update({f"{key.removesuffix('_per_channel')}_{c}": v for c, v in zip(names, values, strict=True)})
+    return {k: v for k, v in metrics.items() if not isinstance(v, list)}
 
 
 #: Pictures every run's image entry holds (see evaluate.images.run_images).

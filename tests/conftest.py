@@ -28,12 +28,15 @@ def rng():
     return np.random.default_rng(1234)
 
 
-def planted_acquisition(path, n=32, k=2, sigma=0.5, h=6, w=5, blocks=None, seed=0, ambient=0.02, **plan_kw):
+def planted_acquisition(path, n=32, k=2, sigma=0.5, h=6, w=5, blocks=None, seed=0, ambient=0.02, display=None,
+                        rows=None, **plan_kw):
     """An acquisition of a separable planted transport, composed exactly by Eq. (1).
 
     Each pixel sees a rectangle of backdrop texels (rows r0..r1, cols c0..c1) with
     random row and column profiles, so ``W = W_row W_col`` holds exactly and the
-    true line weights are known. Returns ``(path, truth)`` with the planted
+    true line weights are known. ``display`` (a scene's ``[display]`` table) shapes
+    every pattern; ``rows`` plants one row (and one column) per pixel instead.
+    Returns ``(path, truth)`` with the planted
     ``rho``, ``W_row`` ``(P, n)`` and ``W_col`` ``(P, n)``.
     """
     import scipy.sparse as sp
@@ -47,6 +50,8 @@ def planted_acquisition(path, n=32, k=2, sigma=0.5, h=6, w=5, blocks=None, seed=
     for i in range(P):
         r0, c0 = rng.integers(0, n - 3, size=2)
         hr, hc = blocks if blocks is not None else rng.integers(1, 4, size=2)
+        if rows is not None:
+            r0, c0, hr, hc = rows[i % len(rows)], rows[i % len(rows)], 1, 1
         Wr[i, r0:r0 + hr] = rng.uniform(0.5, 1.0, hr)
         Wc[i, c0:c0 + hc] = rng.uniform(0.5, 1.0, hc)
     Wr /= Wr.sum(1, keepdims=True)
@@ -55,9 +60,9 @@ def planted_acquisition(path, n=32, k=2, sigma=0.5, h=6, w=5, blocks=None, seed=
     T = sp.csr_matrix(np.einsum("p,pr,pc->prc", rho, Wr, Wc).reshape(P, n * n))
     F = np.full(P, ambient)
     ref_entries = [e for e in p.frames if e["family"] != "frequency"]
-    frames = compose.compose(T, F, compose.group(p.frames, n)).reshape(h, w, 1, -1)
+    frames = compose.compose(T, F, compose.group(p.frames, n, display)).reshape(h, w, 1, -1)
     # the reference sees the monitor straight on: a different transport, so every pixel is "object"
-    ref = compose.compose(sp.identity(n * n, format="csr")[:P], np.zeros(P), compose.group(ref_entries, n))
+    ref = compose.compose(sp.identity(n * n, format="csr")[:P], np.zeros(P), compose.group(ref_entries, n, display))
     acquisition.write_acquisition(path, frames, p.frames, n, reference=ref.reshape(h, w, 1, -1),
                                   reference_entries=ref_entries)
     return path, {"rho": rho, "W_row": Wr, "W_col": Wc, "T": T, "F": F, "plan": p}
