@@ -22,6 +22,75 @@ def _ok(rows, scene=None):
     return [r for r in rows if r.get("status") == "ok" and (scene is None or r["scene"] == scene)]
 
 
+def _is(v, truth: bool) -> bool:
+    """A CSV cell as a boolean (the table stores True/False as text)."""
+    return str(v).lower() == str(truth).lower()
+
+
+def variant_label(r: dict) -> str:
+    """The run's departures from its scene as stored (noise, display, dispersion, channels); '' for none."""
+    parts = []
+    if r.get("noise") not in (None, "", 0, 0.0):
+        parts.append(f"noise {r['noise']:g}")
+    if r.get("gamma") not in (None, "", "scene"):
+        parts.append(f"gamma {r['gamma']}")
+    if _is(r.get("precompensate"), True):
+        parts.append("pre-compensated")
+    if _is(r.get("dispersion"), False):
+        parts.append("no dispersion")
+    if r.get("channels") not in (None, "", "scene"):
+        parts.append(str(r["channels"]))
+    return ", ".join(parts)
+
+
+def varies(rows: list[dict], scene: str, key: str) -> bool:
+    """Whether a scene's finished runs take more than one value of ``key``."""
+    return len({str(r.get(key)) for r in _ok(rows, scene)}) > 1
+
+
+def versus_noise(rows: list[dict], scene: str) -> bytes:
+    """MSE against camera noise level, one line per k (and measurement cost)."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    ok = [r for r in _ok(rows, scene) if r["method"] == "qian"]
+    groups = sorted({(r["k"], round(r["sigma"], 4), str(r.get("gamma")), str(r.get("precompensate"))) for r in ok})
+    for k, sigma, gamma, pre in groups:
+        pts = sorted((float(r["noise"]), r["mse"]) for r in ok if (r["k"], round(r["sigma"], 4), str(r.get("gamma")),
+                                                                  str(r.get("precompensate"))) == (k, sigma, gamma, pre))
+        ax.plot(*zip(*pts, strict=True), marker="o", label=f"k = {k}, sigma = {sigma:.3g}")
+    ax.set_yscale("log")
+    ax.set_xlabel("shot-noise std at full scale")
+    ax.set_ylabel("MSE")
+    ax.set_title(f"{scene}: MSE against camera noise")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    return _png(fig)
+
+
+def versus_gamma(rows: list[dict], scene: str) -> bytes:
+    """MSE for each display gamma, patterns shown as they are and pre-compensated, one pair per k."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    ok = [r for r in _ok(rows, scene) if r["method"] == "qian" and r.get("noise") in (0, 0.0, None, "")]
+    gammas = sorted({str(r.get("gamma")) for r in ok})
+    ks = sorted({r["k"] for r in ok})
+    width = 0.8 / max(1, 2 * len(ks))
+    for i, k in enumerate(ks):
+        for j, pre in enumerate((False, True)):
+            vals = []
+            for g in gammas:
+                m = [r["mse"] for r in ok if r["k"] == k and str(r.get("gamma")) == g and _is(r.get("precompensate"), pre)]
+                vals.append(np.mean(m) if m else np.nan)
+            x = np.arange(len(gammas)) + (2 * i + j - len(ks) + 0.5) * width
+            ax.bar(x, vals, width, label=f"k = {k}, " + ("pre-compensated" if pre else "as shown"),
+                   hatch="//" if pre else None, alpha=0.85)
+    ax.set_xticks(np.arange(len(gammas)), [f"gamma {g}" for g in gammas])
+    ax.set_yscale("log")
+    ax.set_ylabel("MSE")
+    ax.set_title(f"{scene}: display gamma")
+    ax.grid(alpha=0.3, which="both", axis="y")
+    ax.legend(fontsize=7)
+    return _png(fig)
+
+
 def pareto_front(points: np.ndarray) -> np.ndarray:
     """Indices of the points no other point beats in both coordinates (lower is better)."""
     order = np.lexsort((points[:, 1], points[:, 0]))
@@ -37,13 +106,15 @@ def versus_sigma(rows: list[dict], scene: str, metric: str, ylabel: str, logy: b
     """Fig. 2 of the paper: ``metric`` against measurement cost, one line per k; DFT as markers."""
     fig, ax = plt.subplots(figsize=(5, 3.6))
     ok = _ok(rows, scene)
-    for k in sorted({r["k"] for r in ok}):
-        cs = sorted((r["sigma"], r[metric]) for r in ok if r["k"] == k and r["method"] == "qian")
+    for k, var in sorted({(r["k"], variant_label(r)) for r in ok}):
+        mine = [r for r in ok if r["k"] == k and variant_label(r) == var]
+        tag = f"k = {k}" + (f", {var}" if var else "")
+        cs = sorted((r["sigma"], r[metric]) for r in mine if r["method"] == "qian")
         if cs:
-            ax.plot(*zip(*cs, strict=True), marker="o", label=f"CS, k = {k}")
-        dft = [(r["sigma"], r[metric]) for r in ok if r["k"] == k and r["method"] == "dft"]
+            ax.plot(*zip(*cs, strict=True), marker="o", label=f"CS, {tag}")
+        dft = [(r["sigma"], r[metric]) for r in mine if r["method"] == "dft"]
         if dft:
-            ax.scatter(*zip(*dft, strict=True), marker="x", s=50, label=f"DFT, k = {k}")
+            ax.scatter(*zip(*dft, strict=True), marker="x", s=50, label=f"DFT, {tag}")
     if metric == "mse" and ok:
         ax.axhline(np.mean([r["noise_floor_mse"] for r in ok]), color="gray", ls=":", label="noise floor")
         if "oracle_mse" in ok[0]:
@@ -65,7 +136,7 @@ def error_vs_time(rows: list[dict], scene: str) -> bytes:
     fig, ax = plt.subplots(figsize=(5, 3.6))
     if ok:
         pts = np.array([(r["extract_seconds"], r["mse"]) for r in ok])
-        labels = [f"{r['method']} k={r['k']} s={r['sigma']:.2g}" for r in ok]
+        labels = [f"{r['method']} k={r['k']} s={r['sigma']:.2g} {variant_label(r)}".strip() for r in ok]
         ax.scatter(pts[:, 0], pts[:, 1], c="tab:blue", s=20)
         front = pareto_front(pts)
         ax.plot(pts[front, 0], pts[front, 1], "r-", lw=1, label="Pareto front")

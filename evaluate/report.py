@@ -14,7 +14,7 @@ import jinja2
 
 from . import figures
 
-COLUMNS = ["method", "k", "sigma", "m", "solver", "threshold", "mse", "psnr", "noise_floor_mse", "oracle_mse",
+COLUMNS = ["method", "k", "sigma", "m", "solver", "threshold", "variant", "mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
            "oracle_threshold_mse", "mask_iou", "source_error_median_px", "support_coverage", "low_confidence",
            "acquisition_minutes", "extract_seconds"]
 
@@ -28,7 +28,37 @@ def _fmt(v):
     return f"{v:.4g}" if isinstance(v, float) else v
 
 
-def render_index(rows: list[dict], provenance: dict | None = None, title: str = "sweep"):
+def _label(r: dict) -> str:
+    var = figures.variant_label(r)
+    return f"{r['method']} k={r['k']} sigma={r['sigma']:.3g}" + (f" ({var})" if var else "")
+
+
+def dispersion_pairs(scene_rows: list[dict], out_dir: Path | None) -> list[dict]:
+    """Fig. 6: for runs that differ only in dispersion, the ground truth and both composites (test image).
+
+    Needs the runs' colour pictures (colour acquisitions); ``out_dir`` (the
+    sweep directory) is where to look for them, None to skip the check.
+    """
+    def key(r):
+        return (r["method"], r["k"], round(r["sigma"], 6), r.get("noise"), r.get("gamma"), r.get("precompensate"),
+                r.get("channels"))
+
+    off = {key(r): r for r in scene_rows if figures._is(r.get("dispersion"), False) and r.get("matte")}
+    pairs = []
+    for r in scene_rows:
+        o = off.get(key(r))
+        if o is None or figures._is(r.get("dispersion"), False) or not r.get("matte"):
+            continue
+        if out_dir is not None and not (out_dir / "cache" / "images" / r["matte"] / "colour_truth.png").exists():
+            continue
+        d = f"cache/images/{r['matte']}"
+        pairs.append({"label": _label(r), "truth": f"{d}/colour_truth.png", "composite": f"{d}/colour_composite.png",
+                      "flat": f"cache/images/{o['matte']}/colour_composite.png",
+                      "detail": f"colour MSE of the composite {r.get('colour_mse', float('nan')):.4f}"})
+    return pairs
+
+
+def render_index(rows: list[dict], provenance: dict | None = None, title: str = "sweep", out_dir: Path | None = None):
     """The index page and its figures."""
     ok = [r for r in rows if r.get("status") == "ok"]
     files, scenes = {}, []
@@ -43,8 +73,16 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
         f = f"{name}-pareto.png"
         files[f] = figures.error_vs_time(rows, name)
         figs.append({"file": f, "caption": "error against run time, Pareto front in red"})
-        scene_rows = sorted((r for r in ok if r["scene"] == name), key=lambda r: (r["method"], r["k"], r["sigma"]))
-        grid = [{"label": f"{r['method']} k={r['k']} sigma={r['sigma']:.3g}",
+        if figures.varies(rows, name, "noise"):
+            files[f"{name}-noise.png"] = figures.versus_noise(rows, name)
+            figs.append({"file": f"{name}-noise.png", "caption": "MSE against camera noise, one line per k"})
+        if figures.varies(rows, name, "gamma") or figures.varies(rows, name, "precompensate"):
+            files[f"{name}-gamma.png"] = figures.versus_gamma(rows, name)
+            figs.append({"file": f"{name}-gamma.png",
+                         "caption": "display gamma: patterns as shown (harmonics alias onto other rows) and pre-compensated"})
+        scene_rows = sorted((r for r in ok if r["scene"] == name),
+                            key=lambda r: (r["method"], r["k"], r["sigma"], figures.variant_label(r)))
+        grid = [{"label": _label(r),
                  "detail": f"{r['m']} images ({r['acquisition_minutes']:.1f} min), extraction {r['extract_seconds']:.2f} s, "
                            f"MSE {r['mse']:.4f}",
                  "composite": f"cache/images/{r['matte']}/composite.png", "error": f"cache/images/{r['matte']}/error.png",
@@ -52,7 +90,9 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
                 for r in scene_rows if r.get("matte")]
         truth = f"cache/images/{scene_rows[0]['matte']}/truth.png" if grid else None
         scenes.append({"name": name, "figures": figs, "grid": grid, "truth": truth,
-                       "rows": [{c: _fmt(r.get(c, "")) for c in COLUMNS} for r in scene_rows]})
+                       "dispersion": dispersion_pairs(scene_rows, out_dir),
+                       "rows": [{c: _fmt(r.get(c, "")) for c in COLUMNS} | {"variant": figures.variant_label(r)}
+                                for r in scene_rows]})
     html = _env().get_template("index.html").render(
         title=title, scenes=scenes, columns=COLUMNS,
         runs_ok=len(ok), runs_skipped=sum(r.get("status") == "skipped" for r in rows),
@@ -69,7 +109,7 @@ def render_scene(rows: list[dict], scene: str) -> str:
     """A scene's page: the maps of every run (from the sweep's cached images)."""
     ok = sorted((r for r in rows if r.get("status") == "ok" and r["scene"] == scene and r.get("matte")),
                 key=lambda r: (r["method"], r["k"], r["sigma"]))
-    runs = [{"label": f"{r['method']} k={r['k']} sigma={r['sigma']:.3g}", "mse": _fmt(r["mse"]),
+    runs = [{"label": _label(r), "mse": _fmt(r["mse"]),
              "dir": f"cache/images/{r['matte']}"} for r in ok]
     return _env().get_template("scene.html").render(scene=scene, runs=runs, maps=MAPS)
 
@@ -77,7 +117,7 @@ def render_scene(rows: list[dict], scene: str) -> str:
 def write_report(out: str | os.PathLike, rows: list[dict], provenance: dict | None = None) -> Path:
     """Render and write ``OUT/index.html``, one page per scene, and the figures."""
     out = Path(out)
-    html, files = render_index(rows, provenance, title=out.name)
+    html, files = render_index(rows, provenance, title=out.name, out_dir=out)
     for name in sorted({r["scene"] for r in rows if r.get("status") == "ok"}):
         files[f"scene-{name}.html"] = render_scene(rows, name).encode()
     for name, data in files.items():

@@ -255,6 +255,8 @@ def _plan_run(run: dict, settings: dict, seen: set):
         return None, reason
     if run["dispersion"] is False and not base.dispersive():
         return None, "dispersion = false changes nothing: the scene has no dispersive glass"
+    if run["precompensate"] is True and (base.display["gamma"] if run["gamma"] == "scene" else run["gamma"]) == 1:
+        return None, "pre-compensation changes nothing on a display with gamma 1"
     sigma = run["sigma"] if run["method"] == "qian" else full_sigma(base.n, run["k"])
     return base.override(k=run["k"], sigma=sigma, seed=run["seed"], **variant(run)), None
 

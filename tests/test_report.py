@@ -58,3 +58,22 @@ def test_zoom_boxes_sit_on_the_object():
     colours = {tuple(c) for c in drawn.reshape(-1, 3)}
     assert {(230, 40, 40), (40, 110, 240)} <= colours
     assert zoom(rgb, boxes[0], size=96).shape[0] >= 90
+
+
+def test_noise_and_gamma_figures_appear_when_the_grid_varies_them():
+    rows = []
+    for k in (1, 2):
+        for noise in (0.0, 0.01, 0.02):
+            rows.append({"scene": "sphere", "method": "qian", "k": k, "sigma": 0.2, "sigma_requested": 0.2,
+                         "mse": 0.01 + noise, "extract_seconds": 1.0, "status": "ok", "noise_floor_mse": 0.002,
+                         "m": 10, "noise": noise, "gamma": "scene", "precompensate": "scene"})
+        for gamma, pre in ((2.2, "False"), (2.2, "True")):
+            rows.append({"scene": "sphere", "method": "qian", "k": k, "sigma": 0.2, "sigma_requested": 0.2,
+                         "mse": 0.05 if pre == "False" else 0.011, "extract_seconds": 1.0, "status": "ok",
+                         "noise_floor_mse": 0.002, "m": 10, "noise": 0.0, "gamma": gamma, "precompensate": pre})
+    html, files = render_index(rows, {}, title="t")
+    assert {"sphere-noise.png", "sphere-gamma.png"} <= set(files)
+    assert set(re.findall(r'src="([^"]+\.png)"', html)) >= {"sphere-noise.png", "sphere-gamma.png"}
+    assert "noise 0.01" in html and "gamma 2.2, pre-compensated" in html  # runs are labelled by their variant
+    html, files = render_index(_rows(), {}, title="t")
+    assert "sphere-noise.png" not in files and "sphere-gamma.png" not in files

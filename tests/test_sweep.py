@@ -1,6 +1,7 @@
 """Sweeps: grids as data, skip reasons, content-addressed caching, resumption, corrupt entries."""
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -113,7 +114,7 @@ def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
     assert "runs done" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings"])
+@pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma"])
 def test_shipped_sweeps_are_valid(name):
     from simulate.scene import load_scene
 
@@ -154,3 +155,41 @@ def test_one_ground_truth_serves_every_k_and_sigma(tmp_path, monkeypatch):
     assert [r["status"] for r in rows] == ["ok"] * 4
     assert len(calls) == 1  # four acquisitions, one transport trace and one set of truth renders
     assert len({r["acquisition"] for r in rows}) == 4
+
+
+def test_camera_variants_share_one_ground_truth(tmp_path, monkeypatch):
+    import simulate.pipeline as sp
+
+    calls = []
+    real = sp._write_truth
+    monkeypatch.setattr(sp, "_write_truth", lambda *a, **k: calls.append(1) or real(*a, **k))
+    s = sw.load_sweep(QUICK.parent / "noise.toml", test=True)
+    rows = sw.read_results(sw.run_sweep(s, tmp_path / "out", progress=False))
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert [r["noise"] for r in rows] == [0.0, 0.02]
+    assert len(calls) == 1 and rows[0]["acquisition"] != rows[1]["acquisition"]
+    assert rows[1]["mse"] > rows[0]["mse"]  # noise costs accuracy
+    from evaluate.report import write_report
+
+    assert "sphere-noise.png" in write_report(tmp_path / "out", rows).read_text()
+
+
+def test_dispersion_sweep_shows_fig6(tmp_path):
+    out = tmp_path / "d"
+    assert cli.main(["sweep", str(QUICK.parent / "dispersion.toml"), "-o", str(out), "--test", "-q"]) == 0
+    rows = sw.read_results(out / "results.csv")
+    assert [str(r["dispersion"]) for r in rows] == ["True", "False"]
+    for r in rows:
+        assert {"mse_red", "mse_green", "mse_blue", "colour_mse_red", "colour_mse"} <= set(r)
+    html = (out / "index.html").read_text()
+    assert "Dispersion (Fig. 6 style)" in html
+    for src in re.findall(r'src="([^"]+colour_[a-z]+\.png)"', html):
+        assert (out / src).is_file()
+
+
+def test_precompensation_without_gamma_is_skipped(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text('[grid]\nscene = ["sphere"]\ngamma = [1.0]\nprecompensate = [true]\n'
+                 '[settings]\nresolution = 16\nbackdrop_res = 16\nspp = 2\ntruth_spp = 2\n')
+    rows = sw.read_results(sw.run_sweep(sw.load_sweep(p), tmp_path / "o", progress=False))
+    assert rows[0]["status"] == "skipped" and "gamma 1" in rows[0]["reason"]
