@@ -28,7 +28,9 @@ def _simulate(args) -> int:
 
     scene = load_scene(args.scene).override(
         k=args.k, sigma=args.sigma, resolution=args.resolution, backdrop_res=args.backdrop_res,
-        spp=args.spp, seed=args.seed, max_depth=args.max_depth, truth_spp=args.truth_spp)
+        spp=args.spp, seed=args.seed, max_depth=args.max_depth, truth_spp=args.truth_spp,
+        noise=args.noise, gamma=_gamma(args.gamma), precompensate=args.precompensate or None,
+        dispersion=False if args.no_dispersion else None, channels="mono" if args.mono else None)
     out = simulate(scene, args.output, mode=args.mode, overwrite=args.overwrite, progress=not args.quiet)
     from .acquisition import open_acquisition
 
@@ -41,8 +43,21 @@ def _simulate(args) -> int:
     print(f"  object mask: {t['mask_pixels']} px; Monte Carlo noise floor (MSE) {t['noise_floor_mse'][0]:.3g}")
     print(f"  paths cut at max_depth={cut['max_depth']}: {cut['mean_fraction']:.2%} of samples, "
           f"{cut['mask_mean_energy']:.3%} of the object's light (worst pixel: {cut['max_fraction']:.1%} of its samples)")
+    if "colour" in t:
+        print(f"  colour ground truth: {', '.join(b['name'] for b in t['colour']['backdrops'])} "
+              f"({len(a.manifest['channels'])} channels: {', '.join(a.manifest['channels'])})")
     print(f"  preview: {out / 'preview.png'}")
     return 0
+
+
+def _gamma(text):
+    if text is None or text == "srgb":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        msg = f"--gamma must be a number or 'srgb', got {text!r}"
+        raise ValueError(msg) from None
 
 
 def register(sub) -> None:
@@ -60,6 +75,11 @@ def register(sub) -> None:
     p.add_argument("--truth-spp", type=int, help="samples per pixel of the ground-truth checkerboard renders")
     p.add_argument("--max-depth", type=int, help="object interactions followed per path")
     p.add_argument("--seed", type=int)
+    p.add_argument("--noise", type=float, help="camera shot-noise std at full-scale intensity (e.g. 0.01)")
+    p.add_argument("--gamma", help="display gamma (a number or 'srgb'); patterns shown as they are")
+    p.add_argument("--precompensate", action="store_true", help="pre-compensate the patterns for the display gamma")
+    p.add_argument("--no-dispersion", action="store_true", help="every dispersive glass at its fixed IOR n_d")
+    p.add_argument("--mono", action="store_true", help="one monochrome channel of white patterns")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_simulate)
