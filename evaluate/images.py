@@ -143,3 +143,19 @@ def colour_images(matte, acq) -> dict[str, bytes]:
         out[f"{prefix}_truth"] = _png(channels_to_srgb(gt[..., j], info["mix"], info["display"]))
         out[f"{prefix}_composite"] = _png(channels_to_srgb(comp, info["mix"], info["display"]))
     return out
+
+
+def composite_difference(a, b, acq, vmax: float = 0.1) -> bytes | None:
+    """Where two mattes' test-image composites differ: mean |a - b| over channels as a heatmap.
+
+    For Fig. 6: ``a`` per-channel (dispersive), ``b`` dispersion-free; the
+    rainbow is where they differ. None without a colour ground truth.
+    """
+    from .metrics import colour_backdrops
+
+    pairs = dict(colour_backdrops(acq))
+    if "test-image" not in pairs:
+        return None
+    B = pairs["test-image"]
+    mask = acq.truth["mask"][:]
+    return _png(heatmap(np.abs(a.composite(B) - b.composite(B)).mean(axis=-1), mask, vmax=vmax))

@@ -87,6 +87,20 @@ def oracle_floor(acq: Acquisition, threshold: float, mask: np.ndarray) -> float:
     return _ORACLE_FLOORS[key]
 
 
+def captures(manifest: dict) -> int:
+    """How many times the pattern sequence is shown and captured.
+
+    Channels of distinct display primaries are captured in turn (Section 5.2:
+    each primary shown to a monochrome camera), so their images add up;
+    channels that share a primary (sensor channels of one RGB capture) share
+    its images. Channels without a primary (given by wavelengths, or a
+    photographed acquisition) count as one capture.
+    """
+    spec = manifest.get("channel_spectra") or []
+    primaries = {c["primary"] for c in spec if c.get("primary")}
+    return max(1, len(primaries))
+
+
 def psnr(mse: float) -> float:
     """Peak signal-to-noise ratio in dB for intensities in [0, 1]."""
     return float("inf") if mse <= 0 else float(10 * np.log10(1.0 / mse))
@@ -156,8 +170,10 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
         threshold) and ``oracle_threshold_mse`` (with the matte's threshold),
         ``mask_iou``, ``rho_error``, ``F_error`` (mean absolute, over the true
         mask), ``source_error_px``, ``support_coverage``, ``low_confidence``
-        (fraction of pixels), ``m``, ``sigma``, ``k``, ``acquisition_minutes``
-        (m / 120), ``extract_seconds``.
+        (fraction of pixels), ``m``, ``sigma``, ``k`` (per channel, as the paper
+        counts), ``captures`` (times the pattern sequence is shown: once per
+        display primary), ``images`` (m x captures), ``acquisition_minutes``
+        (images / 120), ``extract_seconds``.
     """
     acq = acquisition if isinstance(acquisition, Acquisition) else open_acquisition(acquisition)
     if acq.truth is None:
@@ -187,7 +203,8 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
     plan = acq.manifest.get("plan", {})
     m = int(matte.meta.get("m", plan.get("m", 0)))
     n = int(acq.manifest["n"])
+    shots = captures(acq.manifest)
     out.update({"m": m, "sigma": m / (2 * n), "k": matte.meta.get("k", plan.get("k")),
-                "acquisition_minutes": m / FRAMES_PER_MINUTE,
+                "captures": shots, "images": m * shots, "acquisition_minutes": m * shots / FRAMES_PER_MINUTE,
                 "extract_seconds": float(matte.meta.get("seconds", {}).get("total", float("nan")))})
     return out

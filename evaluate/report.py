@@ -14,7 +14,7 @@ import jinja2
 
 from . import figures
 
-COLUMNS = ["method", "k", "sigma", "m", "solver", "threshold", "variant", "mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
+COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
            "oracle_threshold_mse", "mask_iou", "source_error_median_px", "support_coverage", "low_confidence",
            "acquisition_minutes", "extract_seconds"]
 
@@ -52,9 +52,14 @@ def dispersion_pairs(scene_rows: list[dict], out_dir: Path | None) -> list[dict]
         if out_dir is not None and not (out_dir / "cache" / "images" / r["matte"] / "colour_truth.png").exists():
             continue
         d = f"cache/images/{r['matte']}"
+        diff = f"cache/pairs/{o['pair']}.png" if o.get("pair") else None
+        if diff and out_dir is not None and not (out_dir / diff).exists():
+            diff = None
         pairs.append({"label": _label(r), "truth": f"{d}/colour_truth.png", "composite": f"{d}/colour_composite.png",
-                      "flat": f"cache/images/{o['matte']}/colour_composite.png",
-                      "detail": f"colour MSE of the composite {r.get('colour_mse', float('nan')):.4f}"})
+                      "flat": f"cache/images/{o['matte']}/colour_composite.png", "difference": diff,
+                      "detail": f"colour MSE {_fmt(r.get('colour_mse', ''))}, checkerboard MSE {_fmt(r['mse'])}",
+                      "flat_detail": f"against the dispersive truth: colour MSE {_fmt(o.get('colour_mse_vs_dispersive', ''))}, "
+                                     f"checkerboard MSE {_fmt(o.get('mse_vs_dispersive', ''))}"})
     return pairs
 
 
@@ -83,7 +88,7 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
         scene_rows = sorted((r for r in ok if r["scene"] == name),
                             key=lambda r: (r["method"], r["k"], r["sigma"], figures.variant_label(r)))
         grid = [{"label": _label(r),
-                 "detail": f"{r['m']} images ({r['acquisition_minutes']:.1f} min), extraction {r['extract_seconds']:.2f} s, "
+                 "detail": f"{r.get('images', r['m'])} images ({r['acquisition_minutes']:.1f} min), extraction {r['extract_seconds']:.2f} s, "
                            f"MSE {r['mse']:.4f}",
                  "composite": f"cache/images/{r['matte']}/composite.png", "error": f"cache/images/{r['matte']}/error.png",
                  "zooms": [f"cache/images/{r['matte']}/zoom{i}.png" for i in range(2)]}

@@ -376,7 +376,7 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
 
     out = Path(out)
     cache = out / "cache"
-    for sub in ("acquisitions", "mattes", "metrics", "images"):
+    for sub in ("acquisitions", "mattes", "metrics", "images", "pairs"):
         (cache / sub).mkdir(parents=True, exist_ok=True)
     settings = dict(sweep.settings)
     mode = settings.pop("mode", "transport")
@@ -407,6 +407,7 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
             done.append(row)
     for (i, _, _), row in zip(todo, done, strict=True):
         rows[i] = row
+    dispersion_pairs(rows, cache)
     results = write_results(rows, out / "results.csv")
     _write_json(out / "provenance.json", {
         "sweep": str(sweep.path), "sweep_file": sweep.source, "settings": sweep.settings, "versions": versions,
@@ -414,6 +415,53 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
         "python": sys.version.split()[0], "cpus": os.cpu_count(), "runs": len(rows),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     return results
+
+
+def _pair_key(r: dict) -> tuple:
+    return tuple(str(r.get(k)) for k in GRID_KEYS if k != "dispersion")
+
+
+def dispersion_pairs(rows: list[dict], cache: Path) -> None:
+    """Score each dispersion-free run against its dispersive twin's ground truth (Fig. 6), in place.
+
+    For runs that differ only in ``dispersion``, the dispersion-free matte's
+    composites are scored against the dispersive acquisition's truth
+    (``mse_vs_dispersive``, ``colour_mse_vs_dispersive``): how much of the
+    error a method would make by ignoring dispersion. Cached under
+    ``cache/pairs``; also writes the picture of where the two composites differ.
+    """
+    ok = [r for r in rows if r and r.get("status") == "ok"]
+    on = {_pair_key(r): r for r in ok if str(r.get("dispersion")) == "True"}
+    for flat in (r for r in ok if str(r.get("dispersion")) == "False"):
+        disp = on.get(_pair_key(flat))
+        if disp is None:
+            continue
+        key = digest({"flat": flat["matte"], "dispersive": disp["matte"], "acq": disp["acquisition"]})
+        entry = cache / "pairs" / f"{key}.pair"
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        _stage(entry, lambda p, f=flat, d=disp: _write_pair(p, cache, f, d), lambda p: json.loads(p.read_text())["mse"])
+        info = json.loads(entry.read_text())
+        flat.update({"mse_vs_dispersive": info["mse"], "pair": key,
+                     **({"colour_mse_vs_dispersive": info["colour_mse"]} if "colour_mse" in info else {})})
+        disp["pair"] = key
+
+
+def _write_pair(path: Path, cache: Path, flat: dict, disp: dict) -> None:
+    from extract.matte import load_matte
+    from simulate.acquisition import open_acquisition
+
+    from .images import composite_difference
+    from .metrics import colour_errors, composite_errors
+
+    acq = open_acquisition(cache / "acquisitions" / disp["acquisition"])
+    mask = acq.truth["mask"][:]
+    m_flat = load_matte(cache / "mattes" / f"{flat['matte']}.zarr")
+    m_disp = load_matte(cache / "mattes" / f"{disp['matte']}.zarr")
+    info = {"mse": float(np.mean(composite_errors(m_flat, acq, mask))), **colour_errors(m_flat, acq, mask)}
+    png = composite_difference(m_disp, m_flat, acq)
+    if png is not None:
+        (path.parent / f"{path.stem}.png").write_bytes(png)
+    _write_json(path, info)
 
 
 def _simulate_task(scene, reuse, settings, mode, cache, versions) -> float:

@@ -52,7 +52,8 @@ def test_image(n: int, display: str = spectra.DEFAULT_DISPLAY, seed: int = 0) ->
     The background has a ``1/f^1.8`` amplitude spectrum, like natural photographs
     (seeded noise, smooth with detail at every scale) in colour; a 6 x 4
     ColorChecker chart sits in the upper middle and a hue ramp along the
-    bottom, so dispersion shows as colour fringes on sharp edges and ramps.
+    bottom, all behind a grid of thin white lines, so dispersion shows as colour
+    fringes on sharp white edges and ramps.
     """
     rng = np.random.default_rng(seed)
     fy = np.fft.fftfreq(n)[:, None]
@@ -68,6 +69,11 @@ def test_image(n: int, display: str = spectra.DEFAULT_DISPLAY, seed: int = 0) ->
         field = (field - field.mean()) / (4 * field.std())
         img[..., c] = np.clip(0.45 + field, 0.02, 0.98)
     img = img**2.2 * 0.8  # photographs are sRGB-like encoded: back to linear light, with headroom
+    # thin white lines (a window's muntins): sharp white edges, where dispersion shows as fringes
+    step, width = max(4, n // 12), max(1, n // 256)
+    lines = (np.arange(n) % step) < width
+    img[lines, :] = 1.0
+    img[:, lines] = 1.0
     # the chart: 6 x 4 patches with black borders
     patches = colourchecker_rgb(display)
     cell = max(1, n // 12)

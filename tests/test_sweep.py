@@ -181,9 +181,12 @@ def test_dispersion_sweep_shows_fig6(tmp_path):
     assert [str(r["dispersion"]) for r in rows] == ["True", "False"]
     for r in rows:
         assert {"mse_red", "mse_green", "mse_blue", "colour_mse_red", "colour_mse"} <= set(r)
+        assert r["captures"] == 3 and r["images"] == 3 * r["m"]  # each primary shown in turn
+    assert rows[1]["colour_mse_vs_dispersive"] > 0 and rows[0]["pair"] == rows[1]["pair"]
     html = (out / "index.html").read_text()
     assert "Dispersion (Fig. 6 style)" in html
-    for src in re.findall(r'src="([^"]+colour_[a-z]+\.png)"', html):
+    assert "against the dispersive truth" in html and "cache/pairs/" in html
+    for src in re.findall(r'src="([^"]+(?:colour_[a-z]+|pairs/[a-z0-9]+)\.png)"', html):
         assert (out / src).is_file()
 
 
