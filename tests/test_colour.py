@@ -334,3 +334,19 @@ def test_colour_truth_and_metrics(colour_acquisition):
     assert evaluate(dark, acq, oracle=False)["colour_mse"] > 2 * r["colour_mse"]
     images = run_images(m, acq)
     assert {"colour_truth", "colour_composite", "checker_truth", "checker_composite"} <= set(images)
+
+
+@pytest.mark.slow
+def test_trophy_per_channel_mse_within_twice_mono(tmp_path):
+    """Issue check: at sigma = 0.1 the per-primary extraction stays within 2x of the mono MSE."""
+    from evaluate.metrics import evaluate
+    from simulate.pipeline import simulate
+
+    base = load_scene("trophy").override(resolution=96, backdrop_res=256, spp=16, truth_spp=32, sigma=0.1)
+    out = {}
+    for name, scene in (("colour", base), ("mono", base.override(channels="mono"))):
+        acq = simulate(scene, tmp_path / name, progress=False)
+        out[name] = evaluate(extract(acq, progress=False), acq, oracle=False)
+    assert out["colour"]["captures"] == 3 and out["mono"]["captures"] == 1
+    assert out["colour"]["mse"] < 2 * out["mono"]["mse"], (out["colour"]["mse"], out["mono"]["mse"])
+    assert out["colour"]["colour_mse"] < out["colour"]["mse"]  # the smooth test image is easier than checkers
