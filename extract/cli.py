@@ -39,8 +39,9 @@ def read_image(path) -> np.ndarray:
         raise AcquisitionError(msg) from err
     a = np.asarray(img.convert("RGB") if img.mode not in ("L", "I;16", "I", "F") else img, dtype=np.float64)
     if img.mode in ("L", "RGB", "RGBA", "P"):
-        a = a / 255.0
-        a = np.where(a <= 0.04045, a / 12.92, ((a + 0.055) / 1.055) ** 2.4)  # sRGB decoding
+        import colour
+
+        a = colour.cctf_decoding(a / 255.0, function="sRGB")
     elif img.mode.startswith("I;16") or img.mode == "I":
         a = a / 65535.0
     return a

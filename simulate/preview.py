@@ -7,10 +7,11 @@ from PIL import Image
 
 
 def to_srgb8(linear: np.ndarray) -> np.ndarray:
-    """Linear intensities in [0, 1] to 8-bit sRGB-encoded values (IEC 61966-2-1)."""
+    """Linear intensities in [0, 1] to 8-bit sRGB-encoded values (IEC 61966-2-1, via colour-science)."""
+    import colour
+
     x = np.clip(np.nan_to_num(linear), 0.0, 1.0)
-    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
-    return np.round(s * 255).astype(np.uint8)
+    return np.round(colour.cctf_encoding(x, function="sRGB") * 255).astype(np.uint8)
 
 
 def _rgb(img: np.ndarray) -> np.ndarray:
