@@ -9,9 +9,16 @@ Pre-compensated patterns put the energy back into ``f`` alone.
 
     .venv/bin/python experiments/gamma_harmonics.py -o out/gamma-harmonics.png
 
-Prints the largest peaks of the emitted signal's spectrum (the test
-tests/test_colour.py::test_uncompensated_gamma_aliases_harmonics_onto_other_rows checks the
-row weights the DFT method then recovers).
+Prints the largest peaks of the emitted signal's spectrum, then extracts
+single-row pixels (every 7th row, k = 2, sigma = 0.4, n = 128) with the CS
+method and prints the weight it puts on the true row, for patterns
+pre-compensated, shown as they are, and shown as they are but with the DC
+shift removed (the pattern's mean under gamma 2.2 is 0.36, not 1/2): the CS
+method's error is mostly that DC term, which random frames spread over the
+whole band, the rest the aliased harmonics. (The DFT method ignores the DC,
+frequency 0 being outside the band; the test
+tests/test_colour.py::test_uncompensated_gamma_aliases_harmonics_onto_other_rows
+checks the weight it puts on the 2f row.)
 """
 
 from __future__ import annotations
@@ -73,6 +80,40 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120, bbox_inches="tight")
     print(f"wrote {out}")
+    cs_weights(args.gamma)
+
+
+def cs_weights(gamma: float, n: int = 128, k: int = 2, sigma: float = 0.4) -> None:
+    """CS extraction of single-row pixels under three displays; prints the weight on the true row."""
+    import tempfile
+
+    import scipy.sparse as sp
+
+    from extract.pipeline import extract
+    from simulate import acquisition, compose, plan
+
+    p = plan.make_plan(n, k, sigma, seed=0)
+    rows = np.arange(5, n - 5, 7)
+    P = len(rows)
+    T = sp.csr_matrix((np.full(P, 0.8), (np.arange(P), rows * n + rows)), shape=(P, n * n))
+    F = np.full(P, 0.02)
+    mean = float(np.mean(devices.show((np.cos(np.linspace(0, 2 * np.pi, 4096, endpoint=False)) + 1) / 2,
+                                      {"gamma": gamma, "precompensate": False, "black_level": 0.0, "bits": 0})))
+    for label, pre, dc in (("pre-compensated", True, 0.0), ("as shown", False, 0.0),
+                           ("as shown, DC removed", False, mean - 0.5)):
+        d = {"gamma": gamma, "precompensate": pre, "black_level": 0.0, "bits": 0}
+        b = compose.group(p.frames, n, d)
+        for j, e in enumerate(p.frames):
+            if e["family"] == "frequency":
+                # a row frame's profile sits in V[1:n+1], a column frame's in V[n+1:]: shift it by the DC
+                b.V[(slice(1, n + 1) if e["axis"] == "row" else slice(n + 1, None)), j] -= dc
+        frames = compose.compose(T, F, b).reshape(P, 1, 1, -1)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = acquisition.write_acquisition(Path(tmp) / "a", frames, p.frames, n)
+            m = extract(path, threshold=0.0, mask="all", progress=False)
+        on_row = [m.row_weight[i, 0][m.row_index[i, 0] == r].sum() for i, r in enumerate(rows)]
+        print(f"CS, gamma {gamma}, {label:>21}: weight on the true row {np.mean(on_row):.3f} "
+              f"(top row right for {np.mean(m.row_index[:, 0, 0] == rows):.0%} of {P} pixels)")
 
 
 if __name__ == "__main__":
