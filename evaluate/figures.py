@@ -81,13 +81,13 @@ def versus_gamma(rows: list[dict], scene: str) -> bytes:
                 vals.append(np.mean(m) if m else np.nan)
             x = np.arange(len(gammas)) + (2 * i + j - len(ks) + 0.5) * width
             ax.bar(x, vals, width, label=f"k = {k}, " + ("pre-compensated" if pre else "as shown"),
-                   hatch="//" if pre else None, alpha=0.85)
+                   color=f"C{i}", hatch="//" if pre else None, alpha=0.55 if pre else 0.9, edgecolor="black", lw=0.4)
     ax.set_xticks(np.arange(len(gammas)), [f"gamma {g}" for g in gammas])
-    ax.set_yscale("log")
+    ax.set_ylim(0, None)
     ax.set_ylabel("MSE")
     ax.set_title(f"{scene}: display gamma")
-    ax.grid(alpha=0.3, which="both", axis="y")
-    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _png(fig)
 
 
