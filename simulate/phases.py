@@ -82,12 +82,22 @@ def _draw_setting(k: int, rng: np.random.Generator, max_tries: int):
     return None
 
 
-def draw_phase_settings(k: int, rng: np.random.Generator, max_tries: int = 10_000) -> np.ndarray:
-    """Draw phase settings from {0, 20, ..., 340} until the three rules hold.
+#: Valid draws among which the best-conditioned ``Q`` is kept (see :func:`draw_phase_settings`).
+CANDIDATES = 64
+
+
+def draw_phase_settings(k: int, rng: np.random.Generator, max_tries: int = 10_000,
+                        candidates: int = CANDIDATES) -> np.ndarray:
+    """Draw phase settings from {0, 20, ..., 340} obeying the three rules; keep the best-conditioned.
 
     Each setting is drawn until it obeys rules 2 and 3 on its own, then the
     whole set is redrawn until ``Q`` is non-singular (rule 1): the paper's
-    rejection sampling, ordered so that k = 8 takes milliseconds.
+    rejection sampling, ordered so that k = 8 takes milliseconds. Of
+    ``candidates`` valid sets the one with the smallest condition number of
+    ``Q`` is returned: rule 1 only asks for a non-singular ``Q``, but phase
+    inference (Eq. (8)) amplifies noise by up to ``cond(Q)``, which for single
+    valid draws at k = 4 ranges from 1.7 to a few hundred (``candidates = 1``
+    is the paper's plain rejection sampling).
 
     Returns
     -------
@@ -99,6 +109,11 @@ def draw_phase_settings(k: int, rng: np.random.Generator, max_tries: int = 10_00
     if k > len(DEGREES):
         msg = f"k={k} regions need {k} distinct phases but only {len(DEGREES)} degrees exist in {{0, 20, ..., 340}}"
         raise ValueError(msg)
+    if int(candidates) < 1:
+        msg = f"candidates must be >= 1, got {candidates}"
+        raise ValueError(msg)
+    best, best_cond = None, np.inf
+    found = 0
     for _ in range(max_tries):
         rows = [_draw_setting(k, rng, max_tries) for _ in range(k // 2)]
         if any(r is None for r in rows):
@@ -108,6 +123,13 @@ def draw_phase_settings(k: int, rng: np.random.Generator, max_tries: int = 10_00
             check_phase_settings(s, k)
         except ValueError:
             continue
-        return s
-    msg = f"no valid phase settings for k={k} found in {max_tries} draws"
-    raise RuntimeError(msg)
+        cond = float(np.linalg.cond(phase_matrix(s)))
+        if cond < best_cond:
+            best, best_cond = s, cond
+        found += 1
+        if found >= candidates:
+            break
+    if best is None:
+        msg = f"no valid phase settings for k={k} found in {max_tries} draws"
+        raise RuntimeError(msg)
+    return best

@@ -56,3 +56,17 @@ def test_impossible_k_reports_failure():
     # 16 distinct degrees out of 18 with every neighbour step > 0.5 in cosine: (almost) never
     with pytest.raises(RuntimeError, match="no valid phase settings"):
         phases.draw_phase_settings(16, np.random.default_rng(0), max_tries=50)
+
+
+@pytest.mark.parametrize("k,bound", [(2, 1.5), (4, 4.0), (8, 12.0)])
+def test_best_conditioned_of_the_candidates_is_kept(k, bound):
+    conds = []
+    for seed in range(5):
+        s = phases.draw_phase_settings(k, np.random.default_rng(seed))
+        conds.append(np.linalg.cond(phases.phase_matrix(s)))
+        single = phases.draw_phase_settings(k, np.random.default_rng(seed), candidates=1)
+        # the first valid draw is one of the candidates: keeping the best is never worse
+        assert conds[-1] <= np.linalg.cond(phases.phase_matrix(single)) + 1e-9
+    assert max(conds) < bound
+    with pytest.raises(ValueError, match="candidates"):
+        phases.draw_phase_settings(k, np.random.default_rng(0), candidates=0)
