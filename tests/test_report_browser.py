@@ -75,3 +75,16 @@ def test_a_real_sweep_report_loads(tmp_path):
     attrs, errors = open_page(tmp_path / "scene-sphere.html", tmp_path / "profile")
     assert attrs.get("images-total") == str(6 * ok) == attrs.get("images-loaded"), attrs
     assert errors == []
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
+def test_the_dispersion_report_loads(tmp_path):
+    from evaluate.sweep import load_sweep, read_results, run_sweep
+
+    sweep = Path(__file__).parents[1] / "sweeps" / "dispersion.toml"
+    run_sweep(load_sweep(sweep, test=True), tmp_path, progress=False)
+    page = write_report(tmp_path, read_results(tmp_path / "results.csv"), {})
+    attrs, errors = open_page(page, tmp_path / "profile", OUT / "dispersion-report.png")
+    # 3 figures, truth, 2 runs x 4 grid pictures, and the Fig. 6 row: truth, two composites, difference
+    assert attrs.get("images-total") == str(3 + 1 + 2 * 4 + 4) == attrs.get("images-loaded"), attrs
+    assert errors == []
