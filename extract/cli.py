@@ -13,7 +13,7 @@ def _extract(args) -> int:
     opts = json.loads(args.solver_options) if args.solver_options else None
     matte = extract(args.acquisition, method=args.method, solver=args.solver, threshold=args.threshold,
                     mask=args.mask, mask_threshold=args.mask_threshold, max_lines=args.max_lines,
-                    progress=not args.quiet, solver_options=opts)
+                    progress=not args.quiet, solver_options=opts, noise=None if args.no_noise_model else "auto")
     matte.save(args.output, overwrite=args.overwrite)
     s = matte.meta["seconds"]
     low = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
@@ -95,6 +95,8 @@ def register(sub) -> None:
     p.add_argument("--mask-threshold", type=float, default=MASK_THRESHOLD)
     p.add_argument("--max-lines", type=int, default=MAX_LINES, help="rows/columns kept per pixel")
     p.add_argument("--solver-options", help='JSON, e.g. \'{"K": 4}\' or \'{"lam": 0.02}\'')
+    p.add_argument("--no-noise-model", action="store_true",
+                   help="ignore the manifest's camera noise model (DGS then fits until the residual stops falling)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_extract)

@@ -81,7 +81,8 @@ def compute_mask(acq: Acquisition, threshold: float = mask_mod.MASK_THRESHOLD) -
 def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: float = weights.PAPER_THRESHOLD,
             mask: str | np.ndarray = "stripes", mask_threshold: float = mask_mod.MASK_THRESHOLD,
             max_lines: int = MAX_LINES, batch: int = BATCH, progress: bool = True,
-            solver_options: dict | None = None, workers: int | None = None) -> EnvironmentMatte:
+            solver_options: dict | None = None, workers: int | None = None,
+            noise: str | dict | None = "auto") -> EnvironmentMatte:
     """Extract an environment matte from an acquisition.
 
     Parameters
@@ -101,6 +102,13 @@ def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: f
         Pixel batches solved in parallel threads (default: all cores). Each
         thread's BLAS runs single-threaded: the batched small solves scale
         across cores far better than BLAS threads inside one of them.
+    noise : 'auto', dict or None
+        The camera's noise model (a ``[sensor]`` table, :mod:`simulate.devices`):
+        the DGS solver stops growing a pixel's sparsity once its residual is
+        down to what that noise alone leaves. ``'auto'`` reads the
+        acquisition manifest's ``sensor`` (simulated acquisitions record it;
+        pass ``sensor=...`` to ``write_acquisition`` for photographs); None
+        fits until the residual stops falling.
 
     Returns
     -------
@@ -148,6 +156,15 @@ def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: f
     pixels, futures = [], []
     pending, pending_px = [], []
     opts = dict(solver_options or {})
+    sensor = acq.manifest.get("sensor") if noise == "auto" else noise
+    if sensor is not None and not isinstance(sensor, dict):
+        msg = f"noise must be 'auto', a sensor table or None, got {noise!r}"
+        raise ValueError(msg)
+    if sensor is not None:
+        from simulate.devices import check_sensor, is_ideal_sensor
+
+        check_sensor(sensor)
+        sensor = None if is_ideal_sensor(sensor) or method != "qian" or solver != "dgs" else sensor
     tiles = list(_tiles(acq.frames.shape, acq.frames.chunks))
     workers = max(1, os.cpu_count() or 1) if workers is None else max(1, int(workers))
     pool = ThreadPoolExecutor(workers)
@@ -158,7 +175,7 @@ def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: f
                     unit="px", disable=not progress, leave=False) as bar:
 
         def solve(sig):
-            out = _solve(sig, fams, Qs, black, solid, b, fn, solver, opts, threshold, max_lines, n)
+            out = _solve(sig, fams, Qs, black, solid, b, fn, solver, opts, threshold, max_lines, n, sensor)
             bar.update(len(sig))
             return out
 
@@ -204,7 +221,7 @@ def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: f
     order = np.argsort(px)
     t_end = time.perf_counter()
     meta = {"method": method, "solver": solver if method == "qian" else None, "threshold": threshold,
-            "solver_options": opts, "k": fams["row"][0].k, "N": fams["row"][0].N,
+            "solver_options": opts, "noise_model": sensor, "k": fams["row"][0].k, "N": fams["row"][0].N,
             "M": [f.M for f in fams["row"]], "m": sum(f.M for fl in fams.values() for f in fl),
             "acquisition": str(acq.path), "foreground_pixels": int(fg.sum()),
             "seconds": {"mask": t_mask - t_start, "solve": t_end - t_mask, "total": t_end - t_start}}
@@ -213,7 +230,15 @@ def extract(acquisition, method: str = "qian", solver: str = "dgs", threshold: f
                             channels=list(acq.manifest["channels"]), meta=meta)
 
 
-def _solve(sig, fams, Qs, black, solid, b, fn, solver, opts, T, L, n):
+def _noise_floor(y: np.ndarray, level: np.ndarray, sensor: dict) -> np.ndarray:
+    """Relative residual ``sqrt(M) sigma / ||y||`` the camera's noise alone leaves in ``y`` (B, M)."""
+    from simulate.devices import noise_std
+
+    norm = np.linalg.norm(y, axis=1)
+    return np.sqrt(y.shape[1]) * noise_std(level, sensor) / np.where(norm > 0, norm, np.inf)
+
+
+def _solve(sig, fams, Qs, black, solid, b, fn, solver, opts, T, L, n, sensor=None):
     """Row and column weights of a batch of pixels, every channel: Eqs. (3)/(6)-(8), then (4)."""
     P, C, _ = sig.shape
     out = {"row_index": np.zeros((P, C, min(L, n)), np.int32), "row_weight": np.zeros((P, C, min(L, n)), np.float32),
@@ -226,7 +251,9 @@ def _solve(sig, fams, Qs, black, solid, b, fn, solver, opts, T, L, n):
         for a, axis in enumerate(("row", "col")):
             Xq, res, cap = [], [], []
             for fam in fams[axis]:
-                X, r, capped = fn(s[:, fam.index] - dc[:, None], fam, solver=solver, **opts)
+                y = s[:, fam.index] - dc[:, None]
+                extra = {"noise": _noise_floor(y, dc, sensor)} if sensor is not None else {}
+                X, r, capped = fn(y, fam, solver=solver, **opts, **extra)
                 Xq.append(X)
                 res.append(r)
                 cap.append(capped)

@@ -152,6 +152,28 @@ def capture(x: np.ndarray, s: dict | None, rng: np.random.Generator) -> np.ndarr
     return (e / scale).astype(np.float32)
 
 
+def noise_std(x, s: dict | None) -> np.ndarray:
+    """Standard deviation of :func:`capture`'s noise at expected intensity ``x`` (same units).
+
+    Shot noise ``sqrt(x / (exposure full_well))``, read noise
+    ``read_noise / (exposure full_well)`` and the quantiser's ``step / sqrt(12)``
+    add in quadrature. Zero for an ideal camera. Extraction uses it to stop
+    fitting where the residual is down to the noise (the discrepancy principle).
+    """
+    x = np.clip(np.asarray(x, dtype=float), 0.0, None)
+    if is_ideal_sensor(s):
+        return np.zeros_like(x)
+    scale = float(s["exposure"]) * float(s["full_well"])
+    var = np.zeros_like(x)
+    if s["shot_noise"]:
+        var = var + x / scale
+    var = var + (float(s["read_noise"]) / scale) ** 2
+    if s["bits"]:
+        step = float(s["full_well"]) / ((1 << int(s["bits"])) - 1) / scale
+        var = var + step**2 / 12
+    return np.sqrt(var)
+
+
 def noise_sensor(level: float, base: dict) -> dict:
     """A sensor whose shot noise has standard deviation ``level`` at full-scale intensity 1.
 

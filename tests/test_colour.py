@@ -350,3 +350,28 @@ def test_trophy_per_channel_mse_within_twice_mono(tmp_path):
     assert out["colour"]["captures"] == 3 and out["mono"]["captures"] == 1
     assert out["colour"]["mse"] < 2 * out["mono"]["mse"], (out["colour"]["mse"], out["mono"]["mse"])
     assert out["colour"]["colour_mse"] < out["colour"]["mse"]  # the smooth test image is easier than checkers
+
+
+def test_noise_std_matches_the_camera(rng):
+    s = {**SENSOR, "shot_noise": True, "full_well": 2000.0, "read_noise": 20.0, "bits": 10}
+    x = np.full(200_000, 0.3)
+    measured = devices.capture(x, s, rng).std()
+    assert devices.noise_std(0.3, s) == pytest.approx(measured, rel=0.03)
+    assert devices.noise_std(0.3, SENSOR) == 0
+
+
+def test_noise_model_stops_fitting_noise(tmp_path):
+    from evaluate.metrics import evaluate
+    from simulate.pipeline import simulate
+
+    s = tiny("sphere", res=32, n=64, spp=8).override(truth_spp=16, sigma=0.4, noise=0.03)
+    acq = simulate(s, tmp_path / "a", progress=False)
+    with_model = extract(acq, progress=False)
+    without = extract(acq, progress=False, noise=None)
+    assert with_model.meta["noise_model"]["shot_noise"] and without.meta["noise_model"] is None
+    a, b = evaluate(with_model, acq, oracle=False), evaluate(without, acq, oracle=False)
+    assert a["mse"] < 1.1 * b["mse"]
+    # without the model, noisy pixels grow their sparsity to the cap and are flagged
+    assert with_model.capped.mean() < without.capped.mean()
+    with pytest.raises(ValueError, match="noise must be"):
+        extract(acq, progress=False, noise="loud")

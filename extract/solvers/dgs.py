@@ -110,7 +110,8 @@ def k_schedule(k_max: int, growth: float = 1.5) -> list[int]:
 
 
 def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, tol: float = 1e-5,
-           stall: float = 0.9, patience: int = 3, growth: float = 1.5, inner_patience: int = 1, **kw):
+           stall: float = 0.9, patience: int = 3, growth: float = 1.5, inner_patience: int = 1,
+           noise: np.ndarray | None = None, **kw):
     """DGS with adaptive sparsity (AdaDGS) when ``K`` is None.
 
     ``K`` grows along :func:`k_schedule` (``growth`` per step) for every
@@ -119,7 +120,9 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     growing after ``patience`` steps without such a gain (noise is not worth
     more groups; a single step can fail on an unlucky support). Each ``K``
     runs DGS from a cold start until ``inner_patience`` iterations bring no
-    improvement.
+    improvement. ``noise`` (per pixel, relative to ``||y||``): the residual the
+    camera's noise alone leaves; a pixel whose residual reaches it stops
+    growing (the discrepancy principle: more groups would fit noise).
 
     Returns
     -------
@@ -141,6 +144,7 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     used = np.zeros(B, dtype=int)
     iters = np.zeros(B, dtype=int)
     stale = np.zeros(B, dtype=int)
+    tol = np.full(B, float(tol)) if noise is None else np.maximum(float(tol), np.asarray(noise, dtype=float))
     active = res > tol
     for k in k_schedule(K_max, growth):
         if not active.any():
@@ -153,7 +157,7 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
         gain = rk < stall * res[idx]
         X[idx[gain]], res[idx[gain]], used[idx[gain]] = Xk[gain], rk[gain], k
         stale[idx] = np.where(gain, 0, stale[idx] + 1)
-        active[idx[(res[idx] <= tol) | (stale[idx] >= patience)]] = False
+        active[idx[(res[idx] <= tol[idx]) | (stale[idx] >= patience)]] = False
     # still improving at K_max: the signal wants more groups than M frames can determine
     capped = (used >= K_max) & (res > tol) & (stale < patience)
     return X, {"residual": res, "K": used, "iterations": iters, "capped": capped}
