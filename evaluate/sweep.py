@@ -77,6 +77,7 @@ class Sweep:
     source: str = ""
     path: Path | None = None
     runs: list = field(default_factory=list)
+    zipped: list = field(default_factory=list)
 
 
 def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
@@ -91,9 +92,9 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
     except tomllib.TOMLDecodeError as err:
         msg = f"sweep {path} is not valid TOML: {err}"
         raise SweepError(msg) from err
-    unknown = set(data) - {"grid", "settings", "test", "description"}
+    unknown = set(data) - {"grid", "settings", "test", "description", "zip"}
     if unknown:
-        msg = f"sweep {path}: unknown tables {sorted(unknown)}; known: description, grid, settings, test"
+        msg = f"sweep {path}: unknown tables {sorted(unknown)}; known: description, grid, settings, test, zip"
         raise SweepError(msg)
     grid = {**GRID_KEYS, **data.get("grid", {})}
     settings = dict(data.get("settings", {}))
@@ -113,13 +114,30 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
         if not isinstance(values, list) or not values:
             msg = f"sweep {path}: grid.{key} must be a non-empty list, got {values!r}"
             raise SweepError(msg)
-    return Sweep(grid=grid, settings=settings, source=text, path=path)
+    zipped = data.get("zip", [])
+    if not isinstance(zipped, list) or set(zipped) - set(GRID_KEYS):
+        msg = f"sweep {path}: zip must list grid keys to vary together, got {zipped!r}"
+        raise SweepError(msg)
+    if len({len(grid[k]) for k in zipped}) > 1:
+        msg = f"sweep {path}: zipped keys {zipped} need lists of equal length, got {[len(grid[k]) for k in zipped]}"
+        raise SweepError(msg)
+    return Sweep(grid=grid, settings=settings, source=text, path=path, zipped=list(zipped))
 
 
 def expand(sweep: Sweep) -> list[dict]:
-    """Every combination of the grid, in file order."""
-    keys = list(GRID_KEYS)
-    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(sweep.grid[k] for k in keys))]
+    """Every combination of the grid, in file order; ``zip`` keys vary together, not crossed."""
+    keys = [k for k in GRID_KEYS if k not in sweep.zipped]
+    axes = [[(v,) for v in sweep.grid[k]] for k in keys]
+    if sweep.zipped:
+        keys.append(tuple(sweep.zipped))
+        axes.append(list(zip(*(sweep.grid[k] for k in sweep.zipped), strict=True)))
+    runs = []
+    for combo in itertools.product(*axes):
+        run = {}
+        for key, values in zip(keys, combo, strict=True):
+            run.update(zip(key if isinstance(key, tuple) else (key,), values, strict=True))
+        runs.append({k: run[k] for k in GRID_KEYS})
+    return runs
 
 
 def skip_reason(run: dict, n: int, seen: set) -> str | None:

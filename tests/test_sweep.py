@@ -196,3 +196,17 @@ def test_precompensation_without_gamma_is_skipped(tmp_path):
                  '[settings]\nresolution = 16\nbackdrop_res = 16\nspp = 2\ntruth_spp = 2\n')
     rows = sw.read_results(sw.run_sweep(sw.load_sweep(p), tmp_path / "o", progress=False))
     assert rows[0]["status"] == "skipped" and "gamma 1" in rows[0]["reason"]
+
+
+def test_zipped_keys_vary_together(tmp_path):
+    p = tmp_path / "z.toml"
+    p.write_text('zip = ["k", "sigma"]\n[grid]\nscene = ["sphere", "goblet"]\nk = [2, 4]\nsigma = [0.2, 0.3]\n')
+    runs = sw.expand(sw.load_sweep(p))
+    assert [(r["scene"], r["k"], r["sigma"]) for r in runs] == [
+        ("sphere", 2, 0.2), ("sphere", 4, 0.3), ("goblet", 2, 0.2), ("goblet", 4, 0.3)]
+    p.write_text('zip = ["k", "sigma"]\n[grid]\nk = [2, 4]\nsigma = [0.2]\n')
+    with pytest.raises(sw.SweepError, match="equal length"):
+        sw.load_sweep(p)
+    p.write_text('zip = ["kk"]\n[grid]\nk = [2]\n')
+    with pytest.raises(sw.SweepError, match="zip must list grid keys"):
+        sw.load_sweep(p)
