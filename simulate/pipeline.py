@@ -63,7 +63,8 @@ def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: 
         msg = f"{out} already exists; pass --overwrite to replace it"
         raise FileExistsError(msg)
     a = scene.acquisition
-    plan = plan_mod.make_plan(scene.n, int(a["k"]), float(a["sigma"]), seed=scene.render["seed"], o=int(a["o"]))
+    plan = plan_mod.make_plan(scene.n, int(a["k"]), float(a["sigma"]), seed=scene.render["seed"], o=int(a["o"]),
+                              phase_candidates=int(a["phase_candidates"]))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
     if tmp.exists():

@@ -59,7 +59,7 @@ def frames_per_family(n: int, k: int, sigma: float) -> int:
 
 def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
               o: int = backdrops.DEFAULT_O, f_offset: int = backdrops.F_OFFSET,
-              phase_settings=None) -> Plan:
+              phase_settings=None, phase_candidates: int = phases.CANDIDATES) -> Plan:
     """Plan a complete acquisition: black, solid, stripes, then frequency frames.
 
     Parameters
@@ -72,6 +72,10 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
         Measurement cost; ``sigma = 1`` captures every frame (``M = N``) at k = 2.
     seed : int
         Seeds the frame ids ``omega`` and the phase settings.
+    phase_candidates : int
+        Valid phase draws among which the best-conditioned is kept
+        (:func:`simulate.phases.draw_phase_settings`; 1 = the paper's plain
+        rejection sampling).
     phase_settings : array_like, optional
         Use these instead of drawing them; checked against Section 4.3.3.
 
@@ -95,7 +99,7 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
         raise ValueError(msg)
     rng = np.random.default_rng(seed)
     if phase_settings is None:
-        settings = phases.draw_phase_settings(k, rng)
+        settings = phases.draw_phase_settings(k, rng, candidates=phase_candidates)
     else:
         settings = np.atleast_2d(np.asarray(phase_settings, dtype=float))
         phases.check_phase_settings(settings, k)

@@ -24,7 +24,7 @@ DEFAULTS = {
                  "size": [8.0, 8.0], "resolution": 256},
     "ambient": {"radiance": 0.05},
     "render": {"spp": 16, "max_depth": 16, "seed": 0, "truth_spp": 256},
-    "acquisition": {"k": 2, "sigma": 0.1, "o": 11, "checker_sizes": [8, 16, 32]},
+    "acquisition": {"k": 2, "sigma": 0.1, "o": 11, "checker_sizes": [8, 16, 32], "phase_candidates": 64},
     "spectra": {"display": "Apple Studio Display", "sensor": "mono", "bins": "auto"},
     "display": {"gamma": 1.0, "precompensate": False, "black_level": 0.0, "bits": 0},
     "sensor": {"shot_noise": False, "full_well": 20000.0, "read_noise": 0.0, "exposure": 1.0,
@@ -88,7 +88,7 @@ class Scene:
         for key in ("spp", "seed", "max_depth", "truth_spp"):
             if kw.get(key) is not None:
                 s.render[key] = int(kw[key])
-        for key in ("k", "sigma"):
+        for key in ("k", "sigma", "phase_candidates"):
             if kw.get(key) is not None:
                 s.acquisition[key] = kw[key]
         for table in ("display", "sensor"):
@@ -238,6 +238,7 @@ def validate(s: Scene) -> None:
         _positive(s, f"render.{key}", s.render[key], integer=True)
     if not isinstance(s.render["seed"], int) or s.render["seed"] < 0:
         raise SceneError(f"scene {s.name!r}: render.seed must be an integer >= 0, got {s.render['seed']!r}")
+    _positive(s, "acquisition.phase_candidates", s.acquisition["phase_candidates"], integer=True)
     sizes = s.acquisition["checker_sizes"]
     if not isinstance(sizes, list) or not sizes:
         raise SceneError(f"scene {s.name!r}: acquisition.checker_sizes must be a non-empty list")

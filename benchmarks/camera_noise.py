@@ -1,0 +1,64 @@
+"""Camera noise: the best-conditioned phase settings and the noise-aware DGS stop, side by side.
+
+Simulates the sphere (128 px, n = 512, sigma = 0.2, 32 spp) with and without
+shot noise and prints, on the same acquisitions:
+
+- k = 4 and 8 with the paper's plain rejection-sampled phase settings
+  (``phase_candidates = 1``) beside the best-conditioned of 64 valid draws
+  (the default): cond(Q), MSE, median source-location error;
+- k = 2 extracted with the camera noise model (the default) and without
+  (``noise=None``): extraction seconds and MSE.
+
+    .venv/bin/python benchmarks/camera_noise.py [--noise 0.04]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from evaluate.metrics import evaluate
+from extract.pipeline import extract
+from simulate import acquisition, phases
+from simulate.pipeline import simulate
+from simulate.scene import load_scene
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.04])
+    ap.add_argument("--resolution", type=int, default=128)
+    ap.add_argument("--n", type=int, default=512)
+    args = ap.parse_args()
+    base = load_scene("sphere").override(resolution=args.resolution, backdrop_res=args.n, spp=32, truth_spp=128,
+                                         sigma=0.2)
+    with tempfile.TemporaryDirectory() as tmp:
+        donor = None
+        for noise in args.noise:
+            print(f"shot noise {noise}:")
+            for k in (4, 8):
+                for cand in (1, phases.CANDIDATES):
+                    s = base.override(k=k, noise=noise or None, phase_candidates=cand)
+                    path = simulate(s, Path(tmp) / f"n{noise}-k{k}-c{cand}", progress=False, reuse=donor)
+                    donor = donor or path
+                    settings = acquisition.open_acquisition(path).manifest["plan"]["phase_settings_deg"]
+                    r = evaluate(extract(path, progress=False), path, oracle=False)
+                    print(f"  k={k} phase candidates {cand:>2}: cond(Q) {np.linalg.cond(phases.phase_matrix(settings)):6.2f}"
+                          f"  MSE {r['mse']:.4f}  median source error {r['source_error_median_px']:.2f} px")
+            path = simulate(base.override(k=2, noise=noise or None), Path(tmp) / f"n{noise}-k2", progress=False,
+                            reuse=donor)
+            for model in ("auto", None):
+                t0 = time.perf_counter()
+                m = extract(path, progress=False, noise=model)
+                dt = time.perf_counter() - t0
+                r = evaluate(m, path, oracle=False)
+                print(f"  k=2 noise model {'on ' if model else 'off'}: {dt:6.1f} s  MSE {r['mse']:.4f}  "
+                      f"capped {m.capped.any(axis=-1).mean():.1%}")
+
+
+if __name__ == "__main__":
+    main()
