@@ -102,19 +102,35 @@ def pareto_front(points: np.ndarray) -> np.ndarray:
     return np.array(front, dtype=int)
 
 
+def over_seeds(rows: list[dict], metric: str):
+    """``(sigma, mean, min, max)`` of ``metric`` over the seeds of each measured sigma, sorted by sigma."""
+    by = {}
+    for r in rows:
+        by.setdefault(round(float(r["sigma"]), 6), []).append(float(r[metric]))
+    x = np.array(sorted(by))
+    vals = [np.array(by[v]) for v in x]
+    return (x, np.array([v.mean() for v in vals]), np.array([v.min() for v in vals]),
+            np.array([v.max() for v in vals]))
+
+
 def versus_sigma(rows: list[dict], scene: str, metric: str, ylabel: str, logy: bool = True) -> bytes:
-    """Fig. 2 of the paper: ``metric`` against measurement cost, one line per k; DFT as markers."""
+    """Fig. 2 of the paper: ``metric`` against measurement cost, one line per k; DFT as markers.
+
+    Several seeds of a setting are averaged, their range shaded (CS) or as error bars (DFT).
+    """
     fig, ax = plt.subplots(figsize=(5, 3.6))
     ok = _ok(rows, scene)
     for k, var in sorted({(r["k"], variant_label(r)) for r in ok}):
         mine = [r for r in ok if r["k"] == k and variant_label(r) == var]
         tag = f"k = {k}" + (f", {var}" if var else "")
-        cs = sorted((r["sigma"], r[metric]) for r in mine if r["method"] == "qian")
-        if cs:
-            ax.plot(*zip(*cs, strict=True), marker="o", label=f"CS, {tag}")
-        dft = [(r["sigma"], r[metric]) for r in mine if r["method"] == "dft"]
-        if dft:
-            ax.scatter(*zip(*dft, strict=True), marker="x", s=50, label=f"DFT, {tag}")
+        x, mean, lo, hi = over_seeds([r for r in mine if r["method"] == "qian"], metric)
+        if len(x):
+            line = ax.plot(x, mean, marker="o", label=f"CS, {tag}")[0]
+            if np.any(hi > lo):  # several seeds: their range
+                ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+        x, mean, lo, hi = over_seeds([r for r in mine if r["method"] == "dft"], metric)
+        if len(x):
+            ax.errorbar(x, mean, yerr=[mean - lo, hi - mean], fmt="x", ms=7, capsize=2, label=f"DFT, {tag}")
     if metric == "mse" and ok:
         ax.axhline(np.mean([r["noise_floor_mse"] for r in ok]), color="gray", ls=":", label="noise floor")
         if "oracle_mse" in ok[0]:

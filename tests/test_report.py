@@ -77,3 +77,13 @@ def test_noise_and_gamma_figures_appear_when_the_grid_varies_them():
     assert "noise 0.01" in html and "gamma 2.2, pre-compensated" in html  # runs are labelled by their variant
     html, files = render_index(_rows(), {}, title="t")
     assert "sphere-noise.png" not in files and "sphere-gamma.png" not in files
+
+
+def test_seeds_are_averaged_in_fig2():
+    rows = [{"scene": "s", "method": "qian", "k": 2, "sigma": 0.1, "mse": v, "status": "ok"} for v in (0.01, 0.03)]
+    rows.append({"scene": "s", "method": "qian", "k": 2, "sigma": 0.2, "mse": 0.005, "status": "ok"})
+    x, mean, lo, hi = figures.over_seeds(rows, "mse")
+    np.testing.assert_allclose(x, [0.1, 0.2])
+    np.testing.assert_allclose(mean, [0.02, 0.005])
+    np.testing.assert_allclose(lo, [0.01, 0.005])
+    np.testing.assert_allclose(hi, [0.03, 0.005])
