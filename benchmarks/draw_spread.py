@@ -1,0 +1,48 @@
+"""How much the composite error depends on the random draw of frame ids and phase settings.
+
+Simulates the sphere (128 px, n = 512, 64 spp, k = 2, sigma = 0.1) for seeds 0-2 with the
+paper's plain rejection-sampled phases (``phase_candidates = 1``) and the best-conditioned
+of 64, and prints, per draw, the composite MSE for each ground-truth checkerboard at T = 0.5
+and T = 0.2, the separable oracle's at T = 0.2, and the fraction of pixels whose extracted
+source is more than 100 backdrop pixels from the true one.
+
+    .venv/bin/python benchmarks/draw_spread.py
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from evaluate.metrics import composite_errors, source_errors
+from extract.oracle import oracle_matte
+from extract.pipeline import extract
+from simulate import acquisition
+from simulate.pipeline import simulate
+from simulate.scene import load_scene
+
+
+def main() -> None:
+    base = load_scene("sphere").override(resolution=128, backdrop_res=512, spp=64, truth_spp=64, k=2, sigma=0.1)
+    with tempfile.TemporaryDirectory() as tmp:
+        for cand in (1, 64):
+            for seed in (0, 1, 2):
+                path = simulate(base.override(seed=seed, phase_candidates=cand), Path(tmp) / f"{cand}-{seed}",
+                                progress=False)
+                a = acquisition.open_acquisition(path)
+                mask = a.truth["mask"][:]
+                m = extract(a, progress=False)
+                fmt = lambda v: " / ".join(f"{x:.4f}" for x in v)  # noqa: E731
+                src = source_errors(m, a, per_pixel=True)["source_error_map"]
+                far = float(np.mean(src[np.isfinite(src)] > 100))
+                print(f"candidates {cand:>2} seed {seed} phases {a.manifest['plan']['phase_settings_deg']}: "
+                      f"T=0.5 {fmt(composite_errors(m, a, mask))}; "
+                      f"T=0.2 {fmt(composite_errors(extract(a, progress=False, threshold=0.2), a, mask))}; "
+                      f"oracle T=0.2 {fmt(composite_errors(oracle_matte(a, 0.2), a, mask))}; "
+                      f"sources > 100 px off {far:.1%}, capped {m.capped.any(axis=-1).mean():.1%}")
+
+
+if __name__ == "__main__":
+    main()
