@@ -95,9 +95,10 @@ def draw_phase_settings(k: int, rng: np.random.Generator, max_tries: int = 10_00
     rejection sampling, ordered so that k = 8 takes milliseconds. Of
     ``candidates`` valid sets the one with the smallest condition number of
     ``Q`` is returned: rule 1 only asks for a non-singular ``Q``, but phase
-    inference (Eq. (8)) amplifies noise by up to ``cond(Q)``, which for single
-    valid draws at k = 4 ranges from 1.7 to a few hundred (``candidates = 1``
-    is the paper's plain rejection sampling).
+    inference (Eq. (8)) amplifies noise by up to ``cond(Q)``, which a single
+    valid draw can leave far from 1 (k = 4, seed 0: 18.8, the best of 64: 1.66;
+    ``benchmarks/camera_noise.py``). ``candidates = 1`` is the paper's plain
+    rejection sampling.
 
     Returns
     -------
