@@ -136,9 +136,8 @@ def test_simulated_scene_composite_beats_the_paper_bound(tmp_path, name):
         oracle = float(((o.composite(B) - gt[..., j]) ** 2)[mask].mean())
         # The error depends on the draw of frame ids and phases: sphere, six draws (seeds 0-2,
         # 1 and 64 phase candidates), T = 0.5: 0.0144-0.0229 for 8-pixel squares, 0.0082-0.0246
-        # for 32 (oracle 0.0098). The bad draws have 4-15% of pixels whose sources are 100+
-        # backdrop pixels off, three quarters of them flagged capped: pixels with more contributing
-        # rows than M = 51 frames determine. So the bound is loose; the mean is the metric to watch.
+        # for 32 (oracle 0.0098; benchmarks/draw_spread.py). The bad draws have 4-15% of pixels
+        # whose sources are 100+ backdrop pixels off. So the bound is loose.
         assert mse < 0.03, (e, mse, oracle)
         assert mse < 2.5 * oracle + 0.003, (e, mse, oracle)
         # a lower threshold keeps more of the true lines: T = 0.2 gave 0.0082-0.0137 for 8-pixel
