@@ -34,26 +34,25 @@ def _label(r: dict) -> str:
 
 
 def dispersion_pairs(scene_rows: list[dict], out_dir: Path | None) -> list[dict]:
-    """Fig. 6: for runs that differ only in dispersion, the ground truth and both composites (test image).
+    """Fig. 6: for runs the sweep paired by dispersion (their ``pair`` column), the ground truth and both composites.
 
     Needs the runs' colour pictures (colour acquisitions); ``out_dir`` (the
     sweep directory) is where to look for them, None to skip the check.
     """
-    def key(r):
-        return (r["method"], r["k"], round(r["sigma"], 6), r.get("noise"), r.get("gamma"), r.get("precompensate"),
-                r.get("channels"))
-
-    off = {key(r): r for r in scene_rows if figures._is(r.get("dispersion"), False) and r.get("matte")}
-    pairs = []
+    by_pair = {}
     for r in scene_rows:
-        o = off.get(key(r))
-        if o is None or figures._is(r.get("dispersion"), False) or not r.get("matte"):
-            continue
-        if out_dir is not None and not (out_dir / "cache" / "images" / r["matte"] / "colour_truth.png").exists():
+        if r.get("pair") and r.get("matte"):
+            by_pair.setdefault(str(r["pair"]), {})["off" if figures._is(r.get("dispersion"), False) else "on"] = r
+    pairs = []
+    for key, both in by_pair.items():
+        r, o = both.get("on"), both.get("off")
+        if r is None or o is None:
             continue
         d = f"cache/images/{r['matte']}"
-        diff = f"cache/pairs/{o['pair']}.png" if o.get("pair") else None
-        if diff and out_dir is not None and not (out_dir / diff).exists():
+        if out_dir is not None and not (out_dir / d / "colour_truth.png").exists():
+            continue
+        diff = f"cache/pairs/{key}.png"
+        if out_dir is not None and not (out_dir / diff).exists():
             diff = None
         pairs.append({"label": _label(r), "truth": f"{d}/colour_truth.png", "composite": f"{d}/colour_composite.png",
                       "flat": f"cache/images/{o['matte']}/colour_composite.png", "difference": diff,

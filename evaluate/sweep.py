@@ -257,9 +257,8 @@ def scene_data(scene, devices: bool = True) -> dict:
 
 def _acq_stage(scene, settings: dict, mode: str, cache: Path, versions: dict):
     """Cache key and directory of a run's acquisition (its scene carries k, sigma and seed)."""
-    a = scene.acquisition
-    key = digest({"scene": scene_data(scene), "settings": settings, "mode": mode,
-                  "k": a["k"], "sigma": a["sigma"], "acquisition": a, "versions": versions})
+    key = digest({"scene": scene_data(scene), "settings": settings, "mode": mode, "acquisition": scene.acquisition,
+                  "versions": versions})
     return key, cache / "acquisitions" / key
 
 

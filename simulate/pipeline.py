@@ -213,8 +213,7 @@ def _write_truth(scene, transports, path: Path, progress: bool):
         with _bar(len(entries), f"rendering ground truth ({name})", progress) as bar:
             renderer.write(entries, arr, progress=bar.update)
         renders[name] = arr[:]
-    diff = (renders["checker"] - renders["checker_repeat"]) ** 2
-    floor = [float(diff[mask][:, :, j].mean()) if mask.any() else 0.0 for j in range(len(entries))]
+    floor = _noise_floor(renders["checker"], renders["checker_repeat"], mask)
     colour = _write_colour_truth(scene, renderer, g, mask, progress) if len(transports) > 1 else None
 
     worst = float(cut_energy[mask].mean()) if mask.any() else 0.0
@@ -236,6 +235,13 @@ def _write_truth(scene, transports, path: Path, progress: bool):
     return g, info
 
 
+def _noise_floor(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> list[float]:
+    """MSE over ``mask`` between two independent renders ``(h, w, c, J)``, per backdrop ``j``."""
+    if not mask.any():
+        return [0.0] * a.shape[-1]
+    return ((a - b) ** 2)[mask].mean(axis=(0, 1)).tolist()
+
+
 def _write_colour_truth(scene, renderer, g, mask, progress) -> dict:
     """Direct renders in front of colour backdrops, twice (noise floor), each channel seeing its primaries."""
     from . import testimages
@@ -254,7 +260,6 @@ def _write_colour_truth(scene, renderer, g, mask, progress) -> dict:
                 bar.update(1)
         g.create_array(name, data=arr)
         renders[name] = arr
-    diff = (renders["colour"] - renders["colour_repeat"]) ** 2
-    floor = [float(diff[mask][:, :, j].mean()) if mask.any() else 0.0 for j in range(len(entries))]
+    floor = _noise_floor(renders["colour"], renders["colour_repeat"], mask)
     return {"backdrops": entries, "mix": mix.tolist(), "display": display, "noise_floor_mse": floor}
 

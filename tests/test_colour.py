@@ -173,7 +173,7 @@ DISPLAY = {"gamma": 1.0, "precompensate": False, "black_level": 0.0, "bits": 0}
 
 def test_ideal_display_is_the_identity():
     v = np.linspace(0, 1, 11)
-    assert devices.show(v, DISPLAY) is v or np.array_equal(devices.show(v, DISPLAY), v)
+    assert np.array_equal(devices.show(v, DISPLAY), v)
     assert np.array_equal(devices.show(v, None), v)
 
 
