@@ -28,7 +28,7 @@ setup() {
     touch "$stamp"
   fi
   # Mitsuba's LLVM variants need libLLVM >= 16: find it, or install Debian's libllvm19
-  "$VENV/bin/python" -m simulate.llvm --install >/dev/null
+  "$VENV/bin/python" -m envmatte.simulate.llvm --install >/dev/null
 }
 
 case "${1:-demo}" in

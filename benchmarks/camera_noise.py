@@ -7,7 +7,7 @@ shot noise and prints, on the same acquisitions:
   (``phase_candidates = 1``) beside the best-conditioned of 64 valid draws
   (the default): cond(Q), MSE, median source-location error;
 - k = 2 extracted with the camera noise model (the default) and without
-  (``noise=None``): extraction seconds and MSE.
+  (``noise_model=None``): extraction seconds and MSE.
 
     .venv/bin/python benchmarks/camera_noise.py [--noise 0.04]
 """
@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from evaluate.metrics import evaluate
-from extract.pipeline import extract
-from simulate import acquisition, phases
-from simulate.pipeline import simulate
-from simulate.scene import load_scene
+from envmatte.evaluate.metrics import evaluate
+from envmatte.extract.pipeline import extract
+from envmatte.simulate import acquisition, phases
+from envmatte.simulate.pipeline import simulate
+from envmatte.simulate.scene import load_scene
 
 
 def main() -> None:
@@ -53,7 +53,7 @@ def main() -> None:
                             reuse=donor)
             for model in ("auto", None):
                 t0 = time.perf_counter()
-                m = extract(path, progress=False, noise=model)
+                m = extract(path, progress=False, noise_model=model)
                 dt = time.perf_counter() - t0
                 r = evaluate(m, path, oracle=False)
                 print(f"  k=2 noise model {'on ' if model else 'off'}: {dt:6.1f} s  MSE {r['mse']:.4f}  "

@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from evaluate.metrics import composite_errors, source_errors
-from extract.oracle import oracle_matte
-from extract.pipeline import extract
-from simulate import acquisition
-from simulate.pipeline import simulate
-from simulate.scene import load_scene
+from envmatte.evaluate.metrics import composite_errors, source_errors
+from envmatte.evaluate.oracle import oracle_matte
+from envmatte.extract.pipeline import extract
+from envmatte.simulate import acquisition
+from envmatte.simulate.pipeline import simulate
+from envmatte.simulate.scene import load_scene
 
 
 def main() -> None:

@@ -15,12 +15,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from evaluate.metrics import composite_errors
-from extract.oracle import oracle_matte
-from extract.pipeline import extract
-from simulate import acquisition as acq
-from simulate.pipeline import simulate
-from simulate.scene import load_scene
+from envmatte.evaluate.metrics import composite_errors
+from envmatte.evaluate.oracle import oracle_matte
+from envmatte.extract.pipeline import extract
+from envmatte.simulate import acquisition as acq
+from envmatte.simulate.pipeline import simulate
+from envmatte.simulate.scene import load_scene
 
 
 def main() -> None:

@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from simulate import acquisition as acq
-from simulate import backdrops, compose, phases, plan
-from simulate.pipeline import simulate
-from simulate.scene import load_scene
+from envmatte.simulate import acquisition as acq
+from envmatte.simulate import backdrops, compose, phases, plan
+from envmatte.simulate.pipeline import simulate
+from envmatte.simulate.scene import load_scene
 
 
 def _acquire(T, F, entries, n, path):
@@ -48,7 +48,7 @@ def _mse(matte, T, F, n):
 
 
 def throughput(args) -> None:
-    from extract.pipeline import extract
+    from envmatte.extract.pipeline import extract
 
     tmp = Path(tempfile.mkdtemp(prefix="envmatte-bench-"))
     scene = load_scene("sphere").override(resolution=args.resolution, backdrop_res=args.n, spp=args.spp, truth_spp=4,

@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
-from simulate import backdrops, modes, phases, plan
-from simulate.scene import load_scene
+from envmatte.simulate import backdrops, modes, phases, plan
+from envmatte.simulate.scene import load_scene
 
 
 def frames_for(n: int, k: int, total: int) -> list[dict]:

@@ -1,4 +1,8 @@
-"""Figures of a results table (matplotlib, Agg): pure functions from rows to PNG bytes."""
+"""Figures of a results table (matplotlib, Agg): pure functions from rows to PNG bytes.
+
+Rows are the typed table's (:func:`evaluate.results.read_results`): booleans
+are booleans, and a missing value is None.
+"""
 
 from __future__ import annotations
 
@@ -22,11 +26,6 @@ def _ok(rows, scene=None):
     return [r for r in rows if r.get("status") == "ok" and (scene is None or r["scene"] == scene)]
 
 
-def _is(v, truth: bool) -> bool:
-    """A CSV cell as a boolean (the table stores True/False as text)."""
-    return str(v).lower() == str(truth).lower()
-
-
 def variant_label(r: dict) -> str:
     """The run's departures from its scene as stored (noise, display, dispersion, channels); '' for none."""
     parts = []
@@ -34,9 +33,9 @@ def variant_label(r: dict) -> str:
         parts.append(f"noise {r['noise']:g}")
     if r.get("gamma") not in (None, "", "scene"):
         parts.append(f"gamma {r['gamma']}")
-    if _is(r.get("precompensate"), True):
+    if r.get("precompensate") is True:
         parts.append("pre-compensated")
-    if _is(r.get("dispersion"), False):
+    if r.get("dispersion") is False:
         parts.append("no dispersion")
     if r.get("channels") not in (None, "", "scene"):
         parts.append(str(r["channels"]))
@@ -77,7 +76,7 @@ def versus_gamma(rows: list[dict], scene: str) -> bytes:
         for j, pre in enumerate((False, True)):
             vals = []
             for g in gammas:
-                m = [r["mse"] for r in ok if r["k"] == k and str(r.get("gamma")) == g and _is(r.get("precompensate"), pre)]
+                m = [r["mse"] for r in ok if r["k"] == k and str(r.get("gamma")) == g and r.get("precompensate") is pre]
                 vals.append(np.mean(m) if m else np.nan)
             x = np.arange(len(gammas)) + (2 * i + j - len(ks) + 0.5) * width
             ax.bar(x, vals, width, label=f"k = {k}, " + ("pre-compensated" if pre else "as shown"),

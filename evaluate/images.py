@@ -7,8 +7,8 @@ import io
 import numpy as np
 from PIL import Image
 
-from simulate import backdrops
-from simulate.preview import to_srgb8
+from envmatte.simulate import backdrops
+from envmatte.simulate.preview import to_srgb8
 
 
 def _png(rgb8: np.ndarray) -> bytes:
@@ -116,7 +116,7 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
 
 def channels_to_srgb(img: np.ndarray, mix: np.ndarray, display: str) -> np.ndarray:
     """Per-channel images ``(h, w, c)`` to 8-bit sRGB: display RGB recovered through the channel mix."""
-    from simulate.spectra import to_srgb
+    from envmatte.simulate.spectra import to_srgb
 
     mix = np.asarray(mix, dtype=float)
     if mix.shape[0] == 3 and abs(np.linalg.det(mix)) > 1e-6:

@@ -15,9 +15,9 @@ import json
 
 import numpy as np
 
-from extract.oracle import oracle_matte
-from simulate import backdrops
-from simulate.acquisition import Acquisition, AcquisitionError, open_acquisition
+from .oracle import oracle_matte
+from envmatte.simulate import backdrops
+from envmatte.simulate.acquisition import Acquisition, AcquisitionError, open_acquisition
 
 #: Section 5.2: patterns shown at 2 frames per second, so minutes = images / 120.
 FRAMES_PER_MINUTE = 120
@@ -47,7 +47,7 @@ def _masked_mse(a: np.ndarray, b: np.ndarray, mask: np.ndarray, per_channel: boo
 
 def colour_backdrops(acq: Acquisition) -> list[tuple[str, np.ndarray]]:
     """The colour ground truth's backdrops as each channel sees them: ``(name, (n, n, channels))``."""
-    from simulate import testimages
+    from envmatte.simulate import testimages
 
     info = acq.manifest["truth"].get("colour")
     if not info:

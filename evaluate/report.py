@@ -20,11 +20,14 @@ COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "varian
 
 
 def _env() -> jinja2.Environment:
-    return jinja2.Environment(loader=jinja2.PackageLoader("evaluate", "templates"),
+    return jinja2.Environment(loader=jinja2.PackageLoader("envmatte.evaluate", "templates"),
                               undefined=jinja2.StrictUndefined, autoescape=True)
 
 
 def _fmt(v):
+    """A table cell: floats to four digits, a missing value blank."""
+    if v is None:
+        return ""
     return f"{v:.4g}" if isinstance(v, float) else v
 
 
@@ -33,7 +36,7 @@ def _label(r: dict) -> str:
     return f"{r['method']} k={r['k']} sigma={r['sigma']:.3g}" + (f" ({var})" if var else "")
 
 
-def dispersion_pairs(scene_rows: list[dict], out_dir: Path | None) -> list[dict]:
+def dispersion_panels(scene_rows: list[dict], out_dir: Path | None) -> list[dict]:
     """Fig. 6: for runs the sweep paired by dispersion (their ``pair`` column), the ground truth and both composites.
 
     Needs the runs' colour pictures (colour acquisitions); ``out_dir`` (the
@@ -42,7 +45,7 @@ def dispersion_pairs(scene_rows: list[dict], out_dir: Path | None) -> list[dict]
     by_pair = {}
     for r in scene_rows:
         if r.get("pair") and r.get("matte"):
-            by_pair.setdefault(str(r["pair"]), {})["off" if figures._is(r.get("dispersion"), False) else "on"] = r
+            by_pair.setdefault(str(r["pair"]), {})["off" if r.get("dispersion") is False else "on"] = r
     pairs = []
     for key, both in by_pair.items():
         r, o = both.get("on"), both.get("off")
@@ -94,8 +97,8 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
                 for r in scene_rows if r.get("matte")]
         truth = f"cache/images/{scene_rows[0]['matte']}/truth.png" if grid else None
         scenes.append({"name": name, "figures": figs, "grid": grid, "truth": truth,
-                       "dispersion": dispersion_pairs(scene_rows, out_dir),
-                       "rows": [{c: _fmt(r.get(c, "")) for c in COLUMNS} | {"variant": figures.variant_label(r)}
+                       "dispersion": dispersion_panels(scene_rows, out_dir),
+                       "rows": [{c: _fmt(r.get(c)) for c in COLUMNS} | {"variant": figures.variant_label(r)}
                                 for r in scene_rows]})
     html = _env().get_template("index.html").render(
         title=title, scenes=scenes, columns=COLUMNS,

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simulate.acquisition import AcquisitionError
-from simulate.phases import check_phase_settings, phase_matrix
+from envmatte.simulate.acquisition import AcquisitionError
+from envmatte.simulate.phases import check_phase_settings, phase_matrix
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from simulate.registry import check_format
+from envmatte.errors import MatteError
+from envmatte.registry import check_format
 
 FORMAT = "envmatte-matte"
 VERSION = 1
@@ -28,8 +29,6 @@ LOW_CONFIDENCE = 0.5
 _ARRAYS = ("mask", "F", "rho", "pixels", "row_index", "row_weight", "col_index", "col_weight", "residual", "capped")
 
 
-class MatteError(ValueError):
-    """A matte file that is missing, corrupt, or used with a wrong background."""
 
 
 @dataclass

@@ -25,7 +25,8 @@ import numpy as np
 import scipy.sparse as sp
 import zarr
 
-from .registry import check_format
+from envmatte.errors import AcquisitionError
+from envmatte.registry import check_format
 
 FORMAT = "envmatte-acquisition"
 VERSION = 1
@@ -33,8 +34,6 @@ CHUNK = 32
 FAMILIES = {"black", "solid", "stripes", "frequency", "checkerboard", "image"}
 
 
-class AcquisitionError(ValueError):
-    """An acquisition directory that is missing, malformed or inconsistent."""
 
 
 def create_frames(path: Path, height: int, width: int, channels: int, frames: int):

@@ -17,8 +17,10 @@ import warnings
 
 from . import llvm
 
+from envmatte.errors import EnvmatteError
 
-class BackendError(RuntimeError):
+
+class BackendError(EnvmatteError, RuntimeError):
     """No Mitsuba variant can run the requested renderer."""
 
 

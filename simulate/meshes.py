@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from envmatte.errors import EnvmatteError
 
-class MeshError(ValueError):
+
+class MeshError(EnvmatteError):
     """A mesh that cannot be rendered correctly as specified."""
 
 

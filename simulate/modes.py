@@ -19,7 +19,7 @@ import numpy as np
 from . import compose, devices, materials, mitsuba_scene, seeds, transport
 from . import plan as plan_mod
 from .backend import mitsuba
-from .registry import lookup
+from envmatte.registry import lookup
 
 #: Pixel rows composed at once in transport mode (matches the zarr chunking).
 TILE = 32

@@ -33,15 +33,24 @@ CUT_WARN = 0.005
 
 
 def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: bool = False,
-             progress: bool = True, reuse: str | os.PathLike | None = None) -> Path:
+             progress: bool = True, reuse: str | os.PathLike | None = None, plan=None,
+             method: str | None = None) -> Path:
     """Simulate a complete environment-matting acquisition of ``scene``.
 
     Parameters
     ----------
     scene : simulate.scene.Scene
-        With overrides already applied (``k``, ``sigma`` in ``scene.acquisition``).
+        With overrides already applied.
     out : path
         Acquisition directory to create.
+    plan : Plan, optional
+        The backdrops to capture: an object with ``frames`` (frame entries in
+        capture order) and ``params()`` (recorded as the manifest's ``plan``),
+        such as a method's plan from the registry (``Method.make_plan``).
+        Default: the paper's plan, :func:`simulate.plan.make_plan` with the
+        ``k`` and ``sigma`` of ``scene.acquisition``.
+    method : str, optional
+        The method the plan was made for, recorded in the manifest's ``plan``.
     mode : {'transport', 'direct'}
         How the captured frames are rendered.
     overwrite : bool
@@ -62,9 +71,10 @@ def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: 
     if out.exists() and not overwrite:
         msg = f"{out} already exists; pass --overwrite to replace it"
         raise FileExistsError(msg)
-    a = scene.acquisition
-    plan = plan_mod.make_plan(scene.n, int(a["k"]), float(a["sigma"]), seed=scene.render["seed"], o=int(a["o"]),
-                              phase_candidates=int(a["phase_candidates"]))
+    if plan is None:
+        a = scene.acquisition
+        plan = plan_mod.make_plan(scene.n, int(a["k"]), float(a["sigma"]), seed=scene.render["seed"], o=int(a["o"]),
+                                  phase_candidates=int(a["phase_candidates"]))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
     if tmp.exists():
@@ -72,6 +82,8 @@ def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: 
     tmp.mkdir()
     try:
         manifest = _run(scene, plan, mode_cls, tmp, progress, reuse)
+        if method is not None:
+            manifest["plan"] = {"method": method, **manifest["plan"]}
         acq.write_manifest(tmp, manifest)
         acq.commit(tmp, out, overwrite)
     except BaseException:
@@ -123,9 +135,12 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
     ref_seed = seed
     ref_entries = [e for e in plan.frames if e["family"] != "frequency"]
     donor = _donor(scene, mode_cls.name, reuse) if reuse is not None else None
-    # the reference frames pass through the display and camera: reusable only when those match
+    # the reference frames pass through the display and camera: reusable only when those,
+    # and the backdrops they show (another method's plan may differ), match
     same_devices = donor is not None and all(donor.manifest.get(key) == json.loads(json.dumps(getattr(scene, key)))
-                                             for key in ("display", "sensor"))
+                                             for key in ("display", "sensor")) \
+        and [{k: v for k, v in e.items() if k != "index"} for e in donor.manifest.get("reference", [])] \
+        == json.loads(json.dumps(ref_entries))
     if donor is not None:
         truth_T = acq.transports(donor)
         for part in ("truth.zarr", "reference.zarr") if same_devices else ("truth.zarr",):

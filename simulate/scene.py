@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from envmatte.errors import EnvmatteError
+
 DEFAULTS = {
     "description": "",
     "camera": {"origin": [0.0, 0.0, 8.0], "target": [0.0, 0.0, 0.0], "up": [0.0, 1.0, 0.0],
@@ -39,7 +41,7 @@ OBJECT_KEYS = {"name", "mesh", "material", "transform"}
 TRANSFORM_KEYS = {"translate", "rotate", "scale"}
 
 
-class SceneError(ValueError):
+class SceneError(EnvmatteError):
     """A scene file that is malformed or names something that does not exist."""
 
 
@@ -139,7 +141,7 @@ def without_dispersion(obj: dict) -> dict:
 
 
 def builtin_dir():
-    return importlib.resources.files("scenes")
+    return importlib.resources.files("envmatte.scenes")
 
 
 def list_scenes() -> dict[str, str]:

@@ -18,6 +18,8 @@ from functools import cache
 
 import numpy as np
 
+from envmatte.errors import EnvmatteError
+
 #: Display primaries (colour-science ``MSDS_DISPLAY_PRIMARIES``); the paper used an LCD monitor.
 DEFAULT_DISPLAY = "Apple Studio Display"
 #: Monochrome sensor response: CIE 1924 photopic V(lambda), a silicon sensor behind an IR-cut
@@ -29,7 +31,7 @@ PRIMARIES = ("red", "green", "blue")
 GRID = np.arange(380.0, 781.0, 5.0)
 
 
-class SpectrumError(ValueError):
+class SpectrumError(EnvmatteError):
     """A display, sensor or primary that colour-science does not know."""
 
 

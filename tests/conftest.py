@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulate.scene import from_dict, load_scene
+from envmatte.simulate.scene import from_dict, load_scene
 
 
 def tiny(name: str = "sphere", res: int = 32, n: int = 32, spp: int = 16, **kw):
@@ -41,7 +41,7 @@ def planted_acquisition(path, n=32, k=2, sigma=0.5, h=6, w=5, blocks=None, seed=
     """
     import scipy.sparse as sp
 
-    from simulate import acquisition, compose, plan
+    from envmatte.simulate import acquisition, compose, plan
 
     rng = np.random.default_rng(seed)
     P = h * w

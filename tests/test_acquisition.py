@@ -6,9 +6,10 @@ import shutil
 import numpy as np
 import pytest
 
-from simulate import acquisition as acq
-from simulate import cli, plan
-from simulate.pipeline import simulate
+from envmatte.simulate import acquisition as acq
+from envmatte import cli
+from envmatte.simulate import plan
+from envmatte.simulate.pipeline import simulate
 from tests.conftest import tiny
 
 
@@ -98,7 +99,7 @@ def test_existing_output_is_never_clobbered(acquired, tmp_path):
 
 
 def test_failed_simulation_leaves_nothing_behind(tmp_path, monkeypatch):
-    from simulate import pipeline
+    from envmatte.simulate import pipeline
 
     def boom(*a, **k):
         raise RuntimeError("renderer died")

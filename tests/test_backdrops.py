@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from simulate import backdrops
+from envmatte.simulate import backdrops
 
 
 def test_frequencies_start_at_eleven_and_repeat_per_region():

@@ -9,8 +9,8 @@ SCRIPT = r"""
 import json, sys
 import numpy as np
 from tests.conftest import tiny
-from simulate import backdrops, modes
-from simulate.backend import BackendError
+from envmatte.simulate import backdrops, modes
+from envmatte.simulate.backend import BackendError
 s = tiny("sphere", res=12, n=16, spp=64)
 img = modes.DirectMode(s).render(backdrops.checkerboard(16, 4), seed=0)
 try:

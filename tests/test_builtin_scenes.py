@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from simulate import acquisition as acq
-from simulate.pipeline import simulate
-from simulate.scene import list_scenes
+from envmatte.simulate import acquisition as acq
+from envmatte.simulate.pipeline import simulate
+from envmatte.simulate.scene import list_scenes
 from tests.conftest import tiny
 
 

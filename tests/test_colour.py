@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from extract.pipeline import extract
-from simulate import backdrops, devices, materials, modes, spectra, testimages
-from simulate.scene import SceneError, load_scene
+from envmatte.extract.pipeline import extract
+from envmatte.simulate import backdrops, devices, materials, modes, spectra, testimages
+from envmatte.simulate.scene import SceneError, load_scene
 
 from .conftest import custom, planted_acquisition, tiny
 
@@ -111,7 +111,7 @@ def test_non_dispersive_channels_share_one_transport():
     s = tiny("sphere", res=12, n=16, spp=4)
     s3 = s.override()
     s3.channels = [{"name": c, "primary": c} for c in spectra.PRIMARIES]
-    from simulate.scene import validate
+    from envmatte.simulate.scene import validate
 
     validate(s3)
     t = modes.trace_channels(s3)
@@ -251,8 +251,8 @@ def test_noise_level_is_the_std_at_full_scale(rng):
 
 
 def test_noisy_simulation_is_seeded_and_keeps_the_truth_ideal(tmp_path):
-    from simulate.acquisition import open_acquisition
-    from simulate.pipeline import simulate
+    from envmatte.simulate.acquisition import open_acquisition
+    from envmatte.simulate.pipeline import simulate
 
     base = tiny("sphere", res=16, n=16, spp=4).override(truth_spp=4)
     noisy = base.override(noise=0.05)
@@ -268,8 +268,8 @@ def test_noisy_simulation_is_seeded_and_keeps_the_truth_ideal(tmp_path):
 
 
 def test_reuse_rerenders_the_reference_for_another_camera(tmp_path):
-    from simulate.acquisition import open_acquisition
-    from simulate.pipeline import simulate
+    from envmatte.simulate.acquisition import open_acquisition
+    from envmatte.simulate.pipeline import simulate
 
     base = tiny("sphere", res=16, n=16, spp=4).override(truth_spp=4)
     donor = simulate(base, tmp_path / "donor", progress=False)
@@ -304,16 +304,16 @@ def test_channel_mix():
 
 @pytest.fixture(scope="module")
 def colour_acquisition(tmp_path_factory):
-    from simulate.pipeline import simulate
+    from envmatte.simulate.pipeline import simulate
 
     s = tiny("trophy", res=24, n=32, spp=8).override(truth_spp=8, sigma=0.4)
     return simulate(s, tmp_path_factory.mktemp("trophy") / "acq", progress=False)
 
 
 def test_colour_truth_and_metrics(colour_acquisition):
-    from evaluate.images import run_images
-    from evaluate.metrics import evaluate
-    from simulate.acquisition import open_acquisition
+    from envmatte.evaluate.images import run_images
+    from envmatte.evaluate.metrics import evaluate
+    from envmatte.simulate.acquisition import open_acquisition
 
     acq = open_acquisition(colour_acquisition)
     info = acq.manifest["truth"]["colour"]
@@ -339,8 +339,8 @@ def test_colour_truth_and_metrics(colour_acquisition):
 @pytest.mark.slow
 def test_trophy_per_channel_mse_within_twice_mono(tmp_path):
     """Issue check: at sigma = 0.1 the per-primary extraction stays within 2x of the mono MSE."""
-    from evaluate.metrics import evaluate
-    from simulate.pipeline import simulate
+    from envmatte.evaluate.metrics import evaluate
+    from envmatte.simulate.pipeline import simulate
 
     base = load_scene("trophy").override(resolution=96, backdrop_res=256, spp=16, truth_spp=32, sigma=0.1)
     out = {}
@@ -361,17 +361,17 @@ def test_noise_std_matches_the_camera(rng):
 
 
 def test_noise_model_stops_fitting_noise(tmp_path):
-    from evaluate.metrics import evaluate
-    from simulate.pipeline import simulate
+    from envmatte.evaluate.metrics import evaluate
+    from envmatte.simulate.pipeline import simulate
 
     s = tiny("sphere", res=32, n=64, spp=8).override(truth_spp=16, sigma=0.4, noise=0.03)
     acq = simulate(s, tmp_path / "a", progress=False)
     with_model = extract(acq, progress=False)
-    without = extract(acq, progress=False, noise=None)
+    without = extract(acq, progress=False, noise_model=None)
     assert with_model.meta["noise_model"]["shot_noise"] and without.meta["noise_model"] is None
     a, b = evaluate(with_model, acq, oracle=False), evaluate(without, acq, oracle=False)
     assert a["mse"] < 1.1 * b["mse"]
     # without the model, noisy pixels grow their sparsity to the cap and are flagged
     assert with_model.capped.mean() < without.capped.mean()
-    with pytest.raises(ValueError, match="noise must be"):
-        extract(acq, progress=False, noise="loud")
+    with pytest.raises(ValueError, match="noise_model must be"):
+        extract(acq, progress=False, noise_model="loud")

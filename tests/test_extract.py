@@ -6,11 +6,12 @@ import shutil
 import numpy as np
 import pytest
 
-from extract.matte import EnvironmentMatte, MatteError, load_matte
-from extract.oracle import oracle_matte
-from extract.pipeline import extract
-from simulate import acquisition as acq
-from simulate import backdrops, cli
+from envmatte.extract.matte import EnvironmentMatte, MatteError, load_matte
+from envmatte.evaluate.oracle import oracle_matte
+from envmatte.extract.pipeline import extract
+from envmatte.simulate import acquisition as acq
+from envmatte import cli
+from envmatte.simulate import backdrops
 from tests.conftest import planted_acquisition, tiny
 
 
@@ -104,7 +105,7 @@ def test_few_frames_give_a_low_confidence_matte(tmp_path):
 
 def test_stripe_mask_on_a_simulated_scene(tmp_path):
     scene = tiny("sphere", res=48, n=64, spp=8, truth_spp=8, k=2, sigma=0.5)
-    from simulate.pipeline import simulate
+    from envmatte.simulate.pipeline import simulate
 
     a = acq.open_acquisition(simulate(scene, tmp_path / "s", progress=False))
     m = extract(a, progress=False)
@@ -120,7 +121,7 @@ def test_simulated_scene_composite_beats_the_paper_bound(tmp_path, name):
     # scored against the direct Mitsuba render of a checkerboard over the true mask. At this
     # scale the paper's threshold T = 0.5 alone costs about 0.01 (see the oracle), so the bound
     # is the oracle's error plus a margin, not the paper's 0.01.
-    from simulate.pipeline import simulate
+    from envmatte.simulate.pipeline import simulate
 
     n = 512
     scene = tiny(name, res=128, n=n, spp=64, truth_spp=64, k=2, sigma=0.1)

@@ -2,7 +2,7 @@
 
 import pytest
 
-from simulate import llvm
+from envmatte.simulate import llvm
 
 
 @pytest.mark.parametrize("name,major", [("libLLVM-19.so", 19), ("libLLVM.so.19.1", 19), ("libLLVM-15.so.1", 15),

@@ -1,12 +1,13 @@
 """Report pages: pure render functions, every referenced figure produced, regenerated from the table."""
 
+import csv
 import re
 
 import numpy as np
 
-from evaluate import figures
-from evaluate.report import render_index
-from simulate import cli
+from envmatte import cli
+from envmatte.evaluate import figures
+from envmatte.evaluate.report import render_index
 
 
 def _rows():
@@ -35,16 +36,35 @@ def test_pareto_front():
 
 
 def test_report_command_regenerates_from_results(tmp_path, capsys):
-    from evaluate.sweep import write_results
+    from envmatte.evaluate.results import write_results
 
-    write_results(_rows(), tmp_path / "results.csv")
+    write_results(_rows(), tmp_path)
     assert cli.main(["report", str(tmp_path)]) == 0
     assert (tmp_path / "index.html").is_file() and (tmp_path / "sphere-mse.png").is_file()
     assert cli.main(["report", str(tmp_path / "nothing")]) == 2
+    assert "results.parquet not found" in capsys.readouterr().err
+
+
+def test_results_table_keeps_its_types(tmp_path):
+    from envmatte.evaluate.results import read_results, write_results
+
+    rows = [{"scene": "sphere", "method": "qian", "k": 2, "sigma_requested": 0.1, "noise": 0, "gamma": 2.2,
+             "precompensate": True, "dispersion": False, "status": "ok", "mse": 0.01, "m": 52, "capped": False},
+            {"scene": "sphere", "method": "dft", "k": 2, "sigma_requested": 0.2, "noise": 0.01, "gamma": "srgb",
+             "precompensate": "scene", "dispersion": True, "status": "skipped", "reason": "repeats"}]
+    back = read_results(write_results(rows, tmp_path))
+    assert [type(back[0][c]) for c in ("k", "sigma_requested", "noise", "mse", "m", "capped")] == \
+        [int, float, float, float, int, bool]
+    assert back[0]["precompensate"] is True and back[1]["precompensate"] is None  # 'scene': the scene's own choice
+    assert back[0]["dispersion"] is False and back[1]["dispersion"] is True
+    assert [r["gamma"] for r in back] == ["2.2", "srgb"]  # a number or 'srgb': text
+    assert back[1]["mse"] is None and back[0]["reason"] is None  # missing, not ''
+    with open(tmp_path / "results.csv", newline="") as f:
+        assert [r["precompensate"] for r in csv.DictReader(f)] == ["True", "scene"]  # the CSV as written
 
 
 def test_zoom_boxes_sit_on_the_object():
-    from evaluate.images import draw_boxes, zoom, zoom_boxes
+    from envmatte.evaluate.images import draw_boxes, zoom, zoom_boxes
 
     mask = np.zeros((40, 60), bool)
     mask[10:30, 20:50] = True
@@ -66,10 +86,10 @@ def test_noise_and_gamma_figures_appear_when_the_grid_varies_them():
         for noise in (0.0, 0.01, 0.02):
             rows.append({"scene": "sphere", "method": "qian", "k": k, "sigma": 0.2, "sigma_requested": 0.2,
                          "mse": 0.01 + noise, "extract_seconds": 1.0, "status": "ok", "noise_floor_mse": 0.002,
-                         "m": 10, "noise": noise, "gamma": "scene", "precompensate": "scene"})
-        for gamma, pre in ((2.2, "False"), (2.2, "True")):
+                         "m": 10, "noise": noise, "gamma": "scene", "precompensate": None})
+        for gamma, pre in (("2.2", False), ("2.2", True)):
             rows.append({"scene": "sphere", "method": "qian", "k": k, "sigma": 0.2, "sigma_requested": 0.2,
-                         "mse": 0.05 if pre == "False" else 0.011, "extract_seconds": 1.0, "status": "ok",
+                         "mse": 0.05 if not pre else 0.011, "extract_seconds": 1.0, "status": "ok",
                          "noise_floor_mse": 0.002, "m": 10, "noise": 0.0, "gamma": gamma, "precompensate": pre})
     html, files = render_index(rows, {}, title="t")
     assert {"sphere-noise.png", "sphere-gamma.png"} <= set(files)

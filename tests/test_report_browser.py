@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from evaluate.report import write_report
+from envmatte.evaluate.report import write_report
 from tests.test_report import _rows
 
 CHROMIUM = shutil.which("chromium")
@@ -58,12 +58,12 @@ def test_the_browser_check_catches_broken_pages(tmp_path):
 
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
 def test_a_real_sweep_report_loads(tmp_path):
-    from evaluate.sweep import load_sweep, run_sweep
+    from envmatte.evaluate.sweep import load_sweep, run_sweep
 
     quick = Path(__file__).parents[1] / "sweeps" / "quick.toml"
     run_sweep(load_sweep(quick, test=True), tmp_path, progress=False)
-    from evaluate.report import write_report
-    from evaluate.sweep import read_results
+    from envmatte.evaluate.report import write_report
+    from envmatte.evaluate.sweep import read_results
 
     rows = read_results(tmp_path / "results.csv")
     page = write_report(tmp_path, rows, {})
@@ -79,7 +79,7 @@ def test_a_real_sweep_report_loads(tmp_path):
 
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
 def test_the_dispersion_report_loads(tmp_path):
-    from evaluate.sweep import load_sweep, read_results, run_sweep
+    from envmatte.evaluate.sweep import load_sweep, read_results, run_sweep
 
     sweep = Path(__file__).parents[1] / "sweeps" / "dispersion.toml"
     run_sweep(load_sweep(sweep, test=True), tmp_path, progress=False)

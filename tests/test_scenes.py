@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from simulate import materials, meshes
-from simulate.scene import SceneError, from_dict, list_scenes, load_scene
+from envmatte.simulate import materials, meshes
+from envmatte.simulate.scene import SceneError, from_dict, list_scenes, load_scene
 
 REQUIRED = {"sphere", "goblet", "knot", "pie-pan", "goblet-on-pan", "trophy"}
 
@@ -18,7 +18,7 @@ def test_builtin_scenes_exist_and_describe_themselves():
 
 @pytest.mark.parametrize("name", sorted(REQUIRED))
 def test_builtin_scene_meshes_are_valid(name):
-    from simulate.mitsuba_scene import object_mesh
+    from envmatte.simulate.mitsuba_scene import object_mesh
 
     s = load_scene(name)
     assert s.objects

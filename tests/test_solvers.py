@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from extract.operators import FrequencyOperator, band, dottest
-from extract.solvers import SOLVERS, get_solver
-from extract.solvers.common import lstsq_support
-from simulate.backdrops import period
+from envmatte.extract.operators import FrequencyOperator, band, dottest
+from envmatte.extract.solvers import SOLVERS, get_solver
+from envmatte.extract.solvers.common import SolverResult, lstsq_support
+from envmatte.simulate.backdrops import period
 
 
 def _op(n=256, k=2, M=60, seed=0, o=11):
@@ -45,10 +45,10 @@ def test_planted_sparse_signals_are_recovered(name, dtype):
     op = _op(n=256, k=2, M=60)
     X = _planted(op, 200, 3)
     y = op.forward(X).astype(dtype)
-    Xh, info = get_solver(name)(op, y)
-    err = np.linalg.norm(Xh - X, axis=1) / np.linalg.norm(X, axis=1)
+    r = get_solver(name)(op, y)
+    err = np.linalg.norm(r.X - X, axis=1) / np.linalg.norm(X, axis=1)
     assert np.mean(err < 1e-3) >= 0.99, np.sort(err)[-5:]
-    assert np.all(np.isfinite(Xh)) and np.median(info["residual"]) < 1e-4
+    assert np.all(np.isfinite(r.X)) and np.median(r.residual) < 1e-4
 
 
 @pytest.mark.parametrize("M,N_odd", [(37, True), (38, False)])
@@ -56,7 +56,7 @@ def test_odd_and_even_sizes(M, N_odd):
     op = _op(n=128, k=2, M=M, o=11 if N_odd else 12)
     assert (op.N % 2 == 1) == N_odd
     X = _planted(op, 50, 2)
-    Xh, _ = get_solver("dgs")(op, op.forward(X))
+    Xh = get_solver("dgs")(op, op.forward(X)).X
     assert np.mean(np.linalg.norm(Xh - X, axis=1) / np.linalg.norm(X, axis=1) < 1e-3) >= 0.98
 
 
@@ -66,8 +66,7 @@ def test_frequencies_near_nyquist():
     assert op.freqs.max() == (op.N - 10) // 2
     X = np.zeros((1, op.shape[1]), complex)
     X[0, -3:] = [0.5, 1.0 * np.exp(1j), 0.3j]
-    Xh, _ = get_solver("dgs")(op, op.forward(X))
-    np.testing.assert_allclose(Xh, X, atol=1e-6)
+    np.testing.assert_allclose(get_solver("dgs")(op, op.forward(X)).X, X, atol=1e-6)
 
 
 def test_too_few_measurements_degrade_gracefully():
@@ -75,28 +74,26 @@ def test_too_few_measurements_degrade_gracefully():
     op = _op(n=256, k=2, M=12)
     X = _planted(op, 30, 10, clustered=False)
     for name in SOLVERS:
-        Xh, info = get_solver(name)(op, op.forward(X))
-        assert np.all(np.isfinite(Xh)) and np.all(np.isfinite(info["residual"]))
+        r = get_solver(name)(op, op.forward(X))
+        assert np.all(np.isfinite(r.X)) and np.all(np.isfinite(r.residual))
     # an overfit is possible with M that small; but a wrong model shows: noise is not fit exactly
     rng = np.random.default_rng(5)
     y = rng.standard_normal((30, 12))
-    _, info = get_solver("dgs")(op, y, K_max=1)
-    assert np.all(info["residual"] > 0.3)
+    assert np.all(get_solver("dgs")(op, y, K_max=1).residual > 0.3)
 
 
 def test_per_pixel_baseline_recovers_planted_signals():
     pytest.importorskip("spgl1")
     op = _op(n=256, k=2, M=60)
     X = _planted(op, 5, 3)
-    Xh, info = get_solver("spgl1")(op, op.forward(X))
-    np.testing.assert_allclose(Xh, X, atol=1e-3)
+    np.testing.assert_allclose(get_solver("spgl1")(op, op.forward(X)).X, X, atol=1e-3)
 
 
 def test_zero_signal_gives_zero():
     op = _op()
     for name in SOLVERS:
-        Xh, info = get_solver(name)(op, np.zeros((4, op.shape[0])))
-        assert not Xh.any() and not info["residual"].any()
+        r = get_solver(name)(op, np.zeros((4, op.shape[0])))
+        assert not r.X.any() and not r.residual.any()
 
 
 def test_unknown_solver_lists_known():
@@ -134,8 +131,7 @@ def test_solvers_match_exact_basis_pursuit():
         exact = z.value
         np.testing.assert_allclose(exact, X[b], atol=1e-4)  # basis pursuit finds the planted signal
         for name in SOLVERS:
-            Xh, _ = get_solver(name)(op, y[b:b + 1])
-            np.testing.assert_allclose(Xh[0], exact, atol=1e-3)
+            np.testing.assert_allclose(get_solver(name)(op, y[b:b + 1]).X[0], exact, atol=1e-3)
 
 
 def test_residual_correlation_matches_forward_adjoint():
@@ -145,3 +141,26 @@ def test_residual_correlation_matches_forward_adjoint():
     X = _planted(op, 4, 3)
     np.testing.assert_allclose(op.residual_correlation(op.real_adjoint(y), X), op.adjoint(y - op.forward(X)),
                                atol=1e-10)
+
+
+def test_every_solver_takes_noise_and_returns_one_record():
+    # planted 3-group signals plus white noise of known level: given that level, no solver fits below it
+    # (the discrepancy principle), and each still finds the planted frequencies; without it, they fit noise
+    op = _op(n=256, k=2, M=60)
+    X = _planted(op, 8, 3)
+    clean = op.forward(X)
+    rng = np.random.default_rng(11)
+    sigma = 0.03 * np.linalg.norm(clean, axis=1, keepdims=True) / np.sqrt(op.shape[0])
+    y = clean + sigma * rng.standard_normal(clean.shape)
+    level = np.sqrt(op.shape[0]) * sigma[:, 0] / np.linalg.norm(y, axis=1)  # what the noise alone leaves
+    for name in SOLVERS:
+        plain, aware = get_solver(name)(op, y), get_solver(name)(op, y, noise=level)
+        for r in (plain, aware):
+            assert isinstance(r, SolverResult) and r.X.shape == X.shape
+            assert r.residual.shape == r.iterations.shape == r.capped.shape == (len(X),)
+        assert np.all(aware.residual > 0.5 * level), (name, aware.residual / level)
+        assert np.mean(aware.residual) > np.mean(plain.residual), name
+        err = np.linalg.norm(aware.X - X, axis=1) / np.linalg.norm(X, axis=1)
+        assert np.median(err) < 0.1, (name, err)
+    with pytest.raises(TypeError):
+        get_solver("fista")(op, y, K=3)  # an option a solver does not use is an error, not ignored

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from evaluate import sweep as sw
-from simulate import cli
+from envmatte.evaluate import sweep as sw
+from envmatte import cli
+from envmatte.extract.families import families
 
 QUICK = Path(__file__).parents[1] / "sweeps" / "quick.toml"
 
@@ -63,7 +64,7 @@ def test_rerun_does_no_work_and_corrupt_entries_are_redone(tmp_path):
 def test_interrupted_sweep_resumes(tmp_path, monkeypatch):
     s = _tiny(tmp_path, method=["qian"])
     out = tmp_path / "out"
-    import extract.pipeline as ep
+    import envmatte.extract.pipeline as ep
 
     real = ep.extract
     calls = []
@@ -87,7 +88,7 @@ def test_interrupted_sweep_resumes(tmp_path, monkeypatch):
 
 def test_errors_are_recorded_not_raised(tmp_path, monkeypatch):
     s = _tiny(tmp_path, method=["qian"], sigma=[0.5])
-    import extract.pipeline as ep
+    import envmatte.extract.pipeline as ep
 
     def broken(acq, **kw):
         raise RuntimeError("solver exploded")
@@ -114,20 +115,40 @@ def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
     assert "runs done" in capsys.readouterr().out
 
 
+def _expected_skip(run: dict, grid: dict) -> str | None:
+    """What each shipped run should come to, by the rules the sweeps were written with (not by the code under test)."""
+    if run["method"] == "dft" and run["sigma"] != grid["sigma"][0]:
+        return "repeats an earlier run"  # the DFT method captures every frame: one run, whatever sigma
+    if run["precompensate"] is True and run["gamma"] == 1:
+        return "gamma 1"  # nothing to pre-compensate
+    return None
+
+
 @pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma"])
 def test_shipped_sweeps_are_valid(name):
-    from simulate.scene import load_scene
+    from math import prod
 
     path = QUICK.parent / f"{name}.toml"
     for test in (False, True):
         s = sw.load_sweep(path, test=test)
-        n = load_scene(s.grid["scene"][0]).override(**{k: v for k, v in s.settings.items() if k != "mode"}).n
+        settings = {k: v for k, v in s.settings.items() if k != "mode"}
         runs = sw.expand(s)
-        seen = set()
-        reasons = [sw.skip_reason(r, n, seen) for r in runs]
-        assert any(r is None for r in reasons)  # something to do
-        for r in reasons:
-            assert r is None or isinstance(r, str) and r
+        crossed = [k for k in s.grid if k not in s.zipped]
+        assert len(runs) == prod(len(s.grid[k]) for k in crossed) * (len(s.grid[s.zipped[0]]) if s.zipped else 1)
+        rows, todo = sw.plan_runs(s, settings)
+        assert todo, "nothing to do"
+        for i, run in enumerate(runs):
+            want = _expected_skip(run, s.grid)
+            if want is None:
+                assert rows[i] is None, (run, rows[i])
+            else:
+                assert rows[i]["status"] == "skipped" and want in rows[i]["reason"], (run, rows[i])
+        for _, run, scene in todo:
+            # what each run will capture, from the registry: the paper's plan, or every frame for dft
+            plan = sw.run_plan(run, scene)
+            fams = families([dict(e, index=j) for j, e in enumerate(plan.frames)])
+            full = all(f.complete for fl in fams.values() for f in fl)
+            assert fams["row"][0].k == run["k"] and full == (run["method"] == "dft" or plan.M == plan.N)
 
 
 def test_sweep_on_a_local_dask_cluster(tmp_path):
@@ -145,7 +166,7 @@ def test_sweep_on_a_local_dask_cluster(tmp_path):
 
 
 def test_one_ground_truth_serves_every_k_and_sigma(tmp_path, monkeypatch):
-    import simulate.pipeline as sp
+    import envmatte.simulate.pipeline as sp
 
     calls = []
     real = sp._write_truth
@@ -158,7 +179,7 @@ def test_one_ground_truth_serves_every_k_and_sigma(tmp_path, monkeypatch):
 
 
 def test_camera_variants_share_one_ground_truth(tmp_path, monkeypatch):
-    import simulate.pipeline as sp
+    import envmatte.simulate.pipeline as sp
 
     calls = []
     real = sp._write_truth
@@ -169,7 +190,7 @@ def test_camera_variants_share_one_ground_truth(tmp_path, monkeypatch):
     assert [r["noise"] for r in rows] == [0.0, 0.02]
     assert len(calls) == 1 and rows[0]["acquisition"] != rows[1]["acquisition"]
     assert rows[1]["mse"] > rows[0]["mse"]  # noise costs accuracy
-    from evaluate.report import write_report
+    from envmatte.evaluate.report import write_report
 
     assert "sphere-noise.png" in write_report(tmp_path / "out", rows).read_text()
 

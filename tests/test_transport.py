@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simulate import backdrops, mitsuba_scene, modes, plan, transport
-from simulate.stats import mean_test
+from envmatte.simulate import backdrops, mitsuba_scene, modes, plan, transport
+from envmatte.simulate.stats import mean_test
 from tests.conftest import custom, tiny
 
 OUT = Path(__file__).parent / "output"
@@ -23,7 +23,7 @@ def _trace(scene, seed=0, with_objects=True, spp=None):
 
 
 def _save_failure(name, a, b):
-    from simulate.preview import to_srgb8
+    from envmatte.simulate.preview import to_srgb8
     from PIL import Image
 
     OUT.mkdir(exist_ok=True)

@@ -1,11 +1,62 @@
-"""Batched pieces shared by the solvers: least squares on per-pixel supports."""
+"""Batched pieces shared by the solvers: their result record, least squares on per-pixel supports."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
 #: Ridge added to normal equations: keeps padded or collinear columns harmless.
 RIDGE = 1e-12
+
+
+@dataclass(frozen=True)
+class SolverResult:
+    """What every solver of Eq. (3) returns for a batch of ``B`` pixels.
+
+    Attributes
+    ----------
+    X : ndarray, shape (B, K_band), complex
+        The recovered frequency content.
+    residual : ndarray, shape (B,)
+        Relative residual ``||y - A X|| / ||y||`` (0 for an all-zero signal).
+    iterations : ndarray of int, shape (B,)
+        Iterations (or solver calls) each pixel took.
+    capped : ndarray of bool, shape (B,)
+        True where the fit still improved at the largest sparsity the ``M``
+        frames determine (too few frames); False where a solver has no such limit.
+    info : dict
+        Solver-specific diagnostics (e.g. AdaDGS's ``K`` per pixel).
+    """
+
+    X: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+    capped: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, X, residual, iterations=None, capped=None, **info) -> SolverResult:
+        """A record with zero iterations and nothing capped unless given."""
+        B = len(X)
+        return cls(X=X, residual=np.asarray(residual, dtype=float),
+                   iterations=np.zeros(B, dtype=int) if iterations is None else np.asarray(iterations),
+                   capped=np.zeros(B, dtype=bool) if capped is None else np.asarray(capped, dtype=bool), info=info)
+
+
+def noise_target(noise, B: int, tol: float = 0.0) -> np.ndarray:
+    """Per-pixel residual a fit should stop at: ``max(tol, noise)`` (``noise`` None: ``tol``).
+
+    ``noise`` is the relative residual the camera's noise alone leaves in each
+    pixel's signal (``sqrt(M) sigma / ||y||``): fitting below it fits noise.
+    """
+    if noise is None:
+        return np.full(B, float(tol))
+    noise = np.broadcast_to(np.asarray(noise, dtype=float), (B,))
+    if np.any(np.isnan(noise)) or np.any(noise < 0):
+        msg = f"noise must be non-negative relative residuals, one per pixel; got {noise!r}"
+        raise ValueError(msg)
+    return np.maximum(float(tol), noise)
 
 
 def residual(op, y: np.ndarray, X: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import lstsq_support
+from .common import SolverResult, lstsq_support, noise_target
 
 
 def group_scores(energy: np.ndarray, weight: float = 0.5, radius: int = 1) -> np.ndarray:
@@ -38,7 +38,7 @@ def _top(z: np.ndarray, k: int) -> np.ndarray:
 
 def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1,
         max_iter: int = 30, tol: float = 1e-9, patience: int = 2, X0: np.ndarray | None = None,
-        prune_neighbors: bool = False):
+        prune_neighbors: bool = False, noise: np.ndarray | None = None) -> SolverResult:
     """Recover ``K``-group-sparse ``X`` from ``y = Re(E X)`` for a batch of pixels.
 
     Parameters
@@ -51,7 +51,8 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
         ``w_t`` and the neighbourhood ``|t| <= radius`` of the DGS scores.
     max_iter : int
     tol : float
-        A pixel stops when its relative residual falls below ``tol``...
+        A pixel stops when its relative residual falls below ``tol`` (or its
+        ``noise``: the residual the camera's noise alone leaves, relative to ``||y||``)...
     patience : int
         ...or has not improved for this many iterations (CoSaMP-type
         iterations are not monotone, so one bad step is no reason to stop).
@@ -66,13 +67,13 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
 
     Returns
     -------
-    X : ndarray, shape (B, K_band), complex
-        The iterate with the smallest residual.
-    info : dict
-        ``residual`` (per pixel), ``iterations`` (per pixel).
+    SolverResult
+        ``X``: the iterate with the smallest residual; ``residual`` and
+        ``iterations`` per pixel.
     """
     y = np.asarray(y, dtype=float)
     B = y.shape[0]
+    tol = noise_target(noise, B, tol)
     X = np.zeros((B, op.shape[1]), dtype=complex) if X0 is None else X0.copy()
     best = np.zeros_like(X)
     res = np.where(np.linalg.norm(y, axis=1) > 0, 1.0, 0.0)
@@ -95,8 +96,8 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
         best[idx[better]], res[idx[better]] = Xn[better], rn[better]
         stale[idx] = np.where(better, 0, stale[idx] + 1)
         iters[idx] += 1
-        active[idx[(res[idx] <= tol) | (stale[idx] >= patience)]] = False
-    return best, {"residual": res, "iterations": iters}
+        active[idx[(res[idx] <= tol[idx]) | (stale[idx] >= patience)]] = False
+    return SolverResult.of(best, res, iters)
 
 
 def k_schedule(k_max: int, growth: float = 1.5) -> list[int]:
@@ -111,7 +112,7 @@ def k_schedule(k_max: int, growth: float = 1.5) -> list[int]:
 
 def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, tol: float = 1e-5,
            stall: float = 0.9, patience: int = 3, growth: float = 1.5, inner_patience: int = 1,
-           noise: np.ndarray | None = None, **kw):
+           noise: np.ndarray | None = None, **kw) -> SolverResult:
     """DGS with adaptive sparsity (AdaDGS) when ``K`` is None.
 
     ``K`` grows along :func:`k_schedule` (``growth`` per step) for every
@@ -126,16 +127,16 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
 
     Returns
     -------
-    X : ndarray, shape (B, K_band), complex
-    info : dict
-        ``residual``, ``K`` (groups used per pixel), ``iterations``, ``capped``
-        (True where the residual was still falling at ``K_max``: too few frames).
+    SolverResult
+        ``residual``, ``iterations``, ``capped`` (True where the residual was
+        still falling at ``K_max``: too few frames) and ``info["K"]``, the
+        groups used per pixel.
     """
     y = np.asarray(y, dtype=float)
     M, band = op.shape
     if K is not None:
-        X, info = dgs(op, y, K, patience=inner_patience, **kw)
-        return X, {**info, "K": np.full(len(y), K)}
+        r = dgs(op, y, K, patience=inner_patience, noise=noise, **kw)
+        return SolverResult.of(r.X, r.residual, r.iterations, K=np.full(len(y), K))
     # K groups are 2K reals: beyond M / 4 the fit is no longer overdetermined
     K_max = max(1, min(band, M // 4)) if K_max is None else int(K_max)
     B = len(y)
@@ -144,20 +145,20 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     used = np.zeros(B, dtype=int)
     iters = np.zeros(B, dtype=int)
     stale = np.zeros(B, dtype=int)
-    tol = np.full(B, float(tol)) if noise is None else np.maximum(float(tol), np.asarray(noise, dtype=float))
+    tol = noise_target(noise, B, tol)
     active = res > tol
     for k in k_schedule(K_max, growth):
         if not active.any():
             break
         idx = np.nonzero(active)[0]
         # cold start: a wrong smaller-K support can trap a warm one
-        Xk, info = dgs(op, y[idx], k, patience=inner_patience, **kw)
-        rk = info["residual"]
-        iters[idx] += info["iterations"]
+        r = dgs(op, y[idx], k, patience=inner_patience, **kw)
+        Xk, rk = r.X, r.residual
+        iters[idx] += r.iterations
         gain = rk < stall * res[idx]
         X[idx[gain]], res[idx[gain]], used[idx[gain]] = Xk[gain], rk[gain], k
         stale[idx] = np.where(gain, 0, stale[idx] + 1)
         active[idx[(res[idx] <= tol[idx]) | (stale[idx] >= patience)]] = False
     # still improving at K_max: the signal wants more groups than M frames can determine
     capped = (used >= K_max) & (res > tol) & (stale < patience)
-    return X, {"residual": res, "K": used, "iterations": iters, "capped": capped}
+    return SolverResult.of(X, res, iters, capped, K=used)

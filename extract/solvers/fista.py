@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import lstsq_support, residual
+from .common import SolverResult, lstsq_support, noise_target, residual
 
 
 def soft(v: np.ndarray, thr) -> np.ndarray:
@@ -20,33 +20,11 @@ def soft(v: np.ndarray, thr) -> np.ndarray:
     return v * np.maximum(0.0, 1.0 - thr / np.where(mag > 0, mag, 1.0))
 
 
-def fista(op, y: np.ndarray, lam: float = 0.01, max_iter: int = 500, tol: float = 1e-6,
-          debias: bool = True):
-    """Batched FISTA for the complex L1 problem.
-
-    Parameters
-    ----------
-    op : FrequencyOperator
-    y : ndarray, shape (B, M)
-    lam : float
-        Regularisation relative to ``max |A^T y|`` per pixel.
-    max_iter : int
-    tol : float
-        Stopping rule: a pixel stops when ``||X_new - X|| <= tol ||X_new||``.
-    debias : bool
-        Re-fit the selected frequencies by least squares (removes the L1 shrinkage).
-
-    Returns
-    -------
-    X : ndarray, shape (B, K_band), complex
-    info : dict
-        ``residual``, ``iterations`` per pixel.
-    """
-    y = np.asarray(y, dtype=float)
-    B, band = len(y), op.shape[1]
+def _iterate(op, y: np.ndarray, thr: np.ndarray, X0: np.ndarray, max_iter: int, tol: float):
+    """FISTA from ``X0`` with per-pixel shrinkage ``thr`` (B, 1, step included); returns ``(X, iterations)``."""
+    B = len(y)
     step = 1.0 / op.lipschitz
-    thr = step * lam * np.abs(op.adjoint(y)).max(axis=1, keepdims=True)
-    X = np.zeros((B, band), dtype=complex)
+    X = X0.copy()
     Z = X.copy()
     t = np.ones((B, 1))
     iters = np.zeros(B, dtype=int)
@@ -65,15 +43,71 @@ def fista(op, y: np.ndarray, lam: float = 0.01, max_iter: int = 500, tol: float 
         iters[idx] += 1
         done = change <= tol * np.maximum(np.linalg.norm(Xn, axis=1), 1e-300)
         active[idx[done]] = False
-    if debias:
-        M = y.shape[1]
-        mag = np.abs(X)
-        # at most M/2 complex unknowns keep the refit determined
-        keep = mag > 0
-        cap = max(1, M // 2)
-        too_many = keep.sum(axis=1) > cap
-        if too_many.any():
-            kth = -np.sort(-mag[too_many], axis=1)[:, cap - 1:cap]
-            keep[too_many] &= mag[too_many] >= kth
-        X = lstsq_support(op, y, keep)
-    return X, {"residual": residual(op, y, X), "iterations": iters}
+    return X, iters
+
+
+def _debias(op, y: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Least squares on each pixel's selected frequencies (at most ``M / 2``: the refit stays determined)."""
+    mag = np.abs(X)
+    keep = mag > 0
+    cap = max(1, y.shape[1] // 2)
+    too_many = keep.sum(axis=1) > cap
+    if too_many.any():
+        kth = -np.sort(-mag[too_many], axis=1)[:, cap - 1:cap]
+        keep[too_many] &= mag[too_many] >= kth
+    return lstsq_support(op, y, keep)
+
+
+def fista(op, y: np.ndarray, lam: float = 0.01, max_iter: int = 500, tol: float = 1e-6,
+          debias: bool = True, noise: np.ndarray | None = None, steps: int = 8) -> SolverResult:
+    """Batched FISTA for the complex L1 problem.
+
+    Parameters
+    ----------
+    op : FrequencyOperator
+    y : ndarray, shape (B, M)
+    lam : float
+        Regularisation relative to ``max |A^T y|`` per pixel (the smallest tried, with ``noise``).
+    max_iter : int
+    tol : float
+        Stopping rule: a pixel stops when ``||X_new - X|| <= tol ||X_new||``.
+    debias : bool
+        Re-fit the selected frequencies by least squares (removes the L1 shrinkage).
+    noise : ndarray, shape (B,), optional
+        The relative residual the camera's noise alone leaves in each pixel.
+        Given it, ``lam`` is chosen per pixel by the discrepancy principle:
+        FISTA runs warm-started along ``steps`` values from ``0.5`` down to
+        ``lam`` (geometric), and each pixel keeps the first (largest) whose
+        residual is down to its noise; smaller ones would fit noise.
+    steps : int
+        Values of ``lam`` tried with ``noise``.
+
+    Returns
+    -------
+    SolverResult
+        ``residual`` and ``iterations`` (summed over the ``lam`` values) per pixel.
+    """
+    y = np.asarray(y, dtype=float)
+    B, band = len(y), op.shape[1]
+    step = 1.0 / op.lipschitz
+    scale = np.abs(op.adjoint(y)).max(axis=1, keepdims=True)
+    finish = (lambda yy, X: _debias(op, yy, X)) if debias else (lambda yy, X: X)
+    X0 = np.zeros((B, band), dtype=complex)
+    if noise is None:
+        X, iters = _iterate(op, y, step * lam * scale, X0, max_iter, tol)
+        X = finish(y, X)
+        return SolverResult.of(X, residual(op, y, X), iters)
+    target = noise_target(noise, B)
+    lams = np.geomspace(0.5, lam, max(1, int(steps))) if lam < 0.5 else np.array([lam])
+    X, out, iters = X0, X0.copy(), np.zeros(B, dtype=int)
+    res = np.ones(B)
+    todo = np.arange(B)
+    for lam_j in lams:
+        Xj, it = _iterate(op, y[todo], step * lam_j * scale[todo], X[todo], max_iter, tol)
+        X[todo], iters[todo] = Xj, iters[todo] + it
+        fit = finish(y[todo], Xj)
+        out[todo], res[todo] = fit, residual(op, y[todo], fit)
+        todo = todo[res[todo] > target[todo]]
+        if not len(todo):
+            break
+    return SolverResult.of(out, res, iters)

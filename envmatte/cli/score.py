@@ -1,15 +1,16 @@
-"""``envmatte evaluate MATTE ACQ [--json]`` (registered by :mod:`simulate.cli`)."""
+"""``envmatte evaluate``, ``envmatte sweep`` and ``envmatte report``: scoring mattes, one at a time or a whole grid."""
 
 from __future__ import annotations
 
 import json
 import math
+import sys
 
 
 def _evaluate(args) -> int:
-    from extract.matte import load_matte
+    from envmatte.extract.matte import load_matte
 
-    from .metrics import evaluate
+    from envmatte.evaluate.metrics import evaluate
 
     metrics = evaluate(load_matte(args.matte), args.acquisition, oracle=not args.no_oracle)
     if args.json:
@@ -28,9 +29,9 @@ def _evaluate(args) -> int:
 
 
 def _sweep(args) -> int:
-    from .sweep import load_sweep, read_results, run_sweep
-
-    from .report import write_report
+    from envmatte.evaluate.report import write_report
+    from envmatte.evaluate.results import read_results
+    from envmatte.evaluate.sweep import load_sweep, run_sweep
 
     results = run_sweep(load_sweep(args.sweep, test=args.test), args.output, progress=not args.quiet,
                         scheduler=args.scheduler)
@@ -39,7 +40,7 @@ def _sweep(args) -> int:
     ok = sum(r["status"] == "ok" for r in rows)
     skipped = [r for r in rows if r["status"] == "skipped"]
     errors = [r for r in rows if r["status"] == "error"]
-    print(f"wrote {results}: {ok} runs done, {len(skipped)} skipped, {len(errors)} failed")
+    print(f"wrote {results.with_suffix('.csv')} and {results.name}: {ok} runs done, {len(skipped)} skipped, {len(errors)} failed")
     print(f"report: {page}")
     for r in errors:
         print(f"  failed: {r['scene']} {r['method']} k={r['k']} sigma={r['sigma_requested']}: {r['reason']}")
@@ -49,15 +50,16 @@ def _sweep(args) -> int:
 def _report(args) -> int:
     from pathlib import Path
 
-    from .report import write_report
-    from .sweep import read_results
+    from envmatte.evaluate.report import write_report
+    from envmatte.evaluate.results import PARQUET, read_results
 
     out = Path(args.output)
-    if not (out / "results.csv").is_file():
-        print(f"envmatte report: error: {out / 'results.csv'} not found (run envmatte sweep first)")
+    if not (out / PARQUET).is_file():
+        print(f"envmatte report: error: {out / PARQUET} not found (run envmatte sweep first; a sweep "
+              "written before typed tables needs a rerun)", file=sys.stderr)
         return 2
     prov = out / "provenance.json"
-    page = write_report(out, read_results(out / "results.csv"), json.loads(prov.read_text()) if prov.exists() else {})
+    page = write_report(out, read_results(out), json.loads(prov.read_text()) if prov.exists() else {})
     print(f"report: {page}")
     return 0
 

@@ -1,20 +1,16 @@
-"""The ``envmatte`` command line (a stable contract other tools call).
-
-Subcommands are registered by each package's ``cli.register(subparsers)``:
-``simulate`` owns ``scenes`` and ``simulate``; ``extract`` and ``evaluate``
-add theirs when present.
-"""
+"""``envmatte scenes``, ``envmatte methods`` and ``envmatte simulate``: what to capture, and capturing it."""
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import sys
+from envmatte.extract.methods import METHODS, get_method
+from envmatte.simulate.acquisition import open_acquisition
+from envmatte.simulate.scene import list_scenes, load_scene
+
+#: ``envmatte methods`` counts each method's images at this backdrop resolution unless told (the paper's).
+PAPER_N = 1024
 
 
 def _scenes(args) -> int:
-    from .scene import list_scenes
-
     scenes = list_scenes()
     width = max(map(len, scenes), default=0)
     for name, desc in scenes.items():
@@ -22,23 +18,41 @@ def _scenes(args) -> int:
     return 0
 
 
+def _methods(args) -> int:
+    names = list(METHODS) + [ref for ref in args.extra or [] if ref not in METHODS]
+    width = max(map(len, names), default=0)
+    for name in names:
+        m = get_method(name)
+        defaults = m.capture_args()
+        plan = m.plan(args.n, 0, **defaults)
+        shown = ", ".join(f"{k}={v}" for k, v in defaults.items() if k in ("k", "sigma")) or "defaults"
+        print(f"{name:<{width}}  {m.paper}; captures {m.captures}: {len(plan.frames)} images at n={args.n}, {shown}")
+        if args.long:
+            for p in m.parameters:
+                print(f"{'':<{width}}    {p.name} ({p.stage}, default {p.default!r}): {p.doc}")
+    return 0
+
+
 def _simulate(args) -> int:
-    from .pipeline import simulate
-    from .scene import load_scene
+    from envmatte.simulate.pipeline import simulate
 
+    method = get_method(args.method)
     scene = load_scene(args.scene).override(
-        k=args.k, sigma=args.sigma, resolution=args.resolution, backdrop_res=args.backdrop_res,
-        spp=args.spp, seed=args.seed, max_depth=args.max_depth, truth_spp=args.truth_spp,
-        noise=args.noise, gamma=_gamma(args.gamma), precompensate=args.precompensate or None,
-        dispersion=False if args.no_dispersion else None, channels="mono" if args.mono else None)
-    out = simulate(scene, args.output, mode=args.mode, overwrite=args.overwrite, progress=not args.quiet)
-    from .acquisition import open_acquisition
-
+        resolution=args.resolution, backdrop_res=args.backdrop_res, spp=args.spp, seed=args.seed,
+        max_depth=args.max_depth, truth_spp=args.truth_spp, noise=args.noise, gamma=_gamma(args.gamma),
+        precompensate=args.precompensate or None, dispersion=False if args.no_dispersion else None,
+        channels="mono" if args.mono else None)
+    capture = method.capture_args({"k": args.k, "sigma": args.sigma}, scene.acquisition)
+    plan = method.plan(scene.n, scene.render["seed"], **capture)
+    out = simulate(scene, args.output, mode=args.mode, overwrite=args.overwrite, progress=not args.quiet,
+                   plan=plan, method=method.name)
     a = open_acquisition(out)
     p = a.manifest["plan"]
     t = a.manifest["truth"]
-    print(f"wrote {out}: {len(a.entries)} frames ({p['m']} frequency frames, k={p['k']}, "
-          f"sigma={p['sigma']:.4g}, N={p['N']}, M={p['M']}), {a.shape[1]}x{a.shape[0]} px, n={p['n']}")
+    shown = ", ".join(f"{key}={p[key]:.4g}" if isinstance(p[key], float) else f"{key}={p[key]}"
+                      for key in ("m", "k", "sigma", "N", "M") if key in p)
+    print(f"wrote {out}: {len(a.entries)} frames for method {method.name} ({shown}), "
+          f"{a.shape[1]}x{a.shape[0]} px, n={a.manifest['n']}")
     cut = t["cutoff"]
     print(f"  object mask: {t['mask_pixels']} px; Monte Carlo noise floor (MSE) {t['noise_floor_mse'][0]:.3g}")
     print(f"  paths cut at max_depth={cut['max_depth']}: {cut['mean_fraction']:.2%} of samples, "
@@ -63,11 +77,20 @@ def _gamma(text):
 def register(sub) -> None:
     p = sub.add_parser("scenes", help="list the built-in scenes")
     p.set_defaults(func=_scenes)
+
+    p = sub.add_parser("methods", help="list the extraction methods: paper, backdrops, images at the defaults")
+    p.add_argument("extra", nargs="*", help="also describe these method references (module:ATTR or file.py:ATTR)")
+    p.add_argument("--n", type=int, default=PAPER_N, help=f"backdrop resolution to count images at (default {PAPER_N})")
+    p.add_argument("--long", action="store_true", help="also list every method's parameters")
+    p.set_defaults(func=_methods)
+
     p = sub.add_parser("simulate", help="simulate an acquisition of a scene")
     p.add_argument("scene", help="built-in scene name or path to a scene .toml file")
     p.add_argument("-o", "--output", required=True, help="acquisition directory to write")
+    p.add_argument("--method", default="qian",
+                   help="capture the backdrops this method needs (envmatte methods; default qian)")
     p.add_argument("--k", type=int, help="phase regions (1 or even)")
-    p.add_argument("--sigma", type=float, help="measurement cost m / 2n")
+    p.add_argument("--sigma", type=float, help="measurement cost m / 2n (methods that take it)")
     p.add_argument("--mode", choices=["transport", "direct"], default="transport")
     p.add_argument("--resolution", type=int, help="image width in pixels (height keeps the aspect)")
     p.add_argument("--backdrop-res", type=int, help="backdrop resolution n (monitor pixels per side)")
@@ -83,38 +106,3 @@ def register(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_simulate)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="envmatte", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    register(sub)
-    for pkg in ("extract", "evaluate"):
-        try:
-            mod = importlib.import_module(f"{pkg}.cli")
-        except ModuleNotFoundError:
-            continue
-        mod.register(sub)
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from .acquisition import AcquisitionError
-    from .backend import BackendError
-    try:
-        from extract.matte import MatteError
-    except ModuleNotFoundError:  # extract not installed
-        MatteError = AcquisitionError  # noqa: N806
-    from .meshes import MeshError
-    from .scene import SceneError
-
-    try:
-        return args.func(args)
-    except (SceneError, MeshError, AcquisitionError, MatteError, BackendError, FileExistsError, ValueError) as err:
-        print(f"envmatte {args.command}: error: {err}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,23 @@
+"""The error types every arrow shares: one base class, so the command line catches them all.
+
+Each names the problem and the offending value in its message; the command
+line prints it as ``envmatte COMMAND: error: MESSAGE`` and exits with 2.
+"""
+
+from __future__ import annotations
+
+
+class EnvmatteError(ValueError):
+    """Bad input to envmatte: a file, a name or a value it cannot use (the message says which)."""
+
+
+class AcquisitionError(EnvmatteError):
+    """An acquisition directory that is missing, malformed, inconsistent, or lacks what a method needs."""
+
+
+class MatteError(EnvmatteError):
+    """A matte file that is missing, corrupt, or used with a wrong background."""
+
+
+class RegistryError(EnvmatteError):
+    """An unknown name (the message lists the known ones), or a plug-in entry that cannot be loaded."""

@@ -1,0 +1,205 @@
+"""Sweep files: a grid of runs declared as data, expanded, and checked against the method registry.
+
+A sweep file (TOML)::
+
+    [grid]                      # the cross product
+    scene = ["sphere"]
+    method = ["qian", "dft"]    # registered names, or module:ATTR / file.py:ATTR references
+    k = [1, 2]
+    sigma = [0.05, 0.1, 0.2]
+    solver = ["dgs"]
+    threshold = [0.5]
+    seed = [0]
+
+    [settings]                  # scene overrides shared by every run
+    resolution = 96
+    backdrop_res = 128
+    spp = 16
+    truth_spp = 64
+
+    [test]                      # a tiny grid for CI: replaces [grid] keys and [settings] with --test
+    grid = { sigma = [0.1] }
+    settings = { resolution = 32 }
+
+Grid keys other than the scene, method, seed and variant keys are method
+parameters: a run passes each method only the parameters it declares
+(``envmatte methods --long``), and any other parameter a method declares may
+be a grid key too. A run is skipped, with its reason recorded, when its
+combination is impossible (the method's plan or parameter check refuses it)
+or when it repeats an earlier run because its method ignores the key that
+differs (the DFT method, which takes no ``sigma``, asked for several).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from envmatte.errors import EnvmatteError
+from envmatte.extract.methods import get_method
+
+GRID_KEYS = {"scene": ["sphere"], "method": ["qian"], "k": [2], "sigma": [0.1], "solver": ["dgs"],
+             "threshold": [0.5], "seed": [0], "noise": [0.0], "gamma": ["scene"], "precompensate": ["scene"],
+             "dispersion": [True], "channels": ["scene"]}
+#: Grid keys that change the scene itself (passed to ``Scene.override``), and their meaning.
+VARIANT_KEYS = {
+    "noise": "camera shot noise: its standard deviation at full-scale intensity (0 = the scene's sensor)",
+    "gamma": "display gamma (1 = linear, or 'srgb'; 'scene' = the scene's display)",
+    "precompensate": "show the patterns pre-compensated for the display gamma ('scene' = the scene's choice)",
+    "dispersion": "false replaces each dispersive glass by its fixed IOR n_d",
+    "channels": "'scene' (the scene's channels) or 'mono' (one monochrome channel of white patterns)",
+}
+#: Every run has these; the other grid keys are method parameters.
+RUN_KEYS = ("scene", "method", "seed", *VARIANT_KEYS)
+SETTING_KEYS = {"resolution", "backdrop_res", "spp", "truth_spp", "max_depth", "mode", "display", "sensor"}
+
+
+class SweepError(EnvmatteError):
+    """A sweep file that is malformed."""
+
+
+@dataclass
+class Sweep:
+    grid: dict
+    settings: dict
+    source: str = ""
+    path: Path | None = None
+    runs: list = field(default_factory=list)
+    zipped: list = field(default_factory=list)
+
+
+def _method_keys(methods: list, where: Path) -> set:
+    """Every parameter the grid's methods declare (so they may be grid keys)."""
+    keys = set()
+    for name in methods:
+        try:
+            keys |= set(get_method(name).names())
+        except EnvmatteError:
+            pass  # an unknown method is a skipped run with its reason, not a malformed file
+    return keys
+
+
+def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
+    """Read and validate a sweep file; ``test`` applies its ``[test]`` table."""
+    path = Path(path)
+    if not path.is_file():
+        msg = f"sweep file not found: {path}"
+        raise SweepError(msg)
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        msg = f"sweep {path} is not valid TOML: {err}"
+        raise SweepError(msg) from err
+    unknown = set(data) - {"grid", "settings", "test", "description", "zip"}
+    if unknown:
+        msg = f"sweep {path}: unknown tables {sorted(unknown)}; known: description, grid, settings, test, zip"
+        raise SweepError(msg)
+    grid = {**GRID_KEYS, **data.get("grid", {})}
+    settings = dict(data.get("settings", {}))
+    if test:
+        t = data.get("test", {})
+        grid.update(t.get("grid", {}))
+        settings.update(t.get("settings", {}))
+    known = set(GRID_KEYS) | _method_keys(grid.get("method", []) if isinstance(grid.get("method"), list) else [], path)
+    bad = set(grid) - known
+    if bad:
+        msg = f"sweep {path}: unknown grid keys {sorted(bad)}; known: {sorted(known)}"
+        raise SweepError(msg)
+    bad = set(settings) - SETTING_KEYS
+    if bad:
+        msg = f"sweep {path}: unknown settings {sorted(bad)}; known: {sorted(SETTING_KEYS)}"
+        raise SweepError(msg)
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            msg = f"sweep {path}: grid.{key} must be a non-empty list, got {values!r}"
+            raise SweepError(msg)
+    zipped = data.get("zip", [])
+    if not isinstance(zipped, list) or set(zipped) - set(grid):
+        msg = f"sweep {path}: zip must list grid keys to vary together, got {zipped!r}"
+        raise SweepError(msg)
+    if len({len(grid[k]) for k in zipped}) > 1:
+        msg = f"sweep {path}: zipped keys {zipped} need lists of equal length, got {[len(grid[k]) for k in zipped]}"
+        raise SweepError(msg)
+    return Sweep(grid=grid, settings=settings, source=text, path=path, zipped=list(zipped))
+
+
+def expand(sweep: Sweep) -> list[dict]:
+    """Every combination of the grid, in file order; ``zip`` keys vary together, not crossed."""
+    order = list(GRID_KEYS) + [k for k in sweep.grid if k not in GRID_KEYS]
+    keys = [k for k in order if k not in sweep.zipped]
+    axes = [[(v,) for v in sweep.grid[k]] for k in keys]
+    if sweep.zipped:
+        keys.append(tuple(sweep.zipped))
+        axes.append(list(zip(*(sweep.grid[k] for k in sweep.zipped), strict=True)))
+    runs = []
+    for combo in itertools.product(*axes):
+        run = {}
+        for key, values in zip(keys, combo, strict=True):
+            run.update(zip(key if isinstance(key, tuple) else (key,), values, strict=True))
+        runs.append({k: run[k] for k in order})
+    return runs
+
+
+def method_args(run: dict, method) -> tuple[dict, dict]:
+    """A run's ``(capture, extract)`` parameters: the grid keys its method declares, nothing else.
+
+    The run keys (scene, method, seed, variants) are never method parameters.
+    """
+    return ({k: run[k] for k in method.names("capture") if k in run and k not in RUN_KEYS},
+            {k: run[k] for k in method.names("extract") if k in run and k not in RUN_KEYS})
+
+
+def run_plan(run: dict, scene):
+    """The backdrops a run captures: its method's plan at the scene's ``n`` and seed.
+
+    Parameters the grid leaves out come from the scene's ``[acquisition]`` table.
+    """
+    method = get_method(run["method"])
+    capture, _ = method_args(run, method)
+    return method.plan(scene.n, scene.render["seed"], **method.capture_args(capture, scene.acquisition))
+
+
+def skip_reason(run: dict, scene, seen: set) -> str | None:
+    """Why a run cannot or need not be done (None when it should run); ``seen`` collects the runs done."""
+    try:
+        method = get_method(run["method"])
+        run_plan(run, scene)
+        method.options(method_args(run, method)[1])
+    except (ValueError, RuntimeError) as err:
+        return str(err)
+    taken = set().union(*method_args(run, method))
+    ignored = [k for k in run if k not in RUN_KEYS and k not in taken]
+    key = tuple(str(run[k]) for k in run if k not in ignored)
+    if key in seen:
+        return (f"repeats an earlier run: method {method.name!r} takes no {', '.join(ignored)} "
+                "(one run per value of the keys it takes)")
+    seen.add(key)
+    return None
+
+
+def variant(run: dict) -> dict:
+    """A run's :data:`VARIANT_KEYS` as ``Scene.override`` arguments ('scene' and noise 0 keep the scene's own)."""
+    out = {k: (None if run[k] == "scene" else run[k]) for k in VARIANT_KEYS}
+    if out["noise"] == 0:
+        out["noise"] = None
+    return out
+
+
+def plan_run(run: dict, settings: dict, seen: set):
+    """The scene of a run with its overrides and variant, and why it is skipped (or None)."""
+    from envmatte.simulate.scene import load_scene
+
+    base = load_scene(run["scene"]).override(**settings)
+    scene = base.override(seed=run["seed"])
+    reason = skip_reason(run, scene, seen)
+    if reason:
+        return None, reason
+    if run["dispersion"] is False and not base.dispersive():
+        return None, "dispersion = false changes nothing: the scene has no dispersive glass"
+    if run["precompensate"] is True and (base.display["gamma"] if run["gamma"] == "scene" else run["gamma"]) == 1:
+        return None, "pre-compensation changes nothing on a display with gamma 1"
+    return base.override(seed=run["seed"], **variant(run)), None

@@ -1,0 +1,169 @@
+"""Reading an acquisition the way every method does: tile by tile, batches of foreground pixels in threads.
+
+Frames are stored in pixel chunks with every frame of a pixel together
+(``docs/acquisition-format.md``), so a reader streams tiles, computes ``F``
+and ``rho`` for all their pixels (Section 3) and hands the foreground pixels,
+every frame and channel, to a method's batch solver: many pixels share one
+measurement matrix per family, so a batch costs little more than one pixel.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+from tqdm.auto import tqdm
+
+from envmatte.errors import AcquisitionError
+
+from . import mask as mask_mod
+
+#: Foreground pixels solved together.
+BATCH = 4096
+
+
+def frame_index(entries: list[dict], family: str, what: str) -> int:
+    """Position of the first frame of ``family``; an AcquisitionError says what it was needed for."""
+    idx = [i for i, e in enumerate(entries) if e["family"] == family]
+    if not idx:
+        msg = f"the acquisition has no {family!r} frame, needed for {what}"
+        raise AcquisitionError(msg)
+    return idx[0]
+
+
+def ambient_frames(entries: list[dict]) -> tuple[int, int, float]:
+    """``(black, solid, b)``: the frames that give ``F`` and ``rho`` (Section 3), and the solid level."""
+    black = frame_index(entries, "black", "F (the ambient term)")
+    solid = frame_index(entries, "solid", "rho (the attenuation)")
+    b = float(entries[solid].get("value", 1.0))
+    if b <= 0:
+        msg = f"the solid frame's value must be > 0, got {b}"
+        raise AcquisitionError(msg)
+    return black, solid, b
+
+
+def check_finite(block: np.ndarray, y0: int, x0: int, where: str) -> None:
+    """Raise an AcquisitionError naming the first NaN or Inf of a ``(h, w, c, frames)`` tile."""
+    bad = ~np.isfinite(block)
+    if bad.any():
+        y, x, c, f = np.argwhere(bad)[0]
+        msg = (f"{where} hold NaN or Inf ({int(bad.sum())} values in this tile; first at pixel "
+               f"({y0 + y}, {x0 + x}), channel {c}, frame {f})")
+        raise AcquisitionError(msg)
+
+
+def tiles(shape, chunks):
+    """``(y0, y1, x0, x1)`` of every chunk-aligned tile of an image stack."""
+    h, w = shape[:2]
+    th, tw = chunks[:2]
+    for y0 in range(0, h, th):
+        for x0 in range(0, w, tw):
+            yield y0, min(h, y0 + th), x0, min(w, x0 + tw)
+
+
+def compute_mask(acq, threshold: float = mask_mod.MASK_THRESHOLD) -> np.ndarray:
+    """Object mask from the stripe frames and their backdrop-only references (Section 3)."""
+    ref = acq.reference
+    ref_entries = acq.manifest.get("reference")
+    if ref is None or not ref_entries:
+        msg = (f"{acq.path} has no reference frames (reference.zarr): the stripe mask needs the "
+               "backdrops captured without the object; use mask='all' to treat every pixel as foreground")
+        raise AcquisitionError(msg)
+    pairs = mask_mod.stripe_pairs(acq.entries, ref_entries)
+    if not pairs:
+        msg = f"{acq.path} has no stripe frames with matching references: cannot compute the mask"
+        raise AcquisitionError(msg)
+    fi, ri = (np.array(x) for x in zip(*pairs, strict=True))
+    h, w, _ = acq.shape
+    diff = np.zeros((h, w))
+    for y0, y1, x0, x1 in tiles(acq.frames.shape, acq.frames.chunks):
+        a = acq.frames[y0:y1, x0:x1][..., fi]
+        b = ref[y0:y1, x0:x1][..., ri]
+        check_finite(a, y0, x0, "frames")
+        check_finite(b, y0, x0, "reference frames")
+        diff[y0:y1, x0:x1] = np.abs(a - b).max(axis=(2, 3))
+    return mask_mod.object_mask(diff, threshold)
+
+
+def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progress: bool = True,
+                  workers: int | None = None, batch: int = BATCH):
+    """``F``, ``rho`` of every pixel, and ``solve`` over the foreground pixels in batches.
+
+    Parameters
+    ----------
+    acq : Acquisition
+    fg : ndarray of bool, shape (h, w)
+    solve : callable
+        ``solve(signals)`` with ``signals`` of shape ``(P, c, frames)``
+        (float64, every frame of the acquisition in its order) returns a dict
+        of arrays whose first axis is the ``P`` pixels.
+    workers : int, optional
+        Batches solved in parallel threads (default: all cores). Each thread's
+        BLAS runs single-threaded: the batched small solves scale across cores
+        far better than BLAS threads inside one of them.
+    batch : int
+        Largest batch; smaller when that keeps every worker busy.
+
+    Returns
+    -------
+    F, rho : ndarray, shape (h, w, c), float32
+    pixels : ndarray of int64, shape (P,)
+        Flat indices ``y * w + x`` of the foreground pixels, ascending.
+    results : dict
+        ``solve``'s outputs, concatenated and ordered like ``pixels``; empty
+        when there is no foreground pixel.
+    """
+    black, solid, b = ambient_frames(acq.entries)
+    h, w, c = acq.shape
+    F = np.zeros((h, w, c), np.float32)
+    rho = np.zeros((h, w, c), np.float32)
+    pixels, futures, pending, pending_px = [], [], [], []
+    workers = max(1, os.cpu_count() or 1) if workers is None else max(1, int(workers))
+    total = int(fg.sum())
+    # enough batches to keep every worker busy, none larger than `batch`
+    batch = int(min(batch, max(256, -(-total // (2 * workers)))))
+    limits = threadpool_limits(1) if workers > 1 else None
+    with ThreadPoolExecutor(workers) as pool, tqdm(total=total, desc=desc, unit="px", disable=not progress,
+                                                   leave=False) as bar:
+
+        def run(sig):
+            out = solve(sig)
+            bar.update(len(sig))
+            return out
+
+        def flush():
+            futures.append(pool.submit(run, np.concatenate(pending)))
+            pixels.append(np.concatenate(pending_px))
+            pending.clear()
+            pending_px.clear()
+            # bound the batches read ahead of the solvers (memory)
+            while sum(not f.done() for f in futures) > 2 * workers:
+                next(f for f in futures if not f.done()).result()
+
+        try:
+            for y0, y1, x0, x1 in tiles(acq.frames.shape, acq.frames.chunks):
+                tile = acq.frames[y0:y1, x0:x1]
+                check_finite(tile, y0, x0, "frames")
+                F[y0:y1, x0:x1], rho[y0:y1, x0:x1] = mask_mod.ambient_and_attenuation(
+                    tile[..., black], tile[..., solid], b)
+                ys, xs = np.nonzero(fg[y0:y1, x0:x1])
+                if not len(ys):
+                    continue
+                pending.append(tile[ys, xs].astype(np.float64))  # (p, c, frames)
+                pending_px.append((y0 + ys) * w + (x0 + xs))
+                if sum(len(p) for p in pending) >= batch:
+                    flush()
+            if pending:
+                flush()
+            results = [f.result() for f in futures]
+        finally:
+            if limits is not None:
+                limits.restore_original_limits()
+    if not results:
+        return F, rho, np.zeros(0, np.int64), {}
+    px = np.concatenate(pixels)
+    order = np.argsort(px)
+    cat = {key: np.concatenate([r[key] for r in results])[order] for key in results[0]}
+    return F, rho, px[order].astype(np.int64), cat
