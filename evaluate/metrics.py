@@ -15,9 +15,14 @@ import json
 
 import numpy as np
 
-from .oracle import oracle_matte
 from envmatte.simulate import backdrops
-from envmatte.simulate.acquisition import Acquisition, AcquisitionError, open_acquisition
+from envmatte.simulate.acquisition import (
+    Acquisition,
+    AcquisitionError,
+    open_acquisition,
+)
+
+from .oracle import oracle_matte
 
 #: Section 5.2: patterns shown at 2 frames per second, so minutes = images / 120.
 FRAMES_PER_MINUTE = 120

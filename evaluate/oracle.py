@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from envmatte.simulate.acquisition import Acquisition, open_acquisition
-from envmatte.simulate.compose import marginal_operators
-
 from envmatte.extract import weights
 from envmatte.extract.matte import EnvironmentMatte
+from envmatte.simulate.acquisition import Acquisition, open_acquisition
+from envmatte.simulate.compose import marginal_operators
 
 
 def oracle_matte(acquisition, threshold: float = 0.0, mask=None, max_lines: int = 1 << 30) -> EnvironmentMatte:

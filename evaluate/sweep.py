@@ -24,8 +24,18 @@ from pathlib import Path
 from envmatte.extract.methods import get_method
 
 from .cache import digest, git_commit, stage, versions, write_json
-from .grid import (GRID_KEYS, VARIANT_KEYS, Sweep, SweepError, expand, load_sweep, method_args,  # noqa: F401
-                   plan_run, run_plan, skip_reason)
+from .grid import (  # noqa: F401
+    GRID_KEYS,
+    VARIANT_KEYS,
+    Sweep,
+    SweepError,
+    expand,
+    load_sweep,
+    method_args,
+    plan_run,
+    run_plan,
+    skip_reason,
+)
 from .pairs import score_dispersion_pairs
 from .results import read_results, write_results  # noqa: F401  (the sweep's public API)
 

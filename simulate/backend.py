@@ -15,9 +15,9 @@ import os
 import shutil
 import warnings
 
-from . import llvm
-
 from envmatte.errors import EnvmatteError
+
+from . import llvm
 
 
 class BackendError(EnvmatteError, RuntimeError):

@@ -16,10 +16,11 @@ import json
 
 import numpy as np
 
+from envmatte.registry import lookup
+
 from . import compose, devices, materials, mitsuba_scene, seeds, transport
 from . import plan as plan_mod
 from .backend import mitsuba
-from envmatte.registry import lookup
 
 #: Pixel rows composed at once in transport mode (matches the zarr chunking).
 TILE = 32

@@ -6,8 +6,8 @@ import shutil
 import numpy as np
 import pytest
 
-from envmatte.simulate import acquisition as acq
 from envmatte import cli
+from envmatte.simulate import acquisition as acq
 from envmatte.simulate import plan
 from envmatte.simulate.pipeline import simulate
 from tests.conftest import tiny

@@ -6,11 +6,11 @@ import shutil
 import numpy as np
 import pytest
 
-from envmatte.extract.matte import EnvironmentMatte, MatteError, load_matte
+from envmatte import cli
 from envmatte.evaluate.oracle import oracle_matte
+from envmatte.extract.matte import EnvironmentMatte, MatteError, load_matte
 from envmatte.extract.pipeline import extract
 from envmatte.simulate import acquisition as acq
-from envmatte import cli
 from envmatte.simulate import backdrops
 from tests.conftest import planted_acquisition, tiny
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from envmatte.evaluate import sweep as sw
 from envmatte import cli
+from envmatte.evaluate import sweep as sw
 from envmatte.extract.families import families
 
 QUICK = Path(__file__).parents[1] / "sweeps" / "quick.toml"

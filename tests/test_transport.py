@@ -23,8 +23,9 @@ def _trace(scene, seed=0, with_objects=True, spp=None):
 
 
 def _save_failure(name, a, b):
-    from envmatte.simulate.preview import to_srgb8
     from PIL import Image
+
+    from envmatte.simulate.preview import to_srgb8
 
     OUT.mkdir(exist_ok=True)
     err = np.abs(a - b)

@@ -8,9 +8,8 @@ import sys
 
 
 def _evaluate(args) -> int:
-    from envmatte.extract.matte import load_matte
-
     from envmatte.evaluate.metrics import evaluate
+    from envmatte.extract.matte import load_matte
 
     metrics = evaluate(load_matte(args.matte), args.acquisition, oracle=not args.no_oracle)
     if args.json:

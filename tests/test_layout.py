@@ -1,0 +1,123 @@
+"""The house's shape: imports run one way, one installed name, no file that holds two ideas."""
+
+import ast
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+#: Repository folder -> installed package (pyproject's package-dir).
+PACKAGES = {"envmatte": "envmatte", "simulate": "envmatte.simulate", "extract": "envmatte.extract",
+            "evaluate": "envmatte.evaluate", "scenes": "envmatte.scenes"}
+#: Upstream to downstream: a module may import its own layer and those before it, never one after.
+LAYERS = [("envmatte", "envmatte.errors", "envmatte.registry", "envmatte.scenes"), ("envmatte.simulate",),
+          ("envmatte.extract",), ("envmatte.evaluate",), ("envmatte.cli",)]
+MAX_LINES = 350
+
+
+def layer(module: str) -> int:
+    """Index in :data:`LAYERS` of the longest prefix that names ``module`` or a package above it."""
+    best, depth = None, -1
+    for i, names in enumerate(LAYERS):
+        for name in names:
+            if (module == name or module.startswith(name + ".")) and name.count(".") > depth:
+                best, depth = i, name.count(".")
+    assert best is not None, module
+    return best
+
+
+def sources():
+    """``(path, module name)`` of every installed source file."""
+    for folder, pkg in PACKAGES.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            rel = path.relative_to(ROOT / folder).with_suffix("")
+            parts = [p for p in rel.parts if p != "__init__"]
+            yield path, ".".join([pkg, *parts])
+
+
+def imports(path: Path, module: str):
+    """Every module ``path`` imports (at the top or inside a function), relative ones resolved."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            yield from (alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(up + ([base] if base else []))
+            yield base
+            yield from (f"{base}.{alias.name}" for alias in node.names)  # 'from pkg import submodule'
+        elif isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "import_module" and node.args \
+                and isinstance(node.args[0], ast.Constant):
+            yield node.args[0].value
+
+
+def _known(name: str) -> bool:
+    """Whether ``name`` is one of envmatte's modules or packages (not an attribute such as a function)."""
+    for folder, pkg in PACKAGES.items():
+        if name == pkg or name.startswith(pkg + "."):
+            rest = name[len(pkg):].lstrip(".").split(".") if name != pkg else []
+            base = ROOT / folder / Path(*rest) if rest else ROOT / folder
+            return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
+    return False
+
+
+def test_no_module_imports_one_downstream_of_it():
+    bad = []
+    for path, module in sources():
+        for name in imports(path, module):
+            if name.split(".")[0] in ("simulate", "extract", "evaluate", "scenes"):
+                bad.append(f"{module} imports {name} by its folder's name (use envmatte.{name})")
+            elif name.startswith("envmatte") and _known(name) and layer(name) > layer(module):
+                bad.append(f"{module} (layer {layer(module)}) imports {name} (layer {layer(name)})")
+    assert not bad, "\n".join(bad)
+
+
+def test_the_walk_sees_a_violation(tmp_path):
+    # the check itself: a module of simulate that imports extract (even lazily, or relatively) is caught
+    f = tmp_path / "bad.py"
+    f.write_text("def f():\n    from ..extract import pipeline\n    import envmatte.evaluate.sweep\n")
+    names = set(imports(f, "envmatte.simulate.bad"))
+    assert {"envmatte.extract.pipeline", "envmatte.evaluate.sweep"} <= names
+    assert all(layer(n) > layer("envmatte.simulate.bad") for n in ("envmatte.extract.pipeline", "envmatte.evaluate.sweep"))
+
+
+def test_scripts_and_tests_import_by_the_installed_name():
+    bad = []
+    for folder in ("tests", "benchmarks", "experiments"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            for name in imports(path, f"{folder}.{path.stem}"):
+                if name.split(".")[0] in ("simulate", "extract", "evaluate", "scenes"):
+                    bad.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert not bad, "\n".join(bad)
+
+
+def test_no_source_file_holds_two_ideas():
+    files = [p for folder in (*PACKAGES, "tests", "benchmarks", "experiments") for p in (ROOT / folder).rglob("*.py")]
+    long = {str(p.relative_to(ROOT)): n for p in files if (n := len(p.read_text().splitlines())) > MAX_LINES}
+    assert not long, f"over {MAX_LINES} lines: {long}"
+
+
+@pytest.mark.slow
+def test_the_wheel_installs_one_top_level_package(tmp_path):
+    pytest.importorskip("setuptools")
+    src = tmp_path / "src"
+    ignore = shutil.ignore_patterns(".venv", ".git", "out", "build", "*.egg-info", "__pycache__", "tests")
+    shutil.copytree(ROOT, src, ignore=ignore)
+    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w",
+                          str(tmp_path / "dist"), str(src)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    wheel = next((tmp_path / "dist").glob("envmatte-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    top = {n.split("/")[0] for n in names}
+    assert {t for t in top if not t.endswith(".dist-info")} == {"envmatte"}, top
+    for want in ("envmatte/simulate/pipeline.py", "envmatte/extract/methods.py", "envmatte/evaluate/sweep.py",
+                 "envmatte/scenes/sphere.toml", "envmatte/evaluate/templates/index.html", "envmatte/cli/__init__.py"):
+        assert want in names, want
+    entry = next(n for n in names if n.endswith("entry_points.txt"))
+    assert "envmatte = envmatte.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
