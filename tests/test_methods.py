@@ -1,0 +1,118 @@
+"""The method registry: what entries declare, the command line over it, and a user's method from a file."""
+
+import importlib.metadata
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from envmatte import cli
+from envmatte.errors import AcquisitionError, RegistryError
+from envmatte.evaluate import sweep as sw
+from envmatte.extract.families import families
+from envmatte.extract.methods import METHODS, full_sigma, get_method
+from envmatte.extract.pipeline import extract
+from envmatte.registry import Method, Registry
+from envmatte.simulate import backdrops, plan
+from envmatte.simulate.acquisition import open_acquisition
+
+from .conftest import planted_acquisition
+
+PLUGIN = Path(__file__).parent / "plugins" / "lstsq_method.py"
+REF = f"{PLUGIN}:METHOD"
+
+
+def test_methods_command_lists_each_method_with_its_images(capsys):
+    assert cli.main(["methods"]) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
+    assert set(lines) == {"qian", "dft"}
+    # images at n = 1024: black, solid, 10 stripe levels per axis, then the frequency frames
+    # (qian: 2 families x round(0.1 * 1024) ids; dft: 2 families x the whole period N of Section 4.1)
+    assert "ICCV 2015" in lines["qian"] and f"{2 + 20 + 2 * 102} images at n=1024, k=2, sigma=0.1" in lines["qian"]
+    assert "Zhu & Yang" in lines["dft"] and f"{2 + 20 + 2 * backdrops.period(1024, 2)} images at n=1024" in lines["dft"]
+    assert cli.main(["methods", "--long", "--n", "64"]) == 0
+    assert "solver (extract, default 'dgs')" in capsys.readouterr().out
+
+
+def test_simulate_captures_what_the_method_needs(tmp_path, capsys):
+    base = ["sphere", "--resolution", "12", "--backdrop-res", "16", "--spp", "2", "--truth-spp", "2", "--k", "2", "-q"]
+    assert cli.main(["simulate", *base, "-o", str(tmp_path / "dft"), "--method", "dft"]) == 0
+    acq = open_acquisition(tmp_path / "dft")
+    fams = families(acq.entries)
+    assert all(f.complete for fl in fams.values() for f in fl)  # every frame id 0..N-1 of every family
+    assert acq.manifest["plan"]["method"] == "dft" and acq.manifest["plan"]["sigma"] == full_sigma(16, 2)
+    for name in ("dft", "qian"):  # the CS method extracts from any frames, the DFT method from all
+        assert cli.main(["extract", str(tmp_path / "dft"), "-o", str(tmp_path / f"{name}.zarr"), "--method", name,
+                         "-q"]) == 0
+    capsys.readouterr()
+    # an option the method does not take is refused by name, never ignored
+    assert cli.main(["simulate", *base, "-o", str(tmp_path / "x"), "--method", "dft", "--sigma", "0.2"]) == 2
+    assert "method 'dft' takes no sigma" in capsys.readouterr().err
+    assert cli.main(["extract", str(tmp_path / "dft"), "-o", str(tmp_path / "y"), "--method", "dft",
+                     "--solver", "fista"]) == 2
+    assert "takes no solver" in capsys.readouterr().err
+    assert cli.main(["simulate", *base, "-o", str(tmp_path / "z"), "--method", "zongkr"]) == 2
+    assert "unknown method 'zongkr'; known: ['dft', 'qian']" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
+
+
+def test_entries_check_their_parameters(tmp_path):
+    qian = get_method("qian")
+    assert qian.capture_args({"k": 4}, {"sigma": 0.2, "o": 12}) == {"k": 4, "sigma": 0.2, "o": 12,
+                                                                     "phase_candidates": 64}
+    assert qian.options()["solver"] == "dgs" and qian.options({"threshold": 0.2})["threshold"] == 0.2
+    with pytest.raises(ValueError, match="threshold T must be in"):
+        qian.options({"threshold": 1.5})
+    with pytest.raises(RegistryError, match="unknown solver 'omp'"):
+        qian.options({"solver": "omp"})
+    with pytest.raises(RegistryError, match="takes no lam"):
+        qian.options({"lam": 0.1})
+    path, _ = planted_acquisition(tmp_path / "a", n=32, k=2, sigma=0.5)
+    with pytest.raises(AcquisitionError, match="needs all N=.* frames"):
+        extract(path, method="dft", mask="all", progress=False)
+
+
+def test_a_method_from_a_file_runs_through_a_sweep(tmp_path):
+    n, k = 32, 2
+    full = full_sigma(n, k)
+    grid = {"scene": ["sphere"], "method": ["dft", REF], "k": [k], "sigma": [full, 0.1]}
+    text = "[grid]\n" + "".join(f"{key} = {json.dumps(v)}\n" for key, v in grid.items())
+    text += f"[settings]\nresolution = 24\nbackdrop_res = {n}\nspp = 4\ntruth_spp = 4\n"
+    (tmp_path / "s.toml").write_text(text)
+    assert cli.main(["sweep", str(tmp_path / "s.toml"), "-o", str(tmp_path / "out"), "-q"]) == 0
+    rows = sw.read_results(tmp_path / "out")
+    by = {(r["method"], r["sigma_requested"]): r for r in rows}
+    assert by[("dft", full)]["status"] == "ok" and by[(REF, full)]["status"] == "ok"
+    assert by[("dft", 0.1)]["status"] == "skipped"  # the DFT method takes no sigma: one run
+    assert "lstsq needs M >= 2n/k = 32" in by[(REF, 0.1)]["reason"]  # its own plan refuses too few frames
+    # with every frame the band's columns are orthogonal: least squares is the DFT, the same matte and score
+    assert by[(REF, full)]["mse"] == pytest.approx(by[("dft", full)]["mse"], rel=1e-6)
+    assert by[(REF, full)]["acquisition"] == by[("dft", full)]["acquisition"]  # the same backdrops, simulated once
+    html = (tmp_path / "out" / "index.html").read_text()
+    assert "lstsq_method.py:METHOD" in html  # in the report beside the built-in ones
+
+
+def test_entry_point_plugins_are_found(monkeypatch):
+    ep = importlib.metadata.EntryPoint(name="lstsq", value="tests.plugins.lstsq_method:METHOD",
+                                       group="envmatte.methods")
+    monkeypatch.setattr(importlib.metadata, "entry_points",
+                        lambda group=None: [ep] if group == "envmatte.methods" else [])
+    reg = Registry("method", dict(METHODS._entries), group="envmatte.methods", kind=Method)
+    assert list(reg) == ["qian", "dft", "lstsq"] and "lstsq" in reg
+    assert reg.lookup("lstsq").name == "lstsq"
+
+
+@pytest.mark.parametrize("ref,match", [
+    ("no/such/file.py:METHOD", "no file"), (f"{PLUGIN}:NOPE", "has no attribute 'NOPE'"),
+    (f"{PLUGIN}:transform", "is a function, not a Method"), ("not_a_module_xyz:M", "cannot import not_a_module_xyz")])
+def test_bad_references_are_named(ref, match):
+    with pytest.raises(RegistryError, match=match):
+        get_method(ref)
+
+
+def test_a_plugin_plan_matches_the_paper_frames():
+    m = get_method(REF)
+    p = m.make_plan(32, 0, k=2, sigma=1.0)
+    ref = plan.make_plan(32, 2, 1.0, seed=0)
+    assert p.frames == ref.frames and np.array_equal(p.omega, ref.omega)
