@@ -1,16 +1,17 @@
 """How much the composite error depends on the random draw of frame ids and phase settings.
 
-Simulates the sphere (128 px, n = 512, 64 spp, k = 2, sigma = 0.1) for seeds 0-2 with the
+Simulates a scene (the sphere unless told; 128 px, n = 512, 64 spp, k = 2, sigma = 0.1) for seeds 0-2 with the
 paper's plain rejection-sampled phases (``phase_candidates = 1``) and the best-conditioned
 of 64, and prints, per draw, the composite MSE for each ground-truth checkerboard at T = 0.5
 and T = 0.2, the separable oracle's at T = 0.2, and the fraction of pixels whose extracted
 source is more than 100 backdrop pixels from the true one.
 
-    .venv/bin/python benchmarks/draw_spread.py
+    .venv/bin/python benchmarks/draw_spread.py [--scene goblet]
 """
 
 from __future__ import annotations
 
+import argparse
 import tempfile
 from pathlib import Path
 
@@ -25,7 +26,10 @@ from envmatte.simulate.scene import load_scene
 
 
 def main() -> None:
-    base = load_scene("sphere").override(resolution=128, backdrop_res=512, spp=64, truth_spp=64, k=2, sigma=0.1)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scene", default="sphere", help="built-in scene name or scene file (default sphere)")
+    args = parser.parse_args()
+    base = load_scene(args.scene).override(resolution=128, backdrop_res=512, spp=64, truth_spp=64, k=2, sigma=0.1)
     with tempfile.TemporaryDirectory() as tmp:
         for cand in (1, 64):
             for seed in (0, 1, 2):

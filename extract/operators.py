@@ -102,11 +102,16 @@ def band(n: int, k: int, f_offset: int) -> np.ndarray:
     return f_offset + 1 + np.arange(n // k)
 
 
-def dottest(op: FrequencyOperator, rng: np.random.Generator, rtol: float = 1e-10) -> bool:
-    """``<A x, y> == <x, A^T y>`` (real inner products), pylops-style."""
-    M, K = op.shape
-    x = rng.standard_normal((1, K)) + 1j * rng.standard_normal((1, K))
-    y = rng.standard_normal((1, M))
-    lhs = float((op.forward(x) * y).sum())
-    rhs = float((x.conj() * op.adjoint(y)).sum().real)
-    return abs(lhs - rhs) <= rtol * max(abs(lhs), abs(rhs), 1.0)
+def dottest(forward, adjoint, x: np.ndarray, y: np.ndarray, rtol: float = 1e-10) -> bool:
+    """``<A x, y> == <x, A^H y>`` under the real inner product ``Re <a, b>`` (pylops' ``dottest``).
+
+    Parameters
+    ----------
+    forward, adjoint : callable
+        ``A`` and its adjoint, each on a batch (first axis: items).
+    x, y : ndarray
+        A point of the domain (real or complex) and of the range.
+    """
+    lhs = np.vdot(y, forward(x)).real
+    rhs = np.vdot(adjoint(y), x).real
+    return bool(abs(lhs - rhs) <= rtol * max(abs(lhs), abs(rhs), 1.0))

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from envmatte.simulate.scene import from_dict, load_scene
+
+#: Where a failed statistical comparison writes its images for a person to look at.
+OUT = Path(__file__).parent / "output"
 
 
 def tiny(name: str = "sphere", res: int = 32, n: int = 32, spp: int = 16, **kw):
@@ -21,6 +26,19 @@ def custom(objects, camera=None, backdrop=None, **top):
     if backdrop:
         d["backdrop"] = backdrop
     return from_dict(d, name="test")
+
+
+def save_failure(name: str, a: np.ndarray, b: np.ndarray) -> Path:
+    """Two images and their scaled difference side by side in ``tests/output/NAME.png``."""
+    from PIL import Image
+
+    from envmatte.simulate.preview import to_srgb8
+
+    OUT.mkdir(exist_ok=True)
+    err = np.abs(a - b)
+    err = err / max(err.max(), 1e-12)
+    Image.fromarray(to_srgb8(np.concatenate([a, b, err], axis=1))).save(OUT / f"{name}.png")
+    return OUT / f"{name}.png"
 
 
 @pytest.fixture

@@ -10,7 +10,8 @@ from envmatte import cli
 from envmatte.simulate import acquisition as acq
 from envmatte.simulate import plan
 from envmatte.simulate.pipeline import simulate
-from tests.conftest import tiny
+from envmatte.simulate.stats import mean_test
+from tests.conftest import save_failure, tiny
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +66,7 @@ def test_reference_frames_show_the_backdrop_alone(acquired):
 
 
 def test_ground_truth(acquired):
-    out, _ = acquired
+    out, scene = acquired
     a = acq.open_acquisition(out)
     t = a.truth
     mask = t["mask"][:]
@@ -79,7 +80,10 @@ def test_ground_truth(acquired):
     assert not np.array_equal(c, r)  # independent renders
     floor = ((c - r) ** 2)[mask].mean(axis=(0, 1))
     np.testing.assert_allclose(info["noise_floor_mse"], floor, rtol=1e-5)
-    assert 0 < info["noise_floor_mse"][0] < 0.05
+    # Popoviciu: a box-filtered pixel averaging S samples in [0, 1] has variance at most 1 / (4 S), so two
+    # independent renders differ by at most 1 / (2 S) in mean square (measured: 0.007-0.014 at S = 16,
+    # seeds 0-2, every checkerboard)
+    assert all(0 < f < 1 / (2 * scene.render["truth_spp"]) for f in info["noise_floor_mse"])
 
 
 def test_simulation_is_deterministic(acquired, tmp_path):
@@ -134,15 +138,24 @@ def test_corrupt_or_mismatched_acquisitions_are_named(acquired, tmp_path):
 
 
 def test_direct_mode_acquisition_matches_transport_mode(tmp_path):
-    scene = tiny("sphere", res=16, n=16, spp=64, truth_spp=4, k=2, sigma=0.5)
-    d = acq.open_acquisition(simulate(scene, tmp_path / "d", mode="direct", progress=False))
-    t = acq.open_acquisition(simulate(scene, tmp_path / "t", mode="transport", progress=False))
-    assert d.entries == t.entries
-    fd, ft = d.frames[:], t.frames[:]
-    assert fd.shape == ft.shape
-    # same expectation: the mean over all pixels and frames agrees to Monte Carlo accuracy
-    assert abs(fd.mean() - ft.mean()) < 0.01
-    assert d.manifest["provenance"]["mode"] == "direct"
+    # K acquisitions per mode with different render seeds and one plan: every pixel of every frame must
+    # agree in expectation (Welch's t per pixel and frame, Sidak-corrected: simulate/stats.py)
+    K = 6
+    scene = tiny("sphere", res=12, n=16, spp=16, truth_spp=1)
+    p = plan.make_plan(16, 2, 0.5, seed=0)
+    runs = {mode: [acq.open_acquisition(simulate(scene.override(seed=s), tmp_path / f"{mode}{s}", mode=mode,
+                                                 progress=False, plan=p)) for s in range(K)]
+            for mode in ("direct", "transport")}
+    d, t = runs["direct"][0], runs["transport"][0]
+    assert d.entries == t.entries and d.manifest["provenance"]["mode"] == "direct"
+    fd = np.stack([a.frames[:] for a in runs["direct"]])
+    ft = np.stack([a.frames[:] for a in runs["transport"]])
+    assert fd.shape == ft.shape == (K, 12, 12, 1, len(p.frames))
+    ok, pval, thr = mean_test(fd, ft, alpha=0.01)
+    if not ok:
+        j = int(np.unravel_index(np.argmin(pval), pval.shape)[-1])
+        path = save_failure("acquisition-direct-vs-transport", fd.mean(0)[..., 0, j], ft.mean(0)[..., 0, j])
+        pytest.fail(f"frame {j} differs between the modes (p = {pval.min():.2g} < {thr:.2g}); see {path}")
 
 
 def test_cli_lists_scenes(capsys):
@@ -221,12 +234,11 @@ def test_scene_with_a_broken_mesh_fails_clearly(tmp_path, capsys):
     args = ["simulate", str(scene), "-o", str(tmp_path / "out"), "-q", "--resolution", "8",
             "--backdrop-res", "16", "--spp", "1", "--truth-spp", "1", "--sigma", "0.5"]
     assert cli.main(args) == 0
+    assert (tmp_path / "out" / "manifest.json").is_file()  # the repaired mesh renders
     scene.write_text(scene.read_text().replace("holey", "torn"))
     assert cli.main([*args[:3], str(tmp_path / "torn-out"), *args[4:]]) == 2
     assert "repair (filled holes) left holes" in capsys.readouterr().err
-    scene.write_text(scene.read_text().replace("holey", "torn"))
-    assert cli.main([*args[:3], str(tmp_path / "torn-out"), *args[4:]]) == 2
-    assert "repair (filled holes) left holes" in capsys.readouterr().err
+    assert not (tmp_path / "torn-out").exists()  # nothing half-written
 
 
 def test_reusing_the_truth_gives_the_same_acquisition(acquired, tmp_path):

@@ -172,8 +172,12 @@ def test_prism_disperses_with_the_closed_form_deviation():
 def test_colour_backdrops():
     cc = testimages.colourchecker_rgb()
     assert cc.shape == (24, 3) and cc.min() >= 0 and cc.max() <= 1
-    # the chart's neutral row is grey in the display's primaries
-    assert np.ptp(cc[18:21], axis=1).max() < 0.06
+    # the chart's neutral row is grey in the display's primaries, the other patches are not. X-Rite's
+    # 2005 measurements (colour-science's chart) are not exactly achromatic: Bradford-adapted to the
+    # display's white, white 9.5 spreads 6.0% across R, G, B (0.877, 0.888, 0.836), the greys 0.6-4.0%,
+    # while the least saturated chromatic patch (yellow green) spreads 77%
+    rel = np.ptp(cc, axis=1) / cc.mean(axis=1)
+    assert rel[18:].max() < 0.065 and rel[:18].min() > 0.5, rel
     img = testimages.test_image(64)
     assert img.shape == (64, 64, 3) and 0 <= img.min() and img.max() <= 1
     np.testing.assert_array_equal(img, testimages.test_image(64))

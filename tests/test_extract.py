@@ -142,7 +142,10 @@ def test_simulated_scene_composite_beats_the_paper_bound(tmp_path, name):
         assert mse < 0.03, (e, mse, oracle)
         assert mse < 2.5 * oracle + 0.003, (e, mse, oracle)
         # a lower threshold keeps more of the true lines: T = 0.2 gave 0.0082-0.0137 for 8-pixel
-        # squares, better than T = 0.5 in all six draws; the paper's 0.01 is within the spread.
+        # squares, better than T = 0.5 in all six draws; the paper's 0.01 is within the spread. The
+        # goblet (benchmarks/draw_spread.py --scene goblet), T = 0.2: 0.0100-0.0247 over the six draws
+        # and three checkerboard sizes (this draw: 0.0121 / 0.0161 / 0.0222), better than T = 0.5 in
+        # every one; each bound sits just above its scene's worst draw.
         low_mse = float(((low.composite(B) - gt[..., j]) ** 2)[mask].mean())
         assert low_mse < mse, (e, low_mse, mse)
         assert low_mse < {"sphere": 0.02, "goblet": 0.025}[name], (e, low_mse)
@@ -151,15 +154,19 @@ def test_simulated_scene_composite_beats_the_paper_bound(tmp_path, name):
 # ---- errors --------------------------------------------------------------------------------
 
 def test_nan_frames_are_named(tmp_path):
-    path, _ = planted_acquisition(tmp_path / "a", n=32, k=2, sigma=0.5, h=3, w=3)
-    z = acq.open_acquisition(path).frames
     import zarr
 
+    path, _ = planted_acquisition(tmp_path / "a", n=32, k=2, sigma=0.5, h=3, w=3)
+    before = acq.open_acquisition(path).frames[:]
     arr = zarr.open_array(str(path / "frames.zarr"), mode="r+")
     arr[1, 2, 0, 5] = np.nan
     with pytest.raises(acq.AcquisitionError, match=r"NaN or Inf .*pixel \(1, 2\), channel 0, frame 5"):
         extract(path, mask="all", progress=False)
-    assert z.shape == arr.shape
+    # the check reads and never writes: every other value is as it was
+    after = acq.open_acquisition(path).frames[:]
+    bad = np.isnan(after)
+    assert bad.sum() == 1 and bad[1, 2, 0, 5]
+    np.testing.assert_array_equal(after[~bad], before[~bad])
 
 
 def test_dft_without_full_sampling_names_what_is_missing(tmp_path):

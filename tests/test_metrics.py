@@ -34,7 +34,11 @@ def test_oracle_scores_as_its_own_floor(scene_acq):
 def test_extracted_matte_metrics(scene_acq, tmp_path):
     m = extract(scene_acq, progress=False)
     r = evaluate(m, scene_acq)
-    assert 0 < r["mse"] < 0.2 and r["psnr"] == pytest.approx(psnr(r["mse"]))
+    # this fixture's truth is rendered at 8 spp: its own noise floor (0.019-0.020 for seeds 0-3) dominates.
+    # Seeds 0-3 gave MSE 0.024-0.030 against the thresholded oracle's 0.029-0.036 (ratio 0.83-0.92): a
+    # method as good as its model's ceiling scores at most the oracle, plus a quarter for the draw
+    assert 0 < r["mse"] < 1.25 * r["oracle_threshold_mse"], r
+    assert r["psnr"] == pytest.approx(psnr(r["mse"]))
     assert r["oracle_mse"] <= r["oracle_threshold_mse"] + 1e-9  # thresholding only removes light
     assert r["m"] == scene_acq.manifest["plan"]["m"] and r["acquisition_minutes"] == pytest.approx(r["m"] / 120)
     assert r["extract_seconds"] > 0 and 0 <= r["support_coverage"] <= 1

@@ -58,7 +58,10 @@ def test_impossible_k_reports_failure():
         phases.draw_phase_settings(16, np.random.default_rng(0), max_tries=50)
 
 
-@pytest.mark.parametrize("k,bound", [(2, 1.5), (4, 4.0), (8, 12.0)])
+# Over seeds 0-99 the best of 64 candidates has cond Q at most 1.19 (k = 2), 2.66 (k = 4) and 8.77 (k = 8)
+# (medians 1.19 / 1.77 / 5.67), where the paper's single draws have medians 1.73 / 9.1 / 22 and maxima
+# 5.7 / 268 / 807 (draw_phase_settings with candidates 64 and 1, seeds 0-99): the bounds sit just above.
+@pytest.mark.parametrize("k,bound", [(2, 1.25), (4, 3.0), (8, 9.0)])
 def test_best_conditioned_of_the_candidates_is_kept(k, bound):
     conds = []
     for seed in range(5):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from envmatte.extract.operators import FrequencyOperator, band, dottest
+from envmatte.extract.operators import FrequencyOperator, band
 from envmatte.extract.solvers import SOLVERS, get_solver
 from envmatte.extract.solvers.common import SolverResult, lstsq_support
 from envmatte.simulate.backdrops import period
@@ -22,17 +22,6 @@ def _planted(op, B, s, seed=1, clustered=True):
         idx = (rng.integers(0, op.shape[1] - s) + np.arange(s)) if clustered else rng.choice(op.shape[1], s, replace=False)
         X[b, idx] = rng.uniform(0.2, 1.0, s) * np.exp(1j * rng.uniform(0, 2 * np.pi, s))
     return X
-
-
-@pytest.mark.parametrize("M", [40, 41])
-@pytest.mark.parametrize("n", [64, 62])
-def test_operator_adjoint(M, n):
-    op = _op(n=n, M=M)
-    assert dottest(op, np.random.default_rng(2))
-    # the real layout is the same operator
-    X = _planted(op, 3, 2)
-    xr = np.stack([X.real, X.imag], axis=-1).reshape(3, -1)
-    np.testing.assert_allclose(xr @ op.real.T, op.forward(X), atol=1e-12)
 
 
 BATCHED = ["dgs", "fista"]  # spgl1 is the slow per-pixel baseline: tested on fewer pixels below

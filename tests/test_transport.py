@@ -5,33 +5,19 @@ per mode, a per-pixel Z-test, Sidak-corrected. On failure the two images and
 the error image are written to tests/output/ for a person to look at.
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from envmatte.simulate import backdrops, mitsuba_scene, modes, plan, transport
 from envmatte.simulate.stats import mean_test
-from tests.conftest import custom, tiny
+from tests.conftest import custom, save_failure, tiny
 
-OUT = Path(__file__).parent / "output"
 K = 16
 
 
 def _trace(scene, seed=0, with_objects=True, spp=None):
     return modes.trace_channels(scene, with_objects, seed=seed, spp=spp)[0]
-
-
-def _save_failure(name, a, b):
-    from PIL import Image
-
-    from envmatte.simulate.preview import to_srgb8
-
-    OUT.mkdir(exist_ok=True)
-    err = np.abs(a - b)
-    err = err / max(err.max(), 1e-12)
-    Image.fromarray(to_srgb8(np.concatenate([a, b, err], axis=1))).save(OUT / f"{name}.png")
-    return OUT / f"{name}.png"
 
 
 def _backdrop_set(n):
@@ -59,7 +45,7 @@ def test_direct_and_transport_agree(name):
         b = np.stack([(t.F + t.T @ B.ravel()).reshape(h, w) for t in traced])
         ok, p, thr = mean_test(a, b, alpha=0.01)
         if not ok:
-            path = _save_failure(f"agree-{name}-{label}", a.mean(0), b.mean(0))
+            path = save_failure(f"agree-{name}-{label}", a.mean(0), b.mean(0))
             pytest.fail(f"{name}/{label}: min p = {p.min():.3g} < {thr:.3g}; images in {path}")
 
 

@@ -1,0 +1,76 @@
+"""Every linear operator in the house passes the dot test (pylops' ``dottest``: ``<A x, y> = <x, A^H y>``).
+
+Tiny even and odd sizes, float32 and float64 (where DFT and CS code breaks).
+"""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from envmatte.extract.operators import FrequencyOperator, band, dottest
+from envmatte.simulate import compose, plan
+from envmatte.simulate.backdrops import period
+
+
+def _op(n, M, k=2, o=11, seed=0):
+    rng = np.random.default_rng(seed)
+    N = period(n, k, o)
+    return FrequencyOperator(np.sort(rng.choice(N, M, replace=False)), band(n, k, 10), N)
+
+
+def test_the_dot_test_catches_a_wrong_adjoint():
+    op = _op(32, 20)
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((2, op.shape[1])) + 1j * rng.standard_normal((2, op.shape[1]))
+    y = rng.standard_normal((2, op.shape[0]))
+    assert not dottest(op.forward, lambda v: v @ op.E, x, y)  # missing conjugate
+    assert not dottest(op.forward, lambda v: 2 * op.adjoint(v), x, y)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("M", [40, 41])
+@pytest.mark.parametrize("n", [64, 62])
+def test_frequency_operator_both_layouts(n, M, dtype):
+    # Eq. (3): complex X -> real frames, and the same operator on [Re X, Im X] interleaved
+    op = _op(n, M)
+    rng = np.random.default_rng(2)
+    K = op.shape[1]
+    x = (rng.standard_normal((3, K)) + 1j * rng.standard_normal((3, K))).astype(np.complex64 if dtype == np.float32
+                                                                             else np.complex128)
+    y = rng.standard_normal((3, M)).astype(dtype)
+    rtol = 1e-5 if dtype == np.float32 else 1e-10
+    assert dottest(op.forward, op.adjoint, x, y, rtol)
+    xr = rng.standard_normal((3, 2 * K)).astype(dtype)
+    assert dottest(lambda v: v @ op.real.T, op.real_adjoint, xr, y, rtol)
+    # the two layouts are one operator
+    X = x.astype(np.complex128)
+    np.testing.assert_allclose(np.stack([X.real, X.imag], -1).reshape(3, -1) @ op.real.T, op.forward(X), atol=1e-10)
+
+
+@pytest.mark.parametrize("n", [4, 5, 8])
+def test_marginal_operators(n):
+    # a transport row -> [rho, row marginal, column marginal]
+    R = compose.marginal_operators(n)
+    rng = np.random.default_rng(n)
+    t, m = rng.standard_normal((2, n * n)), rng.standard_normal((2, 1 + 2 * n))
+    assert dottest(lambda v: v @ R, lambda v: (R @ v.T).T, t, m)
+    T = rng.uniform(size=(1, n * n))
+    out = (T @ R)[0]
+    img = T.reshape(n, n)
+    np.testing.assert_allclose(out, np.concatenate([[img.sum()], img.sum(axis=1), img.sum(axis=0)]))
+
+
+@pytest.mark.parametrize("n,k", [(8, 2), (10, 1), (16, 4)])
+def test_frame_operator_against_full_backdrop_images(n, k):
+    # compose: a transport row -> the frames it records (Eq. (1) without F). Its adjoint is built from each
+    # frame's full n x n backdrop image (plan.image), so the dot test also checks that the separable shortcut
+    # (marginals times a pattern table) and the 2-D path (checkerboards) equal the plain sum over texels.
+    entries = plan.make_plan(n, k, 0.5, seed=1).frames + [{"family": "checkerboard", "size": 2}]
+    b = compose.group(entries, n)
+    images = np.stack([plan.image(e, n).ravel() for e in entries], axis=1)  # (n^2, frames)
+    rng = np.random.default_rng(3)
+    t = sp.csr_matrix(rng.uniform(size=(4, n * n)))
+    f = rng.standard_normal((4, len(entries)))
+    forward = lambda v: compose.compose(sp.csr_matrix(v), np.zeros(len(v)), b).astype(float)  # noqa: E731
+    assert dottest(forward, lambda v: v @ images.T, t.toarray(), f, rtol=1e-6)
+    np.testing.assert_allclose(forward(t.toarray()), t.toarray() @ images, rtol=1e-5)
