@@ -21,6 +21,7 @@ This module imports nothing of envmatte's subpackages: all of them may use it.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.metadata
 import importlib.util
@@ -73,7 +74,7 @@ def load_reference(ref: str, what: str = "entry"):
                 msg = f"{what} reference {ref!r}: no file {path}"
                 raise RegistryError(msg)
             # one module per file, named by its path, so a second lookup reuses it
-            name = f"envmatte_plugin_{abs(hash(str(path)))}"
+            name = "envmatte_plugin_" + hashlib.sha1(str(path).encode()).hexdigest()[:12]
             module = sys.modules.get(name)
             if module is None:
                 spec = importlib.util.spec_from_file_location(name, path)

@@ -52,6 +52,10 @@ def test_cli_json_keys(scene_acq, tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     for key in ("mse", "psnr", "mask_iou", "m", "sigma", "extract_seconds"):
         assert key in out
+    # the text form: one line per metric, the same numbers, lists (channel names too) comma-separated
+    assert cli.main(["evaluate", str(tmp_path / "m.zarr"), str(scene_acq.path), "--no-oracle"]) == 0
+    lines = dict(line.split(None, 1) for line in capsys.readouterr().out.splitlines())
+    assert float(lines["mse"]) == pytest.approx(out["mse"], rel=1e-5) and lines["channels"].strip() == "mono"
 
 
 def test_metrics_need_ground_truth(tmp_path):

@@ -17,14 +17,16 @@ def _evaluate(args) -> int:
         return 0
     width = max(map(len, metrics))
     for key, value in metrics.items():
-        if isinstance(value, float):
-            text = f"{value:.6g}" if math.isfinite(value) else str(value)
-        elif isinstance(value, list):
-            text = ", ".join(f"{v:.6g}" for v in value)
-        else:
-            text = str(value)
+        text = ", ".join(map(_cell, value)) if isinstance(value, list) else _cell(value)
         print(f"{key:<{width}}  {text}")
     return 0
+
+
+def _cell(value) -> str:
+    """A metric as text: finite floats to six digits, anything else (channel names, NaN) as it is."""
+    if isinstance(value, float) and math.isfinite(value):
+        return f"{value:.6g}"
+    return str(value)
 
 
 def _sweep(args) -> int:

@@ -3,7 +3,7 @@
 Nothing to install: name the file where a method's name goes,
 
     envmatte methods tests/plugins/lstsq_method.py:METHOD
-    envmatte simulate sphere -o acq --method tests/plugins/lstsq_method.py:METHOD --sigma 0.6
+    envmatte simulate sphere -o acq --method tests/plugins/lstsq_method.py:METHOD --sigma 1
     envmatte extract acq -o m.zarr --method tests/plugins/lstsq_method.py:METHOD
 
 or in a sweep's ``method = [...]``. (An installed package would declare it as
