@@ -229,8 +229,8 @@ class Method:
     extract : callable
         ``extract(acquisition, mask, *, progress, workers, batch, **params)``
         -> ``EnvironmentMatte``, ``params`` being every extract-stage parameter
-        (defaults filled in, checked) and the capture-stage ones the
-        acquisition recorded are not passed: they are in its frames.
+        (defaults filled in, checked). Capture-stage parameters are not
+        passed: the acquisition's frame entries say what was captured.
     """
 
     name: str

@@ -92,6 +92,23 @@ def versions() -> dict:
     return out
 
 
+def code_digest(*functions) -> str:
+    """Hash of the source files that define ``functions`` (a plug-in method's code is part of its cache keys).
+
+    envmatte's own source is already in :func:`versions`; a user's method
+    from a file or another package is not, so editing it must invalidate its
+    cached mattes.
+    """
+    import inspect
+
+    h = hashlib.sha256()
+    for path in sorted({inspect.getsourcefile(f) or "" for f in functions}):
+        h.update(path.encode())
+        if path and Path(path).is_file():
+            h.update(Path(path).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def git_commit() -> str | None:
     """The commit of the checkout envmatte runs from, if it is one."""
     try:

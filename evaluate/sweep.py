@@ -23,7 +23,7 @@ from pathlib import Path
 
 from envmatte.extract.methods import get_method
 
-from .cache import digest, git_commit, stage, versions, write_json
+from .cache import code_digest, digest, git_commit, stage, versions, write_json
 from .grid import (  # noqa: F401
     GRID_KEYS,
     VARIANT_KEYS,
@@ -139,7 +139,8 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
         params = method_args(run, method)[1]
         acq_key, acq_dir = acquisition_entry(scene, plan, settings, mode, cache, versions)
         t_sim = simulate_stage(scene, plan, method.name, settings, mode, cache, versions, reuse)
-        matte_key = digest({"acq": acq_key, "method": run["method"], "params": params})
+        matte_key = digest({"acq": acq_key, "method": run["method"], "params": params,
+                            "code": code_digest(method.extract, method.needs)})
         matte_dir = cache / "mattes" / f"{matte_key}.zarr"
         t_ext, _ = stage(matte_dir, lambda p: extract(acq_dir, method=run["method"], progress=False, **params).save(p),
                          load_matte)

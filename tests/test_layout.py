@@ -15,7 +15,7 @@ PACKAGES = {"envmatte": "envmatte", "simulate": "envmatte.simulate", "extract": 
             "evaluate": "envmatte.evaluate", "scenes": "envmatte.scenes"}
 #: Upstream to downstream: a module may import its own layer and those before it, never one after.
 LAYERS = [("envmatte", "envmatte.errors", "envmatte.registry", "envmatte.scenes"), ("envmatte.simulate",),
-          ("envmatte.extract",), ("envmatte.evaluate",), ("envmatte.cli",)]
+          ("envmatte.extract",), ("envmatte.evaluate",), ("envmatte.cli", "envmatte.__main__")]
 MAX_LINES = 350
 
 

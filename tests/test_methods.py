@@ -76,21 +76,31 @@ def test_entries_check_their_parameters(tmp_path):
 def test_a_method_from_a_file_runs_through_a_sweep(tmp_path):
     n, k = 32, 2
     full = full_sigma(n, k)
-    grid = {"scene": ["sphere"], "method": ["dft", REF], "k": [k], "sigma": [full, 0.1]}
+    plugin = tmp_path / "lstsq_method.py"
+    plugin.write_text(PLUGIN.read_text())
+    ref = f"{plugin}:METHOD"
+    grid = {"scene": ["sphere"], "method": ["dft", ref], "k": [k], "sigma": [full, 0.1]}
     text = "[grid]\n" + "".join(f"{key} = {json.dumps(v)}\n" for key, v in grid.items())
     text += f"[settings]\nresolution = 24\nbackdrop_res = {n}\nspp = 4\ntruth_spp = 4\n"
     (tmp_path / "s.toml").write_text(text)
     assert cli.main(["sweep", str(tmp_path / "s.toml"), "-o", str(tmp_path / "out"), "-q"]) == 0
     rows = sw.read_results(tmp_path / "out")
     by = {(r["method"], r["sigma_requested"]): r for r in rows}
-    assert by[("dft", full)]["status"] == "ok" and by[(REF, full)]["status"] == "ok"
+    assert by[("dft", full)]["status"] == "ok" and by[(ref, full)]["status"] == "ok"
     assert by[("dft", 0.1)]["status"] == "skipped"  # the DFT method takes no sigma: one run
-    assert "lstsq needs M >= 2n/k = 32" in by[(REF, 0.1)]["reason"]  # its own plan refuses too few frames
+    assert "lstsq needs M >= 2n/k = 32" in by[(ref, 0.1)]["reason"]  # its own plan refuses too few frames
     # with every frame the band's columns are orthogonal: least squares is the DFT, the same matte and score
-    assert by[(REF, full)]["mse"] == pytest.approx(by[("dft", full)]["mse"], rel=1e-6)
-    assert by[(REF, full)]["acquisition"] == by[("dft", full)]["acquisition"]  # the same backdrops, simulated once
+    assert by[(ref, full)]["mse"] == pytest.approx(by[("dft", full)]["mse"], rel=1e-6)
+    assert by[(ref, full)]["acquisition"] == by[("dft", full)]["acquisition"]  # the same backdrops, simulated once
     html = (tmp_path / "out" / "index.html").read_text()
     assert "lstsq_method.py:METHOD" in html  # in the report beside the built-in ones
+    # the plug-in's code is part of its cache key: an edit redoes its matte, not the shared acquisition
+    plugin.write_text(plugin.read_text() + "\n# edited\n")
+    assert cli.main(["sweep", str(tmp_path / "s.toml"), "-o", str(tmp_path / "out"), "-q"]) == 0
+    again = {(r["method"], r["sigma_requested"]): r for r in sw.read_results(tmp_path / "out")}
+    assert again[(ref, full)]["matte"] != by[(ref, full)]["matte"]
+    assert again[("dft", full)]["matte"] == by[("dft", full)]["matte"]
+    assert again[(ref, full)]["acquisition"] == by[(ref, full)]["acquisition"]
 
 
 def test_entry_point_plugins_are_found(monkeypatch):
