@@ -201,13 +201,9 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
     Path
         ``OUT/results.parquet`` (read it with :func:`read_results`).
     """
-    out = Path(out)
-    cache = out / "cache"
-    for sub in ("acquisitions", "mattes", "metrics", "images", "pairs"):
-        (cache / sub).mkdir(parents=True, exist_ok=True)
-    settings = dict(sweep.settings)
+    out, settings = Path(out), dict(sweep.settings)
     mode = settings.pop("mode", "transport")
-    vers = versions()
+    cache, vers = _cache_dirs(out), versions()
     rows, todo = plan_runs(sweep, settings)
     pairs = [(run, scene) for _, run, scene in todo]
     if scheduler:
@@ -220,9 +216,20 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
         rows[i] = row
     score_dispersion_pairs(rows, cache)
     results = write_results(rows, out)
-    write_json(out / "provenance.json", {
-        "sweep": str(sweep.path), "sweep_file": sweep.source, "settings": sweep.settings, "versions": vers,
-        "scheduler": scheduler or "local", "git_commit": git_commit(), "machine": platform.platform(),
-        "python": sys.version.split()[0], "cpus": os.cpu_count(), "runs": len(rows),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    write_json(out / "provenance.json", _provenance(sweep, vers, scheduler, len(rows)))
     return results
+
+
+def _cache_dirs(out: Path) -> Path:
+    cache = out / "cache"
+    for sub in ("acquisitions", "mattes", "metrics", "images", "pairs"):
+        (cache / sub).mkdir(parents=True, exist_ok=True)
+    return cache
+
+
+def _provenance(sweep: Sweep, vers: dict, scheduler: str | None, runs: int) -> dict:
+    """Where the numbers come from: the sweep file, versions, commit, machine."""
+    return {"sweep": str(sweep.path), "sweep_file": sweep.source, "settings": sweep.settings, "versions": vers,
+            "scheduler": scheduler or "local", "git_commit": git_commit(), "machine": platform.platform(),
+            "python": sys.version.split()[0], "cpus": os.cpu_count(), "runs": runs,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}

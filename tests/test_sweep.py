@@ -231,3 +231,19 @@ def test_zipped_keys_vary_together(tmp_path):
     p.write_text('zip = ["kk"]\n[grid]\nk = [2]\n')
     with pytest.raises(sw.SweepError, match="zip must list grid keys"):
         sw.load_sweep(p)
+
+
+def test_any_declared_method_parameter_is_a_grid_key(tmp_path):
+    # max_lines is not one of the default grid keys, but qian and dft declare it: it may vary in a grid
+    p = tmp_path / "m.toml"
+    p.write_text('[grid]\nscene = ["sphere"]\nmethod = ["qian", "dft"]\nmax_lines = [8, 16]\n'
+                 '[settings]\nresolution = 16\nbackdrop_res = 16\n')
+    s = sw.load_sweep(p)
+    runs = sw.expand(s)
+    assert [(r["method"], r["max_lines"]) for r in runs] == [("qian", 8), ("qian", 16), ("dft", 8), ("dft", 16)]
+    rows, todo = sw.plan_runs(s, s.settings)
+    assert len(todo) == 4 and all(r is None for r in rows)
+    assert sw.method_args(runs[1], sw.get_method("qian"))[1]["max_lines"] == 16
+    p.write_text('[grid]\nmethod = ["dft"]\nmax_linez = [8]\n')
+    with pytest.raises(sw.SweepError, match="unknown grid keys \\['max_linez'\\]"):
+        sw.load_sweep(p)
