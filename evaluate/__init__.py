@@ -1,3 +1,3 @@
-"""envmatte evaluation: matte + acquisition ground truth -> named metrics (and, later, sweeps and reports)."""
+"""envmatte evaluation: matte + acquisition ground truth -> named metrics, the separable oracle, sweeps, reports."""
 
 from .metrics import evaluate  # noqa: F401

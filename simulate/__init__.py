@@ -1,17 +1,18 @@
 """envmatte simulator: scene -> light transport -> acquisition (frames + manifest + ground truth).
 
 Public API: :func:`load_scene`, :func:`list_scenes`, :func:`simulate`,
-:func:`open_acquisition`.
+:func:`open_acquisition`. Which backdrops an acquisition shows is a method's
+plan (:data:`envmatte.extract.methods.METHODS`), handed to :func:`simulate`.
 """
 
-__version__ = "0.1.0"
+from envmatte import __version__  # noqa: F401  (one version for the whole package)
 
 from .acquisition import open_acquisition  # noqa: E402
 from .scene import list_scenes, load_scene  # noqa: E402
 
 
 def simulate(*args, **kwargs):
-    """See :func:`simulate.pipeline.simulate` (imported lazily: it loads Mitsuba)."""
+    """See :func:`envmatte.simulate.pipeline.simulate` (imported lazily: it loads Mitsuba)."""
     from .pipeline import simulate as _simulate
 
     return _simulate(*args, **kwargs)
