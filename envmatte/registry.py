@@ -155,12 +155,6 @@ class Registry(Mapping):
             return self._entries[name]
         raise KeyError(name)
 
-    def get(self, name: str, default=None):
-        try:
-            return self[name]
-        except KeyError:
-            return default
-
     def lookup(self, name: str):
         """``self[name]``; an unknown name is a :class:`RegistryError` listing the known ones."""
         return lookup(self, name, self.what)

@@ -71,7 +71,7 @@ class Sweep:
     zipped: list = field(default_factory=list)
 
 
-def _method_keys(methods: list, where: Path) -> set:
+def _method_keys(methods: list) -> set:
     """Every parameter the grid's methods declare (so they may be grid keys)."""
     keys = set()
     for name in methods:
@@ -104,7 +104,7 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
         t = data.get("test", {})
         grid.update(t.get("grid", {}))
         settings.update(t.get("settings", {}))
-    known = set(GRID_KEYS) | _method_keys(grid.get("method", []) if isinstance(grid.get("method"), list) else [], path)
+    known = set(GRID_KEYS) | _method_keys(grid["method"] if isinstance(grid.get("method"), list) else [])
     bad = set(grid) - known
     if bad:
         msg = f"sweep {path}: unknown grid keys {sorted(bad)}; known: {sorted(known)}"
