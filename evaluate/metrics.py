@@ -123,7 +123,10 @@ def source_errors(matte, acq: Acquisition, channel: int = 0, per_pixel: bool = F
     ``source_error_px``: mean distance, in backdrop pixels, between the
     extracted and the true transport's weighted centroid. ``support_coverage``:
     mean fraction of a pixel's true transport weight that falls on texels the
-    matte gives weight (``W_row(r) W_col(c) > 0``). With ``per_pixel``, also
+    matte gives weight (``W(r, c) > 0``: its lines or its boxes), over every
+    scored pixel, so a pixel where the matte found nothing counts as 0.
+    ``source_found``: the fraction of scored pixels where the matte's ``W`` is
+    not empty (the centroid distance is over those). With ``per_pixel``, also
     ``source_error_map``: the distance per image pixel (NaN where not scored).
     """
     n = matte.n
@@ -131,29 +134,25 @@ def source_errors(matte, acq: Acquisition, channel: int = 0, per_pixel: bool = F
     h, w, _ = matte.shape
     truth_mask = acq.truth["mask"][:].ravel()
     rows = np.asarray(matte.pixels)
-    keep = truth_mask[rows] & (np.asarray(T[rows].sum(axis=1)).ravel() > 0)
-    keep &= matte.row_weight[:, channel].sum(axis=1) > 0
-    if not keep.any():
+    scored = truth_mask[rows] & (np.asarray(T[rows].sum(axis=1)).ravel() > 0)
+    found = scored & (matte.mass(channel) > 0)
+    if not found.any():
         return {"source_error_px": float("nan"), "source_error_median_px": float("nan"),
-                "support_coverage": float("nan")}
-    px = rows[keep]
-    ri, rw = matte.row_index[keep, channel], matte.row_weight[keep, channel]
-    ci, cw = matte.col_index[keep, channel], matte.col_weight[keep, channel]
-    est = np.stack([(np.maximum(ri, 0) * rw).sum(1), (np.maximum(ci, 0) * cw).sum(1)], axis=1)
-    Tp = T[px].tocoo()
-    tot = np.bincount(Tp.row, weights=Tp.data, minlength=len(px))
-    true = np.stack([np.bincount(Tp.row, weights=Tp.data * (Tp.col // n), minlength=len(px)),
-                     np.bincount(Tp.row, weights=Tp.data * (Tp.col % n), minlength=len(px))], axis=1) / tot[:, None]
-    row_in = np.zeros((len(px), n), dtype=bool)
-    col_in = np.zeros((len(px), n), dtype=bool)
-    for idx, wgt, table in ((ri, rw, row_in), (ci, cw, col_in)):
-        p, j = np.nonzero((idx >= 0) & (wgt > 0))
-        table[p, idx[p, j]] = True
-    covered = row_in[Tp.row, Tp.col // n] & col_in[Tp.row, Tp.col % n]
-    cov = np.bincount(Tp.row, weights=Tp.data * covered, minlength=len(px)) / tot
-    dist = np.linalg.norm(est - true, axis=1)
+                "support_coverage": 0.0 if scored.any() else float("nan"), "source_found": 0.0}
+    # coverage over every scored pixel (one where the matte found nothing covers nothing);
+    # the centroid distance over the pixels where it found something
+    sel = np.flatnonzero(scored)
+    Tp = T[rows[sel]].tocoo()
+    tot = np.bincount(Tp.row, weights=Tp.data, minlength=len(sel))
+    covered = matte.covers(channel, sel[Tp.row], Tp.col // n, Tp.col % n)
+    cov = np.bincount(Tp.row, weights=Tp.data * covered, minlength=len(sel)) / tot
+    true = np.stack([np.bincount(Tp.row, weights=Tp.data * (Tp.col // n), minlength=len(sel)),
+                     np.bincount(Tp.row, weights=Tp.data * (Tp.col % n), minlength=len(sel))], axis=1) / tot[:, None]
+    hit = found[sel]
+    px = rows[sel][hit]
+    dist = np.linalg.norm(matte.centroids(channel)[sel][hit] - true[hit], axis=1)
     out = {"source_error_px": float(dist.mean()), "source_error_median_px": float(np.median(dist)),
-           "support_coverage": float(cov.mean())}
+           "support_coverage": float(cov.mean()), "source_found": float(hit.mean())}
     if per_pixel:
         emap = np.full(h * w, np.nan)
         emap[px] = dist

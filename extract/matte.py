@@ -1,9 +1,13 @@
-"""The environment matte: mask, ``F``, ``rho`` and sparse row/column weights (Eqs. (1), (4)).
+"""The environment matte: mask, ``F``, ``rho`` and each foreground pixel's light transport ``W`` (Eqs. (1), (4)).
 
-Stored per foreground pixel and channel: the ``L`` strongest contributing
-rows ``W_row`` and columns ``W_col`` (indices, weights summing to 1), so that
-``W = W_row W_col`` (Eq. (4)) and a composite is
-``C = F + rho sum_{r,c} W_row(r) W_col(c) B(r, c)`` (Eq. (1)).
+``W`` has two parts, each pixel's weights summing to 1 over both (a method
+fills one of them per pixel):
+
+- separable lines, the frequency methods': the ``L`` strongest contributing
+  rows ``W_row`` and columns ``W_col`` (indices, weights), ``W = W_row W_col``
+  (Eq. (4)), so ``C = F + rho sum_{r,c} W_row(r) W_col(c) B(r, c)`` (Eq. (1));
+- boxes (:mod:`extract.boxes`), the other methods': weighted axis-aligned
+  backdrop boxes, each filled evenly (a rectangle, a block, one texel).
 
 File format (``docs/matte-format.md``): a zarr group, no pickle.
 """
@@ -22,18 +26,23 @@ import zarr
 from envmatte.errors import MatteError
 from envmatte.registry import check_format
 
+from . import boxes
+
 FORMAT = "envmatte-matte"
-VERSION = 1
+VERSION = 2
+#: Versions this envmatte reads: version 1 had no boxes.
+READS = (1, 2)
 #: A pixel whose frequency fit leaves more than this relative residual is low-confidence.
 LOW_CONFIDENCE = 0.5
-_ARRAYS = ("mask", "F", "rho", "pixels", "row_index", "row_weight", "col_index", "col_weight", "residual", "capped")
-
+_ARRAYS = ("mask", "F", "rho", "pixels", "row_index", "row_weight", "col_index", "col_weight", "residual", "capped",
+           "box_index", "box_weight")
+_ADDED = {"box_index": 2, "box_weight": 2}  # array -> the version that added it
 
 
 
 @dataclass
 class EnvironmentMatte:
-    """An environment matte of ``P`` foreground pixels, ``c`` channels, ``L`` lines each.
+    """An environment matte of ``P`` foreground pixels, ``c`` channels, ``L`` lines and ``R`` boxes each.
 
     Attributes
     ----------
@@ -41,31 +50,90 @@ class EnvironmentMatte:
     F, rho : (h, w, c) float32
     pixels : (P,) int64
         Flat indices ``y * w + x`` of the foreground pixels, in mask order.
-    row_index, col_index : (P, c, L) int32
-        Contributing rows / columns, -1 for unused slots.
-    row_weight, col_weight : (P, c, L) float32
-        ``W_row``, ``W_col``: each pixel's weights sum to 1 (or 0: nothing found).
-    residual : (P, c, 2) float32
-        Relative residual of the row and column frequency fits.
-    capped : (P, c, 2) bool
-        The fit still improved at the largest sparsity the frames determine.
     n : int
         Backdrop resolution.
+    channels : list of str
+    row_index, col_index : (P, c, L) int32
+        Contributing rows / columns, -1 for unused slots (``L = 0``: no separable part).
+    row_weight, col_weight : (P, c, L) float32
+        ``W_row``, ``W_col``: a pixel's separable part is ``W_row W_col``.
+    box_index : (P, c, R, 4) int32
+        ``(r0, r1, c0, c1)`` of each box, ``r0 = -1`` for unused slots (``R = 0``: none).
+    box_weight : (P, c, R) float32
+        The weight each box holds, spread evenly over its texels.
+    residual : (P, c, 2) float32
+        Relative residual of the method's two fits (rows and columns, coarse and fine, ...).
+    capped : (P, c, 2) bool
+        The fit still improved at the largest sparsity the frames determine.
     """
 
     mask: np.ndarray
     F: np.ndarray
     rho: np.ndarray
     pixels: np.ndarray
-    row_index: np.ndarray
-    row_weight: np.ndarray
-    col_index: np.ndarray
-    col_weight: np.ndarray
-    residual: np.ndarray
-    capped: np.ndarray
     n: int
     channels: list
+    row_index: np.ndarray | None = None
+    row_weight: np.ndarray | None = None
+    col_index: np.ndarray | None = None
+    col_weight: np.ndarray | None = None
+    residual: np.ndarray | None = None
+    capped: np.ndarray | None = None
+    box_index: np.ndarray | None = None
+    box_weight: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        P, c = len(self.pixels), self.F.shape[2]
+        for name, dt in (("row_index", np.int32), ("row_weight", np.float32), ("col_index", np.int32),
+                         ("col_weight", np.float32)):
+            if getattr(self, name) is None:
+                setattr(self, name, np.zeros((P, c, 0), dt))
+        if self.box_index is None or self.box_weight is None:
+            self.box_index, self.box_weight = boxes.empty(P, c)
+        if self.residual is None:
+            self.residual = np.zeros((P, c, 2), np.float32)
+        if self.capped is None:
+            self.capped = np.zeros((P, c, 2), bool)
+
+    def mass(self, channel: int = 0) -> np.ndarray:
+        """``(P,)`` total weight of each pixel's ``W`` (1, or 0 where nothing was found)."""
+        lines = self.row_weight[:, channel].sum(axis=1) * self.col_weight[:, channel].sum(axis=1)
+        return lines + self.box_weight[:, channel].sum(axis=1)
+
+    def centroids(self, channel: int = 0) -> np.ndarray:
+        """``(P, 2)`` weighted centre ``(row, col)`` of each pixel's ``W`` on the backdrop (NaN where empty)."""
+        ri, rw = self.row_index[:, channel], self.row_weight[:, channel]
+        ci, cw = self.col_index[:, channel], self.col_weight[:, channel]
+        # W_row and W_col each sum to 1 where found, so their index-weighted sums are the centre
+        lines = np.stack([(np.maximum(ri, 0) * rw).sum(1), (np.maximum(ci, 0) * cw).sum(1)], axis=1)
+        lm = rw.sum(1).astype(float) * cw.sum(1)
+        bm = self.box_weight[:, channel].sum(1).astype(float)
+        if not bm.any():
+            return np.where(lm[:, None] > 0, lines, np.nan)
+        box_c = boxes.centroids(self.box_index[:, channel], self.box_weight[:, channel])
+        mixed = (lm[:, None] * lines + bm[:, None] * box_c) / np.maximum(lm + bm, 1e-300)[:, None]
+        out = np.where((bm > 0)[:, None], np.where((lm > 0)[:, None], mixed, box_c), lines)
+        return np.where((lm + bm > 0)[:, None], out, np.nan)
+
+    def covers(self, channel: int, pixel: np.ndarray, row: np.ndarray, col: np.ndarray,
+               chunk: int = 1 << 20) -> np.ndarray:
+        """Whether ``W`` of matte pixel ``pixel[i]`` (an index into :attr:`pixels`) is > 0 at texel ``(row[i], col[i])``."""
+        P = len(self.pixels)
+        out = np.zeros(len(pixel), dtype=bool)
+        if self.row_index.shape[-1]:
+            row_in, col_in = np.zeros((P, self.n), bool), np.zeros((P, self.n), bool)
+            for idx, wgt, table in ((self.row_index, self.row_weight, row_in), (self.col_index, self.col_weight, col_in)):
+                p, j = np.nonzero((idx[:, channel] >= 0) & (wgt[:, channel] > 0))
+                table[p, idx[p, channel, j]] = True
+            out |= row_in[pixel, row] & col_in[pixel, col]
+        if self.box_index.shape[-2]:
+            step = max(1, chunk // self.box_index.shape[-2])
+            for i in range(0, len(pixel), step):
+                sl = slice(i, i + step)
+                out[sl] |= boxes.covers(self.box_index[:, channel], self.box_weight[:, channel], pixel[sl], row[sl],
+                                        col[sl])
+        return out
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -116,10 +184,11 @@ class EnvironmentMatte:
         h, w, c = self.shape
         out = (_resize(B, h, w) if outside is None else np.asarray(outside, np.float32)).reshape(h * w, c).copy()
         F, rho = self.F.reshape(-1, c), self.rho.reshape(-1, c)
-        L = self.row_index.shape[-1]
+        L, R = self.row_index.shape[-1], self.box_index.shape[-2]
         # few lines per pixel: gather the L x L texels; many (an oracle): dense W_row^T B W_col
         dense = L * L > 4 * self.n
-        chunk = max(1, budget // (self.n if dense else L * L))
+        chunk = max(1, budget // max(1, self.n if dense else L * L, 4 * R))
+        tables = [boxes.summed_area(B[..., ch]) for ch in range(c)] if R else None
         for p0 in range(0, len(self.pixels), chunk):
             sl = slice(p0, p0 + chunk)
             px = self.pixels[sl]
@@ -132,6 +201,8 @@ class EnvironmentMatte:
                 else:
                     vals = B[np.maximum(ri, 0)[:, :, None], np.maximum(ci, 0)[:, None, :], ch]
                     wb = np.einsum("pi,pj,pij->p", rw, cw, vals)
+                if R:  # only then: a matte without boxes composites exactly as before
+                    wb = wb + boxes.weighted_means(tables[ch], self.box_index[sl, ch], self.box_weight[sl, ch])
                 out[px, ch] = F[px, ch] + rho[px, ch] * wb
         return out.reshape(h, w, c)
 
@@ -148,8 +219,10 @@ class EnvironmentMatte:
         ri, rw = self.row_index[p, channel], self.row_weight[p, channel]
         ci, cw = self.col_index[p, channel], self.col_weight[p, channel]
         r, c = np.meshgrid(ri[ri >= 0], ci[ci >= 0], indexing="ij")
-        wgt = np.outer(rw[ri >= 0], cw[ci >= 0]) * self.rho[y, x, channel]
-        return r.ravel(), c.ravel(), wgt.ravel()
+        wgt = np.outer(rw[ri >= 0], cw[ci >= 0])
+        _, tex, bw = boxes.texels(self.box_index[p:p + 1, channel], self.box_weight[p:p + 1, channel], self.n)
+        rows, cols = np.concatenate([r.ravel(), tex // self.n]), np.concatenate([c.ravel(), tex % self.n])
+        return rows, cols, np.concatenate([wgt.ravel(), bw]) * self.rho[y, x, channel]
 
     def transport(self, channel: int = 0):
         """The matte as a sparse ``(h*w, n*n)`` transport ``rho W`` (comparable with the truth)."""
@@ -162,7 +235,11 @@ class EnvironmentMatte:
         tex = np.maximum(ri, 0)[:, :, None] * self.n + np.maximum(ci, 0)[:, None, :]
         rows = np.broadcast_to(self.pixels[:, None, None], tex.shape)
         keep = wgt > 0
-        return sp.csr_matrix((wgt[keep], (rows[keep], tex[keep])), shape=(h * w, self.n * self.n))
+        bp, btex, bw = boxes.texels(self.box_index[:, channel], self.box_weight[:, channel], self.n)
+        rho_p = self.rho.reshape(-1, self.shape[2])[self.pixels, channel]
+        data = np.concatenate([wgt[keep], bw * rho_p[bp]]).astype(wgt.dtype)
+        ij = (np.concatenate([rows[keep], self.pixels[bp]]), np.concatenate([tex[keep], btex]))
+        return sp.csr_matrix((data, ij), shape=(h * w, self.n * self.n))
 
     def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
         """Write the matte as a zarr group (atomically: a temp directory renamed into place)."""
@@ -200,12 +277,14 @@ def load_matte(path: str | os.PathLike) -> EnvironmentMatte:
     except Exception as err:  # noqa: BLE001 - zarr raises several types for broken stores
         msg = f"{path} is not a readable matte: {err}"
         raise MatteError(msg) from err
-    check_format(attrs, FORMAT, VERSION, str(path), "matte", MatteError)
-    missing = [a for a in _ARRAYS if a not in g]
+    version = attrs.get("version") if attrs.get("version") in READS else VERSION
+    check_format(attrs, FORMAT, version, str(path), "matte", MatteError)
+    wanted = [a for a in _ARRAYS if _ADDED.get(a, 1) <= version]
+    missing = [a for a in wanted if a not in g]
     if missing:
         msg = f"{path} is missing arrays {missing}"
         raise MatteError(msg)
-    arrays = {a: g[a][:] for a in _ARRAYS}
+    arrays = {a: g[a][:] for a in wanted}  # older versions: the later parts stay empty
     return EnvironmentMatte(**arrays, n=int(attrs["n"]), channels=list(attrs["channels"]), meta=attrs.get("meta", {}))
 
 
