@@ -88,6 +88,20 @@ class FrequencyOperator:
     def shape(self) -> tuple[int, int]:
         return len(self.omega), len(self.freqs)
 
+    #: Reals per unknown (a complex frequency is two), the dtype of ``X``, and the layout of the groups
+    #: for the group prior (None: a line, neighbouring frequencies are neighbouring backdrop rows).
+    group_size = 2
+    dtype = complex
+    grid = None
+
+    def gram_block(self, cols: np.ndarray) -> np.ndarray:
+        """``(B, s, s)`` entries of :attr:`gram` at each pixel's real columns ``cols`` ``(B, s)``."""
+        return self.gram[cols[:, :, None], cols[:, None, :]]
+
+    def take(self, idx: np.ndarray) -> FrequencyOperator:
+        """The operator of a subset of the pixels: every pixel shares this one."""
+        return self
+
     def forward(self, X: np.ndarray) -> np.ndarray:
         """``(B, K)`` complex -> ``(B, M)`` real."""
         return (X @ self.E.T).real
@@ -115,3 +129,74 @@ def dottest(forward, adjoint, x: np.ndarray, y: np.ndarray, rtol: float = 1e-10)
     lhs = np.vdot(y, forward(x)).real
     rhs = np.vdot(adjoint(y), x).real
     return bool(abs(lhs - rhs) <= rtol * max(abs(lhs), abs(rhs), 1.0))
+
+
+@dataclass(frozen=True)
+class BlockOperator:
+    """``y = A w`` for real block weights ``w``: Duan et al.'s spatial measurement, one matrix or one per pixel.
+
+    Under random block backdrops a pixel records, after removing its mean
+    ``F + rho / 2``, ``y_j = sum_b w_b (phi_jb - 1/2)`` for the weights ``w_b``
+    its transport puts on each backdrop block (``rho`` absorbed in ``w``). The
+    operator serves the solvers of :mod:`extract.solvers` like
+    :class:`FrequencyOperator`, with real unknowns (``group_size = 1``) laid
+    out on ``grid`` for the group prior (neighbouring blocks on the backdrop).
+
+    Parameters
+    ----------
+    A : ndarray, shape (M, K) or (B, M, K)
+        One measurement matrix for every pixel, or one per pixel (each
+        pixel's own candidate blocks: the fine level of the hierarchy).
+    grid : tuple of int
+        Shape of the ``K`` groups, e.g. ``(1, G, G)`` or ``(C, f, f)``: the
+        group prior scores each block with its neighbours along the last two axes.
+    G : ndarray, optional
+        ``A^T A`` if already computed (a pixel subset's, from :meth:`take`).
+    """
+
+    A: np.ndarray
+    grid: tuple
+    G: np.ndarray | None = None
+
+    group_size = 1
+    dtype = float
+
+    @property
+    def batched(self) -> bool:
+        return self.A.ndim == 3
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.A.shape[-2], self.A.shape[-1]
+
+    @cached_property
+    def gram(self) -> np.ndarray:
+        """``A^T A``: ``(K, K)``, or ``(B, K, K)`` per pixel."""
+        if self.G is not None:
+            return self.G
+        return np.einsum("bmk,bmj->bkj", self.A, self.A) if self.batched else self.A.T @ self.A
+
+    def forward(self, X: np.ndarray) -> np.ndarray:
+        """``(B, K)`` -> ``(B, M)``."""
+        return np.einsum("bk,bmk->bm", X, self.A) if self.batched else X @ self.A.T
+
+    def adjoint(self, y: np.ndarray) -> np.ndarray:
+        """``(B, M)`` -> ``(B, K)``."""
+        return np.einsum("bm,bmk->bk", y, self.A) if self.batched else y @ self.A
+
+    real_adjoint = adjoint
+
+    def gram_block(self, cols: np.ndarray) -> np.ndarray:
+        if self.batched:
+            return self.gram[np.arange(len(cols))[:, None, None], cols[:, :, None], cols[:, None, :]]
+        return self.gram[cols[:, :, None], cols[:, None, :]]
+
+    def residual_correlation(self, Aty: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """``A^T (y - A X)`` from ``A^T y`` and the Gram matrix."""
+        return Aty - (np.einsum("bk,bkj->bj", X, self.gram) if self.batched else X @ self.gram)
+
+    def take(self, idx: np.ndarray) -> BlockOperator:
+        """The operator of a subset of the pixels."""
+        if not self.batched:
+            return self
+        return BlockOperator(self.A[idx], self.grid, self.gram[idx])

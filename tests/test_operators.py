@@ -74,3 +74,21 @@ def test_frame_operator_against_full_backdrop_images(n, k):
     forward = lambda v: compose.compose(sp.csr_matrix(v), np.zeros(len(v)), b).astype(float)  # noqa: E731
     assert dottest(forward, lambda v: v @ images.T, t.toarray(), f, rtol=1e-6)
     np.testing.assert_allclose(forward(t.toarray()), t.toarray() @ images, rtol=1e-5)
+
+
+@pytest.mark.parametrize("batched", [False, True])
+@pytest.mark.parametrize("M,K", [(40, 64), (41, 63)])
+def test_block_operator(M, K, batched):
+    # Duan et al.'s spatial measurement: random +-1/2 block patterns, real weights; shared or one per pixel
+    from envmatte.extract.operators import BlockOperator
+
+    rng = np.random.default_rng(M + K)
+    A = rng.integers(0, 2, (3, M, K) if batched else (M, K)) - 0.5
+    op = BlockOperator(A, (1, 1, K))
+    x, y = rng.standard_normal((3, K)), rng.standard_normal((3, M))
+    assert dottest(op.forward, op.adjoint, x, y)
+    # the Gram route the solvers take is A^T (y - A x)
+    np.testing.assert_allclose(op.residual_correlation(op.real_adjoint(y), x), op.adjoint(y - op.forward(x)),
+                               atol=1e-10)
+    sub = op.take(np.array([2, 0]))
+    np.testing.assert_allclose(sub.forward(x[[2, 0]]), op.forward(x)[[2, 0]])

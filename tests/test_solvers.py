@@ -153,3 +153,34 @@ def test_every_solver_takes_noise_and_returns_one_record():
         assert np.median(err) < 0.1, (name, err)
     with pytest.raises(TypeError):
         get_solver("fista")(op, y, K=3)  # an option a solver does not use is an error, not ignored
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_dgs_recovers_clustered_blocks_on_a_grid(batched):
+    # Duan et al.'s setting: 40 random +-1/2 block patterns over a 16 x 16 block grid, each pixel's light on
+    # 1-3 adjacent blocks (non-negative). K groups of one real each: 40 measurements >> 3 log(256 / 3)
+    from envmatte.extract.operators import BlockOperator
+
+    rng = np.random.default_rng(4)
+    B, G, M = 60, 16, 40
+    A = rng.integers(0, 2, (M, G * G)) - 0.5
+    W = np.zeros((B, G, G))
+    for b in range(B):
+        r, c = rng.integers(0, G - 2, 2)
+        s = rng.integers(1, 4)
+        W[b, r, c:c + s] = rng.uniform(0.3, 1.0, s)  # a run of adjacent blocks
+    W = W.reshape(B, -1)
+    op = BlockOperator(np.broadcast_to(A, (B, M, G * G)).copy() if batched else A, (1, G, G))
+    r = get_solver("dgs")(op, W @ A.T)
+    assert r.X.dtype == float
+    err = np.linalg.norm(r.X - W, axis=1) / np.linalg.norm(W, axis=1)
+    assert np.mean(err < 1e-6) >= 0.95, np.sort(err)[-5:]
+
+
+def test_block_group_prior_counts_grid_neighbours():
+    from envmatte.extract.solvers.dgs import group_scores
+
+    e = np.zeros((1, 9))
+    e[0, 4] = 1.0  # the centre of a 3 x 3 grid
+    z = group_scores(e, weight=0.5, radius=1, grid=(1, 3, 3)).reshape(3, 3)
+    np.testing.assert_allclose(z, [[0, 0.25, 0], [0.25, 1, 0.25], [0, 0.25, 0]])  # 4-neighbours, not diagonals

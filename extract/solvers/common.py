@@ -90,10 +90,10 @@ def lstsq_support(op, y: np.ndarray, mask: np.ndarray, with_residual: bool = Fal
 
     Parameters
     ----------
-    op : FrequencyOperator
+    op : FrequencyOperator or BlockOperator
     y : ndarray, shape (B, M)
     mask : ndarray of bool, shape (B, K)
-        Groups (complex frequencies) each pixel may use.
+        Groups (complex frequencies, or real block weights) each pixel may use.
     with_residual : bool
         Also return the relative residual, from the normal equations
         (``||y - A c||^2 = ||y||^2 - c^T A^T y`` at the solution).
@@ -102,29 +102,31 @@ def lstsq_support(op, y: np.ndarray, mask: np.ndarray, with_residual: bool = Fal
 
     Returns
     -------
-    X : ndarray, shape (B, K), complex
+    X : ndarray, shape (B, K), ``op.dtype``
         Zero outside each support.
     residual : ndarray, shape (B,)
         Only with ``with_residual``.
     """
     B, K = mask.shape
+    g = op.group_size
     Aty = op.real_adjoint(y) if Aty is None else Aty
     yy = np.einsum("bm,bm->b", y, y) if yy is None else yy
     size = int(mask.sum(axis=1).max()) if B else 0
-    X = np.zeros((B, K), dtype=complex)
+    X = np.zeros((B, K), dtype=op.dtype)
     fit = np.zeros(B)
     if size:
         S, valid = support_indices(mask, size)
-        cols = np.stack([2 * S, 2 * S + 1], axis=-1).reshape(B, -1)  # (B, 2s)
-        v2 = np.repeat(valid, 2, axis=1)
-        G = op.gram[cols[:, :, None], cols[:, None, :]] * (v2[:, :, None] & v2[:, None, :])
+        cols = (g * S[..., None] + np.arange(g)).reshape(B, -1)  # (B, g s): each group's real columns
+        v2 = np.repeat(valid, g, axis=1)
+        G = op.gram_block(cols) * (v2[:, :, None] & v2[:, None, :])
         G += RIDGE * y.shape[1] * np.eye(cols.shape[1])  # relative to diag(G) ~ M / 2
         rhs = np.take_along_axis(Aty, cols, axis=1) * v2
         flat = np.linalg.solve(G, rhs[..., None])[..., 0]
         fit = np.einsum("bj,bj->b", flat, rhs)
-        coef = flat.reshape(B, -1, 2)
+        coef = flat.reshape(B, -1, g)
+        value = coef[..., 0] + 1j * coef[..., 1] if g == 2 else coef[..., 0]
         # S is a prefix of a permutation: indices are distinct, padding writes zeros
-        np.put_along_axis(X, S, (coef[..., 0] + 1j * coef[..., 1]) * valid, axis=1)
+        np.put_along_axis(X, S, value * valid, axis=1)
     if not with_residual:
         return X
     res = np.sqrt(np.maximum(yy - fit, 0.0) / np.where(yy > 0, yy, 1.0))

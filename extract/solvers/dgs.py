@@ -18,13 +18,28 @@ import numpy as np
 from .common import SolverResult, lstsq_support, noise_target
 
 
-def group_scores(energy: np.ndarray, weight: float = 0.5, radius: int = 1) -> np.ndarray:
-    """DGS pruning scores: ``z_i = e_i + sum_{0 < |t| <= radius} w^2 e_{i+t}`` along axis 1."""
-    z = energy.copy()
-    for t in range(1, radius + 1):
-        z[:, t:] += weight**2 * energy[:, :-t]
-        z[:, :-t] += weight**2 * energy[:, t:]
-    return z
+def group_scores(energy: np.ndarray, weight: float = 0.5, radius: int = 1, grid: tuple | None = None) -> np.ndarray:
+    """DGS pruning scores: ``z_i = e_i + sum_{0 < |t| <= radius} w^2 e_{i+t}`` over the groups' neighbours.
+
+    ``grid`` None: the groups lie on a line (axis 1). Otherwise ``energy``'s
+    axis 1 is laid out as ``grid`` and neighbours are taken along its last
+    two axes (up, down, left, right: a 2-D cluster of backdrop blocks).
+    """
+    if grid is None or len(grid) == 1:
+        z = energy.copy()
+        for t in range(1, radius + 1):
+            z[:, t:] += weight**2 * energy[:, :-t]
+            z[:, :-t] += weight**2 * energy[:, t:]
+        return z
+    e = energy.reshape(len(energy), *grid)
+    z = e.copy()
+    for axis in (e.ndim - 1, e.ndim - 2):
+        for t in range(1, radius + 1):
+            head, tail = [slice(None)] * e.ndim, [slice(None)] * e.ndim
+            head[axis], tail[axis] = slice(t, None), slice(None, -t)
+            z[tuple(head)] += weight**2 * e[tuple(tail)]
+            z[tuple(tail)] += weight**2 * e[tuple(head)]
+    return z.reshape(len(energy), -1)
 
 
 def _top(z: np.ndarray, k: int) -> np.ndarray:
@@ -38,7 +53,8 @@ def _top(z: np.ndarray, k: int) -> np.ndarray:
 
 def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1,
         max_iter: int = 30, tol: float = 1e-9, patience: int = 2, X0: np.ndarray | None = None,
-        prune_neighbors: bool = False, noise: np.ndarray | None = None) -> SolverResult:
+        prune_neighbors: bool = False, noise: np.ndarray | None = None,
+        allowed: np.ndarray | None = None) -> SolverResult:
     """Recover ``K``-group-sparse ``X`` from ``y = Re(E X)`` for a batch of pixels.
 
     Parameters
@@ -58,6 +74,8 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
         iterations are not monotone, so one bad step is no reason to stop).
     X0 : ndarray, optional
         Warm start (e.g. the solution for a smaller ``K``).
+    allowed : ndarray of bool, shape (B, K_band), optional
+        Groups each pixel may select (a hierarchy's candidates); all by default.
     prune_neighbors : bool
         Huang et al. prune with the neighbour scores too. That favours a
         cluster's empty neighbours over its weak members, so exact recovery
@@ -74,7 +92,7 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
     y = np.asarray(y, dtype=float)
     B = y.shape[0]
     tol = noise_target(noise, B, tol)
-    X = np.zeros((B, op.shape[1]), dtype=complex) if X0 is None else X0.copy()
+    X = np.zeros((B, op.shape[1]), dtype=op.dtype) if X0 is None else X0.copy()
     best = np.zeros_like(X)
     res = np.where(np.linalg.norm(y, axis=1) > 0, 1.0, 0.0)
     iters = np.zeros(B, dtype=int)
@@ -85,12 +103,14 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
         if not active.any():
             break
         idx = np.nonzero(active)[0]
-        ya, Xa = y[idx], X[idx]
-        proxy = group_scores(np.abs(op.residual_correlation(Aty[idx], Xa)) ** 2, neighbor_weight, radius)
+        ya, Xa, opa = y[idx], X[idx], op.take(idx)
+        proxy = group_scores(np.abs(opa.residual_correlation(Aty[idx], Xa)) ** 2, neighbor_weight, radius, op.grid)
+        if allowed is not None:
+            proxy = np.where(allowed[idx], proxy, 0.0)
         merged = _top(proxy, 2 * K) | (Xa != 0)
-        b = lstsq_support(op, ya, merged, Aty=Aty[idx], yy=yy[idx])
-        keep = _top(group_scores(np.abs(b) ** 2, neighbor_weight if prune_neighbors else 0.0, radius), K)
-        Xn, rn = lstsq_support(op, ya, keep, with_residual=True, Aty=Aty[idx], yy=yy[idx])
+        b = lstsq_support(opa, ya, merged, Aty=Aty[idx], yy=yy[idx])
+        keep = _top(group_scores(np.abs(b) ** 2, neighbor_weight if prune_neighbors else 0.0, radius, op.grid), K)
+        Xn, rn = lstsq_support(opa, ya, keep, with_residual=True, Aty=Aty[idx], yy=yy[idx])
         X[idx] = Xn
         better = rn < res[idx] * (1 - 1e-9)
         best[idx[better]], res[idx[better]] = Xn[better], rn[better]
@@ -134,13 +154,14 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     """
     y = np.asarray(y, dtype=float)
     M, band = op.shape
+    allowed = kw.get("allowed")
     if K is not None:
         r = dgs(op, y, K, patience=inner_patience, noise=noise, **kw)
         return SolverResult.of(r.X, r.residual, r.iterations, K=np.full(len(y), K))
-    # K groups are 2K reals: beyond M / 4 the fit is no longer overdetermined
-    K_max = max(1, min(band, M // 4)) if K_max is None else int(K_max)
+    # K groups are g K reals (g = 2 for complex frequencies): beyond M / 2g the fit is no longer overdetermined
+    K_max = max(1, min(band, M // (2 * op.group_size))) if K_max is None else int(K_max)
     B = len(y)
-    X = np.zeros((B, band), dtype=complex)
+    X = np.zeros((B, band), dtype=op.dtype)
     res = np.where(np.linalg.norm(y, axis=1) > 0, 1.0, 0.0)
     used = np.zeros(B, dtype=int)
     iters = np.zeros(B, dtype=int)
@@ -152,7 +173,8 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
             break
         idx = np.nonzero(active)[0]
         # cold start: a wrong smaller-K support can trap a warm one
-        r = dgs(op, y[idx], k, patience=inner_patience, **kw)
+        sub = {**kw, "allowed": allowed[idx]} if allowed is not None else kw
+        r = dgs(op.take(idx), y[idx], k, patience=inner_patience, **sub)
         Xk, rk = r.X, r.residual
         iters[idx] += r.iterations
         gain = rk < stall * res[idx]
