@@ -160,3 +160,28 @@ def expand(profile: np.ndarray, axis: str) -> np.ndarray:
         return np.repeat(profile[None, :], n, axis=0)
     msg = f"axis must be 'row' or 'col', got {axis!r}"
     raise ValueError(msg)
+
+
+def check_blocks(n: int, G: int) -> None:
+    """A ``G x G`` block grid must tile the ``n x n`` monitor exactly."""
+    if G < 1 or n % G:
+        msg = f"a {G} x {G} block grid does not tile an n = {n} monitor (G must divide n)"
+        raise ValueError(msg)
+
+
+def random_blocks(G: int, seed: int, t: int) -> np.ndarray:
+    """Pattern ``t`` of a random block family: each of the ``G x G`` blocks on (1) or off (0), p = 1/2.
+
+    Deterministic in ``(seed, G, t)``, so a frame entry names its pattern and
+    a photographed acquisition can show the same one.
+    """
+    rng = np.random.default_rng([int(seed), int(G), int(t)])
+    return rng.integers(0, 2, (G, G)).astype(float)
+
+
+def expand_blocks(values: np.ndarray, n: int) -> np.ndarray:
+    """A ``(G, G)`` block pattern as the ``(n, n)`` backdrop it shows (each block ``n / G`` texels square)."""
+    G = values.shape[0]
+    check_blocks(n, G)
+    s = n // G
+    return np.repeat(np.repeat(np.asarray(values, dtype=float), s, axis=0), s, axis=1)

@@ -8,12 +8,12 @@ table; constant backdrops need only ``rho``; only 2-D backdrops
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
-from . import devices
+from . import backdrops, devices
 from . import plan as plan_mod
 
 
@@ -23,13 +23,16 @@ class Backdrops:
 
     ``V`` is ``(1 + 2n, frames)``: a constant frame ``b`` has ``b`` in row 0, a
     row-based frame its profile in rows ``1..n``, a column-based frame in rows
-    ``n+1..2n``. 2-D frames (``image_index``) need the full transport and
-    ``images`` ``(n*n, m_img)``.
+    ``n+1..2n``. Block patterns need only the transport's block sums: for a
+    ``G x G`` grid, ``blocks[G] = (frame index, values (G*G, m_G))``. Other
+    2-D frames (``image_index``) need the full transport and ``images``
+    ``(n*n, m_img)``.
     """
 
     V: np.ndarray
     image_index: np.ndarray
     images: np.ndarray
+    blocks: dict = field(default_factory=dict)
 
 
 def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops:
@@ -40,7 +43,7 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
     value, so a row pattern stays a row pattern.
     """
     V = np.zeros((1 + 2 * n, len(entries)))
-    image_index, images = [], []
+    image_index, images, blocks = [], [], {}
     for j, e in enumerate(entries):
         kind, v = plan_mod.profile(e, n)
         v = devices.show(v, display)
@@ -50,11 +53,26 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
             V[1:n + 1, j] = v
         elif kind == "col":
             V[n + 1:, j] = v
+        elif kind == "blocks":
+            backdrops.check_blocks(n, v.shape[0])
+            blocks.setdefault(v.shape[0], ([], []))
+            blocks[v.shape[0]][0].append(j)
+            blocks[v.shape[0]][1].append(np.asarray(v, dtype=float).ravel())
         else:
             image_index.append(j)
             images.append(np.asarray(v, dtype=float).ravel())
     imgs = np.stack(images, axis=1) if images else np.zeros((n * n, 0))
-    return Backdrops(V, np.asarray(image_index, dtype=np.int64), imgs)
+    blocks = {G: (np.asarray(idx, dtype=np.int64), np.stack(vals, axis=1)) for G, (idx, vals) in blocks.items()}
+    return Backdrops(V, np.asarray(image_index, dtype=np.int64), imgs, blocks)
+
+
+def block_sums(n: int, G: int) -> sp.csr_matrix:
+    """``(n^2, G^2)`` matrix taking a transport row to its sum over each of ``G x G`` backdrop blocks."""
+    backdrops.check_blocks(n, G)
+    tex = np.arange(n * n)
+    s = n // G
+    block = (tex // n // s) * G + (tex % n) // s
+    return sp.csr_matrix((np.ones(n * n), (tex, block)), shape=(n * n, G * G))
 
 
 def marginal_operators(n: int) -> sp.csr_matrix:
@@ -86,6 +104,8 @@ def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, margins: sp.csr_matri
     if margins is None:
         margins = T @ marginal_operators((b.V.shape[0] - 1) // 2)
     out = np.asarray(margins @ b.V, dtype=np.float32)
+    for G, (idx, vals) in b.blocks.items():
+        out[:, idx] = np.asarray((T @ block_sums((b.V.shape[0] - 1) // 2, G)) @ vals, dtype=np.float32)
     if b.image_index.size:
         out[:, b.image_index] = np.asarray(T @ b.images, dtype=np.float32)
     out += np.asarray(F, dtype=np.float32)[:, None]

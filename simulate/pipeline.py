@@ -133,7 +133,7 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
     # The reference traces the same camera samples: a real pixel's footprint on the monitor
     # is fixed, so where the object is absent both captures agree (sensor noise is separate).
     ref_seed = seed
-    ref_entries = [e for e in plan.frames if e["family"] != "frequency"]
+    ref_entries = [e for e in plan.frames if e["family"] in acq.REFERENCE_FAMILIES]
     donor = _donor(scene, mode_cls.name, reuse) if reuse is not None else None
     # the reference frames pass through the display and camera: reusable only when those,
     # and the backdrops they show (another method's plan may differ), match

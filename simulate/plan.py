@@ -124,7 +124,8 @@ def profile(entry: dict, n: int):
     """A frame's backdrop as ``(kind, values)`` for composing it from a transport.
 
     Returns ``('const', b)``, ``('row', v)``/``('col', v)`` with ``v`` of shape
-    ``(n,)`` for separable backdrops, or ``('image', B)`` with ``B`` ``(n, n)``.
+    ``(n,)`` for separable backdrops, ``('blocks', V)`` with ``V`` ``(G, G)`` for
+    a block pattern, or ``('image', B)`` with ``B`` ``(n, n)``.
     """
     fam = entry["family"]
     if fam == "black":
@@ -137,6 +138,8 @@ def profile(entry: dict, n: int):
         table = backdrops.frequency_table(n, entry["k"], entry["phases_deg"], [entry["t"]],
                                           entry["N"], entry.get("f_offset", backdrops.F_OFFSET))
         return entry["axis"], table[:, 0]
+    if fam == "blocks":
+        return "blocks", backdrops.random_blocks(int(entry["blocks"]), int(entry["seed"]), int(entry["t"]))
     if fam == "checkerboard":
         return "image", backdrops.checkerboard(n, entry["size"], entry.get("offset", 0))
     msg = f"unknown backdrop family {fam!r} in frame entry {entry}"
@@ -150,4 +153,6 @@ def image(entry: dict, n: int) -> np.ndarray:
         return backdrops.solid(n, v)
     if kind == "image":
         return v
+    if kind == "blocks":
+        return backdrops.expand_blocks(v, n)
     return backdrops.expand(v, kind)
