@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from envmatte.extract import weights
+from envmatte.extract import boxes, weights
 from envmatte.extract.matte import EnvironmentMatte
 from envmatte.simulate.acquisition import Acquisition, open_acquisition
-from envmatte.simulate.compose import marginal_operators
+from envmatte.simulate.compose import block_sums, marginal_operators
 
 
 def oracle_matte(acquisition, threshold: float = 0.0, mask=None, max_lines: int = 1 << 30) -> EnvironmentMatte:
@@ -48,3 +48,36 @@ def oracle_matte(acquisition, threshold: float = 0.0, mask=None, max_lines: int 
                             capped=np.zeros((len(px), c, 2), bool), n=n,
                             channels=list(acq.manifest["channels"]),
                             meta={"method": "separable-oracle", "threshold": threshold})
+
+
+def block_oracle_matte(acquisition, blocks: int, mask=None) -> EnvironmentMatte:
+    """Matte from the ground truth averaged over a ``blocks x blocks`` grid: the ceiling of block methods.
+
+    Each pixel's true transport is summed over every backdrop block and spread
+    evenly within it (:mod:`extract.boxes`): what a method that recovers block
+    weights perfectly (Duan et al.'s fine level) would composite. Its error
+    above the noise floor is the block assumption's own cost.
+    """
+    acq = acquisition if isinstance(acquisition, Acquisition) else open_acquisition(acquisition)
+    truth = acq.truth
+    if truth is None:
+        msg = f"{acq.path} has no ground truth: the oracle needs a simulated acquisition"
+        raise ValueError(msg)
+    h, w, c = acq.shape
+    n = int(acq.manifest["n"])
+    fg = truth["mask"][:] if mask is None else np.asarray(mask, bool)
+    px = np.flatnonzero(fg)
+    S = block_sums(n, blocks)
+    per = [(acq.transport(ch)[px] @ S).tocsr() for ch in range(c)]
+    R = max(1, max(int(np.diff(m.indptr).max()) if m.nnz else 0 for m in per))
+    index, weight = boxes.empty(len(px), c, R)
+    s = n // blocks
+    for ch, m in enumerate(per):
+        wts = weights.normalise_threshold(m.toarray(), 0.0)
+        idx, val = weights.top(wts, R)
+        r0, c0 = (idx // blocks) * s, (idx % blocks) * s
+        index[:, ch] = np.where((idx >= 0)[..., None], np.stack([r0, r0 + s, c0, c0 + s], axis=-1), -1)
+        weight[:, ch] = val
+    return EnvironmentMatte(mask=fg, F=truth["F"][:], rho=truth["rho"][:], pixels=px.astype(np.int64), n=n,
+                            channels=list(acq.manifest["channels"]), box_index=index, box_weight=weight,
+                            meta={"method": "block-oracle", "blocks": blocks})

@@ -4,6 +4,8 @@
   captured frames of each family with a solver from :mod:`extract.solvers`
   (DGS by default).
 - ``dft``: Zhu & Yang 2004: the DFT of all ``N`` frames of each family.
+- ``duan``: Duan et al. 2011/2014: random block backdrops, DGS over blocks, coarse then fine
+  (:mod:`extract.duan`).
 
 Each entry (:class:`envmatte.registry.Method`) declares its backdrop plan,
 its parameters, what an acquisition must hold, and its extractor; plug-ins
@@ -17,12 +19,15 @@ import numpy as np
 
 from envmatte.registry import Method, Parameter, Registry
 from envmatte.simulate import backdrops, phases
-from envmatte.simulate.plan import make_plan
+from envmatte.simulate.plan import make_block_plan, make_plan
 
-from . import weights
-from .frequency import MAX_LINES, check_families, extract_lines
+from .duan import block_families, extract_blocks
+from .frequency import check_families, extract_lines
 from .operators import FrequencyOperator
+from .params import (CANDIDATES, LINES, NOISE_MODEL, SOLVER, SOLVER_OPTIONS, THRESHOLD, K, O, check_fraction,
+                     check_positive, sensor_model)
 from .solvers import SOLVERS
+from .stream import ambient_frames
 
 
 def qian_transform(solver: str = "dgs", **options):
@@ -50,49 +55,6 @@ def dft_transform(y: np.ndarray, fam, noise=None):
 def full_sigma(n: int, k: int) -> float:
     """Measurement cost of capturing every frame id (what the DFT method needs)."""
     return phases.n_settings(k) * backdrops.period(n, k) / n
-
-
-def sensor_model(acq, model) -> dict | None:
-    """The camera noise model an extraction uses: ``'auto'`` reads the manifest's ``sensor``; an ideal one is None."""
-    from envmatte.simulate.devices import check_sensor, is_ideal_sensor
-
-    sensor = acq.manifest.get("sensor") if model == "auto" else model
-    if sensor is None:
-        return None
-    check_sensor(sensor)
-    return None if is_ideal_sensor(sensor) else sensor
-
-
-def _check_noise(value) -> None:
-    if value is not None and value != "auto" and not isinstance(value, dict):
-        msg = f"noise_model must be 'auto', a sensor table or None, got {value!r}"
-        raise ValueError(msg)
-
-
-def _check_threshold(value) -> None:
-    weights.normalise_threshold(np.zeros((1, 1)), value)
-
-
-def _check_lines(value) -> None:
-    if not isinstance(value, (int, np.integer)) or value < 1:
-        msg = f"max_lines must be a positive integer, got {value!r}"
-        raise ValueError(msg)
-
-
-def _check_options(value) -> None:
-    if value is not None and not isinstance(value, dict):
-        msg = f"solver_options must be a dict of solver keyword arguments, got {value!r}"
-        raise ValueError(msg)
-
-
-#: Parameters the frequency methods share.
-K = Parameter("k", 2, "phase regions (1 or even, dividing n; Section 4.1)", "capture")
-O = Parameter("o", backdrops.DEFAULT_O, "period offset o in [10, 15] (Section 4.1)", "capture")
-CANDIDATES = Parameter("phase_candidates", phases.CANDIDATES,
-                       "valid phase draws among which the best-conditioned is kept (1 = the paper's)", "capture")
-THRESHOLD = Parameter("threshold", weights.PAPER_THRESHOLD,
-                      "T of Section 4.3.2, relative to each pixel's largest line weight", check=_check_threshold)
-LINES = Parameter("max_lines", MAX_LINES, "rows / columns kept per pixel", check=_check_lines)
 
 
 def _qian_plan(n: int, seed: int = 0, k: int = 2, sigma: float = 0.1, o: int = backdrops.DEFAULT_O,
@@ -124,13 +86,7 @@ QIAN = Method(
     name="qian", paper="Qian, Gong & Yang, ICCV 2015 (frequency-based environment matting by compressive sensing)",
     captures="cosine row/column backdrops, M of the period's N frame ids per family and phase setting",
     parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
-                Parameter("solver", "dgs", f"solver of Eq. (3): one of {sorted(SOLVERS)}",
-                          check=lambda v: SOLVERS.lookup(v)),
-                THRESHOLD, LINES,
-                Parameter("solver_options", None, 'solver keyword arguments, e.g. {"K": 4} or {"lam": 0.02}',
-                          check=_check_options),
-                Parameter("noise_model", "auto", "camera noise model that stops the solver at the noise level: "
-                          "'auto' (the manifest's sensor), a sensor table, or None", check=_check_noise)),
+                SOLVER, THRESHOLD, LINES, SOLVER_OPTIONS, NOISE_MODEL),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian"), extract=_qian)
 
 DFT = Method(
@@ -139,7 +95,45 @@ DFT = Method(
     parameters=(K, O, CANDIDATES, THRESHOLD, LINES),
     plan=_dft_plan, needs=lambda acq: check_families(acq, complete=True, method="dft"), extract=_dft)
 
-METHODS = Registry("method", {"qian": QIAN, "dft": DFT}, group="envmatte.methods", kind=Method)
+
+def _duan(acq, fg, *, threshold, coarse_threshold, max_coarse, max_boxes, solver_options, noise_model,
+          progress=True, workers=None, batch=None):
+    sensor = sensor_model(acq, noise_model)
+    matte = extract_blocks(acq, fg, threshold=threshold, coarse_threshold=coarse_threshold, max_coarse=max_coarse,
+                           max_boxes=max_boxes, solver_options=solver_options, sensor=sensor, progress=progress,
+                           workers=workers, batch=batch)
+    matte.meta["noise_model"] = sensor
+    return matte
+
+
+def _duan_needs(acq) -> None:
+    ambient_frames(acq.entries)
+    block_families(acq.entries)
+
+
+DUAN = Method(
+    name="duan", paper="Duan, Cai & Zheng, The Visual Computer 2014; Duan, Cai, Zheng & Lin, ICME 2011 "
+                       "(compressive environment matting)",
+    captures="random on/off block backdrops: coarse_images over a coarse grid, then fine_images over its refinement",
+    parameters=(Parameter("coarse", 16, "coarse blocks per side", "capture", check_positive("coarse")),
+                Parameter("fine", 8, "fine blocks per coarse block side (coarse x fine must divide n)", "capture",
+                          check_positive("fine")),
+                Parameter("coarse_images", 40, "random patterns over the coarse grid", "capture",
+                          check_positive("coarse_images")),
+                Parameter("fine_images", 300, "random patterns over the fine grid", "capture",
+                          check_positive("fine_images")),
+                Parameter("threshold", 0.1, "fine blocks below this fraction of a pixel's strongest are dropped",
+                          check=check_fraction("threshold")),
+                Parameter("coarse_threshold", 0.1, "coarse blocks below this fraction of the strongest are no "
+                          "candidates", check=check_fraction("coarse_threshold")),
+                Parameter("max_coarse", 4, "coarse blocks refined per pixel", check=check_positive("max_coarse")),
+                Parameter("max_boxes", 32, "fine blocks kept per pixel", check=check_positive("max_boxes")),
+                SOLVER_OPTIONS, NOISE_MODEL),
+    plan=lambda n, seed=0, coarse=16, fine=8, coarse_images=40, fine_images=300: make_block_plan(
+        n, coarse, fine, coarse_images, fine_images, seed=seed),
+    needs=_duan_needs, extract=_duan)
+
+METHODS = Registry("method", {"qian": QIAN, "dft": DFT, "duan": DUAN}, group="envmatte.methods", kind=Method)
 
 
 def get_method(name: str) -> Method:

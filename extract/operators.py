@@ -151,12 +151,16 @@ class BlockOperator:
         Shape of the ``K`` groups, e.g. ``(1, G, G)`` or ``(C, f, f)``: the
         group prior scores each block with its neighbours along the last two axes.
     G : ndarray, optional
-        ``A^T A`` if already computed (a pixel subset's, from :meth:`take`).
+        ``A^T A`` if already computed.
+    rows : ndarray of int, optional
+        For one matrix per pixel: which of ``A``'s pixels this operator's
+        pixels are (:meth:`take` selects without copying the matrices).
     """
 
     A: np.ndarray
     grid: tuple
     G: np.ndarray | None = None
+    rows: np.ndarray | None = None
 
     group_size = 1
     dtype = float
@@ -171,32 +175,53 @@ class BlockOperator:
 
     @cached_property
     def gram(self) -> np.ndarray:
-        """``A^T A``: ``(K, K)``, or ``(B, K, K)`` per pixel."""
+        """``A^T A``: ``(K, K)``, or ``(B, K, K)`` for every pixel of ``A`` (``rows`` aside)."""
         if self.G is not None:
             return self.G
-        return np.einsum("bmk,bmj->bkj", self.A, self.A) if self.batched else self.A.T @ self.A
+        # matmul, not einsum: a batched BLAS product
+        return np.matmul(self.A.transpose(0, 2, 1), self.A) if self.batched else self.A.T @ self.A
+
+    def _rows(self, B: int) -> np.ndarray:
+        return np.arange(B) if self.rows is None else self.rows
+
+    def _matrices(self) -> np.ndarray:
+        """This operator's pixels' matrices (``A`` itself unless a subset was taken)."""
+        return self.A if self.rows is None else self.A[self.rows]
 
     def forward(self, X: np.ndarray) -> np.ndarray:
         """``(B, K)`` -> ``(B, M)``."""
-        return np.einsum("bk,bmk->bm", X, self.A) if self.batched else X @ self.A.T
+        if not self.batched:
+            return X @ self.A.T
+        return np.matmul(self._matrices(), X[:, :, None])[..., 0]
 
     def adjoint(self, y: np.ndarray) -> np.ndarray:
         """``(B, M)`` -> ``(B, K)``."""
-        return np.einsum("bm,bmk->bk", y, self.A) if self.batched else y @ self.A
+        if not self.batched:
+            return y @ self.A
+        return np.matmul(y[:, None, :], self._matrices())[:, 0]
 
     real_adjoint = adjoint
 
     def gram_block(self, cols: np.ndarray) -> np.ndarray:
         if self.batched:
-            return self.gram[np.arange(len(cols))[:, None, None], cols[:, :, None], cols[:, None, :]]
+            return self.gram[self._rows(len(cols))[:, None, None], cols[:, :, None], cols[:, None, :]]
         return self.gram[cols[:, :, None], cols[:, None, :]]
 
     def residual_correlation(self, Aty: np.ndarray, X: np.ndarray) -> np.ndarray:
-        """``A^T (y - A X)`` from ``A^T y`` and the Gram matrix."""
-        return Aty - (np.einsum("bk,bkj->bj", X, self.gram) if self.batched else X @ self.gram)
+        """``A^T (y - A X)`` from ``A^T y`` and the Gram rows of each pixel's (few) non-zero weights."""
+        if not self.batched:
+            return Aty - X @ self.gram
+        nz = X != 0
+        size = int(nz.sum(axis=1).max()) if len(X) else 0
+        if not size:
+            return Aty.copy()
+        S = np.argsort(~nz, axis=1, kind="stable")[:, :size]  # the non-zeros first
+        x = np.take_along_axis(X, S, axis=1)
+        G = self.gram[self._rows(len(X))[:, None], S]  # (B, size, K)
+        return Aty - np.matmul(x[:, None, :], G)[:, 0]
 
     def take(self, idx: np.ndarray) -> BlockOperator:
-        """The operator of a subset of the pixels."""
+        """The operator of a subset of the pixels (no copy of the matrices)."""
         if not self.batched:
             return self
-        return BlockOperator(self.A[idx], self.grid, self.gram[idx])
+        return BlockOperator(self.A, self.grid, self.gram, self._rows(len(self.A))[idx])

@@ -105,11 +105,7 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
         phases.check_phase_settings(settings, k)
     omega = np.sort(rng.choice(N, size=M, replace=False)) if M < N else np.arange(N)
 
-    frames = [{"family": "black"}, {"family": "solid", "value": 1.0}]
-    levels = backdrops.stripe_levels(n)
-    for axis in ("row", "col"):
-        frames += [{"family": "stripes", "axis": axis, "level": lv, "levels": levels}
-                   for lv in range(1, levels + 1)]
+    frames = calibration_frames(n)
     for axis in ("row", "col"):
         for q, setting in enumerate(settings):
             frames += [{"family": "frequency", "axis": axis, "k": k, "phase_setting": q,
@@ -118,6 +114,61 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
     return Plan(n=n, k=k, sigma=float(2 * S * M / (2 * n)),
                 N=N, M=M, o=o, f_offset=f_offset, omega=omega, phase_settings=settings,
                 seed=seed, frames=frames)
+
+
+def calibration_frames(n: int) -> list[dict]:
+    """What every method captures first: black (``F``), solid (``rho``) and the stripes for the mask (Section 3)."""
+    frames = [{"family": "black"}, {"family": "solid", "value": 1.0}]
+    levels = backdrops.stripe_levels(n)
+    for axis in ("row", "col"):
+        frames += [{"family": "stripes", "axis": axis, "level": lv, "levels": levels}
+                   for lv in range(1, levels + 1)]
+    return frames
+
+
+@dataclass(frozen=True)
+class BlockPlan:
+    """Duan et al.'s two-level random block backdrops: ``M_c`` coarse patterns, then ``M_f`` fine ones."""
+
+    n: int
+    coarse: int
+    fine: int
+    coarse_images: int
+    fine_images: int
+    seed: int
+    frames: list = field(repr=False)
+
+    @property
+    def m(self) -> int:
+        """Pattern images (the calibration frames aside), as Table 1 counts them."""
+        return self.coarse_images + self.fine_images
+
+    def params(self) -> dict:
+        return {"n": self.n, "coarse": self.coarse, "fine": self.fine, "coarse_images": self.coarse_images,
+                "fine_images": self.fine_images, "m": self.m, "seed": self.seed}
+
+
+def make_block_plan(n: int, coarse: int = 16, fine: int = 8, coarse_images: int = 40, fine_images: int = 300,
+                    seed: int = 0) -> BlockPlan:
+    """Calibration frames, then random on/off patterns over a ``coarse x coarse`` block grid and over its
+    ``coarse * fine`` refinement (each coarse block split into ``fine x fine``).
+
+    Raises
+    ------
+    ValueError
+        If the fine grid does not tile the monitor, or an image count is not positive.
+    """
+    for name, v in (("coarse", coarse), ("fine", fine), ("coarse_images", coarse_images),
+                    ("fine_images", fine_images)):
+        if int(v) != v or v < 1:
+            msg = f"{name} must be a positive integer, got {v!r}"
+            raise ValueError(msg)
+    backdrops.check_blocks(n, coarse * fine)
+    frames = calibration_frames(n)
+    for level, G, M in (("coarse", coarse, coarse_images), ("fine", coarse * fine, fine_images)):
+        frames += [{"family": "blocks", "level": level, "blocks": G, "seed": seed, "t": t} for t in range(M)]
+    return BlockPlan(n=n, coarse=coarse, fine=fine, coarse_images=coarse_images, fine_images=fine_images,
+                     seed=seed, frames=frames)
 
 
 def profile(entry: dict, n: int):

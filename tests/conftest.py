@@ -84,3 +84,44 @@ def planted_acquisition(path, n=32, k=2, sigma=0.5, h=6, w=5, blocks=None, seed=
     acquisition.write_acquisition(path, frames, p.frames, n, reference=ref.reshape(h, w, 1, -1),
                                   reference_entries=ref_entries)
     return path, {"rho": rho, "W_row": Wr, "W_col": Wc, "T": T, "F": F, "plan": p}
+
+
+def planted_block_acquisition(path, n=32, coarse=4, fine=4, coarse_images=16, fine_images=64, P=30, seed=0,
+                              ambient=0.02, noise=0.0):
+    """An acquisition whose transport is exactly Duan et al.'s model: weights on whole fine blocks.
+
+    Each pixel's light falls on a run of 1-3 adjacent fine blocks (uniform within
+    each) inside one or two coarse blocks. Frames are composed exactly by Eq. (1)
+    from :func:`simulate.plan.make_block_plan`'s backdrops (plus Gaussian noise of
+    std ``noise``). Returns ``(path, truth)`` with ``T`` (P, n^2), ``F``, ``rho`` and
+    ``blocks``: each pixel's ``[(fine row, fine col, weight), ...]``.
+    """
+    import scipy.sparse as sp
+
+    from envmatte.simulate import acquisition, compose, plan
+
+    rng = np.random.default_rng(seed)
+    p = plan.make_block_plan(n, coarse, fine, coarse_images, fine_images, seed=seed)
+    Gf, s = coarse * fine, n // (coarse * fine)
+    T = np.zeros((P, n, n))
+    blocks = []
+    for i in range(P):
+        r, c = rng.integers(0, Gf, 2)
+        run = rng.integers(1, 4)
+        c = min(c, Gf - run)
+        wts = rng.uniform(0.5, 1.0, run)
+        wts /= wts.sum()
+        blocks.append([(int(r), int(c + j), float(w)) for j, w in enumerate(wts)])
+        for j, w in enumerate(wts):
+            T[i, r * s:(r + 1) * s, (c + j) * s:(c + j + 1) * s] = w / (s * s)
+    rho = rng.uniform(0.4, 0.9, P)
+    T = sp.csr_matrix(T.reshape(P, -1) * rho[:, None])
+    F = np.full(P, ambient)
+    frames = compose.compose(T, F, compose.group(p.frames, n))
+    frames = frames + noise * rng.standard_normal(frames.shape).astype(np.float32)
+    ref_entries = [e for e in p.frames if e["family"] in acquisition.REFERENCE_FAMILIES]
+    ref = compose.compose(sp.identity(n * n, format="csr")[:P], np.zeros(P), compose.group(ref_entries, n))
+    h, w = 5, P // 5
+    acquisition.write_acquisition(path, frames.reshape(h, w, 1, -1), p.frames, n, reference=ref.reshape(h, w, 1, -1),
+                                  reference_entries=ref_entries)
+    return path, {"T": T, "F": F, "rho": rho, "blocks": blocks, "plan": p}

@@ -26,13 +26,17 @@ REF = f"{PLUGIN}:METHOD"
 def test_methods_command_lists_each_method_with_its_images(capsys):
     assert cli.main(["methods"]) == 0
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
-    assert set(lines) == {"qian", "dft"}
+    assert set(lines) == {"qian", "dft", "duan"}
     # images at n = 1024: black, solid, 10 stripe levels per axis, then the frequency frames
     # (qian: 2 families x round(0.1 * 1024) ids; dft: 2 families x the whole period N of Section 4.1)
-    assert "ICCV 2015" in lines["qian"] and f"{2 + 20 + 2 * 102} images at n=1024, k=2, sigma=0.1" in lines["qian"]
+    assert "ICCV 2015" in lines["qian"] and f"{2 + 20 + 2 * 102} images at n=1024, k=2, sigma=0.1," in lines["qian"]
     assert "Zhu & Yang" in lines["dft"] and f"{2 + 20 + 2 * backdrops.period(1024, 2)} images at n=1024" in lines["dft"]
+    # duan: 40 coarse and 300 fine random patterns (Fig. 3, Table 1's 340)
+    assert "Duan" in lines["duan"] and f"{2 + 20 + 340} images at n=1024, coarse=16, fine=8" in lines["duan"]
     assert cli.main(["methods", "--long", "--n", "64"]) == 0
-    assert "solver (extract, default 'dgs')" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "solver (extract, default 'dgs')" in out
+    assert "not at n=64 with its defaults (a 128 x 128 block grid does not tile an n = 64 monitor" in out
 
 
 def test_simulate_captures_what_the_method_needs(tmp_path, capsys):
@@ -53,7 +57,7 @@ def test_simulate_captures_what_the_method_needs(tmp_path, capsys):
                      "--solver", "fista"]) == 2
     assert "takes no solver" in capsys.readouterr().err
     assert cli.main(["simulate", *base, "-o", str(tmp_path / "z"), "--method", "zongkr"]) == 2
-    assert "unknown method 'zongkr'; known: ['dft', 'qian']" in capsys.readouterr().err
+    assert "unknown method 'zongkr'; known: ['dft', 'duan', 'qian']" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
 
 
@@ -109,7 +113,7 @@ def test_entry_point_plugins_are_found(monkeypatch):
     monkeypatch.setattr(importlib.metadata, "entry_points",
                         lambda group=None: [ep] if group == "envmatte.methods" else [])
     reg = Registry("method", dict(METHODS._entries), group="envmatte.methods", kind=Method)
-    assert list(reg) == ["qian", "dft", "lstsq"] and "lstsq" in reg
+    assert list(reg) == [*METHODS, "lstsq"] and "lstsq" in reg
     assert reg.lookup("lstsq").name == "lstsq"
 
 

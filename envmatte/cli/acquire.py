@@ -24,9 +24,12 @@ def _methods(args) -> int:
     for name in names:
         m = get_method(name)
         defaults = m.capture_args()
-        plan = m.plan(args.n, 0, **defaults)
-        shown = ", ".join(f"{k}={v}" for k, v in defaults.items() if k in ("k", "sigma")) or "defaults"
-        print(f"{name:<{width}}  {m.paper}; captures {m.captures}: {len(plan.frames)} images at n={args.n}, {shown}")
+        shown = ", ".join(f"{k}={v}" for k, v in defaults.items()) or "no parameters"
+        try:
+            count = f"{len(m.plan(args.n, 0, **defaults).frames)} images at n={args.n}, {shown}"
+        except ValueError as err:  # its defaults do not fit this n: say why, list the rest
+            count = f"not at n={args.n} with its defaults ({err})"
+        print(f"{name:<{width}}  {m.paper}; captures {m.captures}: {count}")
         if args.long:
             for p in m.parameters:
                 print(f"{'':<{width}}    {p.name} ({p.stage}, default {p.default!r}): {p.doc}")

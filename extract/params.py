@@ -1,0 +1,80 @@
+"""Parameters and checks the built-in methods share (``envmatte methods --long`` lists them per method)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envmatte.registry import Parameter
+from envmatte.simulate import backdrops, phases
+
+from . import weights
+from .frequency import MAX_LINES
+from .solvers import SOLVERS
+
+
+def sensor_model(acq, model) -> dict | None:
+    """The camera noise model an extraction uses: ``'auto'`` reads the manifest's ``sensor``; an ideal one is None."""
+    from envmatte.simulate.devices import check_sensor, is_ideal_sensor
+
+    sensor = acq.manifest.get("sensor") if model == "auto" else model
+    if sensor is None:
+        return None
+    check_sensor(sensor)
+    return None if is_ideal_sensor(sensor) else sensor
+
+
+def _check_noise(value) -> None:
+    if value is not None and value != "auto" and not isinstance(value, dict):
+        msg = f"noise_model must be 'auto', a sensor table or None, got {value!r}"
+        raise ValueError(msg)
+
+
+def _check_threshold(value) -> None:
+    weights.normalise_threshold(np.zeros((1, 1)), value)
+
+
+def _check_lines(value) -> None:
+    if not isinstance(value, (int, np.integer)) or value < 1:
+        msg = f"max_lines must be a positive integer, got {value!r}"
+        raise ValueError(msg)
+
+
+def _check_options(value) -> None:
+    if value is not None and not isinstance(value, dict):
+        msg = f"solver_options must be a dict of solver keyword arguments, got {value!r}"
+        raise ValueError(msg)
+
+
+#: Parameters the frequency methods share.
+K = Parameter("k", 2, "phase regions (1 or even, dividing n; Section 4.1)", "capture")
+O = Parameter("o", backdrops.DEFAULT_O, "period offset o in [10, 15] (Section 4.1)", "capture")
+CANDIDATES = Parameter("phase_candidates", phases.CANDIDATES,
+                       "valid phase draws among which the best-conditioned is kept (1 = the paper's)", "capture")
+THRESHOLD = Parameter("threshold", weights.PAPER_THRESHOLD,
+                      "T of Section 4.3.2, relative to each pixel's largest line weight", check=_check_threshold)
+LINES = Parameter("max_lines", MAX_LINES, "rows / columns kept per pixel", check=_check_lines)
+
+
+def check_fraction(name: str):
+    """A check that a value lies in ``[0, 1)``."""
+    def check(value) -> None:
+        if not isinstance(value, (int, float)) or not 0 <= value < 1:
+            msg = f"{name} must be in [0, 1), got {value!r}"
+            raise ValueError(msg)
+    return check
+
+
+def check_positive(name: str):
+    """A check that a value is a positive integer."""
+    def check(value) -> None:
+        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+            msg = f"{name} must be a positive integer, got {value!r}"
+            raise ValueError(msg)
+    return check
+
+
+SOLVER_OPTIONS = Parameter("solver_options", None, 'solver keyword arguments, e.g. {"K": 4} or {"lam": 0.02}',
+                           check=_check_options)
+NOISE_MODEL = Parameter("noise_model", "auto", "camera noise model that stops the solver at the noise level: "
+                        "'auto' (the manifest's sensor), a sensor table, or None", check=_check_noise)
+SOLVER = Parameter("solver", "dgs", f"solver of Eq. (3): one of {sorted(SOLVERS)}", check=lambda v: SOLVERS.lookup(v))
