@@ -15,6 +15,17 @@ from envmatte.simulate.acquisition import Acquisition, open_acquisition
 from envmatte.simulate.compose import block_sums, marginal_operators
 
 
+def _truth(acquisition, mask):
+    """The acquisition, its ground truth, the mask (default: the true one) and its pixels."""
+    acq = acquisition if isinstance(acquisition, Acquisition) else open_acquisition(acquisition)
+    truth = acq.truth
+    if truth is None:
+        msg = f"{acq.path} has no ground truth: the oracle needs a simulated acquisition"
+        raise ValueError(msg)
+    fg = truth["mask"][:] if mask is None else np.asarray(mask, bool)
+    return acq, truth, fg, np.flatnonzero(fg)
+
+
 def oracle_matte(acquisition, threshold: float = 0.0, mask=None, max_lines: int = 1 << 30) -> EnvironmentMatte:
     """Matte from the ground truth: ``W_row``, ``W_col`` = normalised marginals of ``T``.
 
@@ -25,15 +36,8 @@ def oracle_matte(acquisition, threshold: float = 0.0, mask=None, max_lines: int 
     mask : ndarray of bool, optional
         Default: the true object mask.
     """
-    acq = acquisition if isinstance(acquisition, Acquisition) else open_acquisition(acquisition)
-    truth = acq.truth
-    if truth is None:
-        msg = f"{acq.path} has no ground truth: the oracle needs a simulated acquisition"
-        raise ValueError(msg)
-    h, w, c = acq.shape
-    n = int(acq.manifest["n"])
-    fg = truth["mask"][:] if mask is None else np.asarray(mask, bool)
-    px = np.flatnonzero(fg)
+    acq, truth, fg, px = _truth(acquisition, mask)
+    c, n = acq.shape[2], int(acq.manifest["n"])
     L = min(max_lines, n)
     out = {k: np.zeros((len(px), c, L), dt) for k, dt in
            (("row_index", np.int32), ("row_weight", np.float32), ("col_index", np.int32), ("col_weight", np.float32))}
@@ -58,15 +62,8 @@ def block_oracle_matte(acquisition, blocks: int, mask=None) -> EnvironmentMatte:
     weights perfectly (Duan et al.'s fine level) would composite. Its error
     above the noise floor is the block assumption's own cost.
     """
-    acq = acquisition if isinstance(acquisition, Acquisition) else open_acquisition(acquisition)
-    truth = acq.truth
-    if truth is None:
-        msg = f"{acq.path} has no ground truth: the oracle needs a simulated acquisition"
-        raise ValueError(msg)
-    h, w, c = acq.shape
-    n = int(acq.manifest["n"])
-    fg = truth["mask"][:] if mask is None else np.asarray(mask, bool)
-    px = np.flatnonzero(fg)
+    acq, truth, fg, px = _truth(acquisition, mask)
+    c, n = acq.shape[2], int(acq.manifest["n"])
     S = block_sums(n, blocks)
     per = [(acq.transport(ch)[px] @ S).tocsr() for ch in range(c)]
     R = max(1, max(int(np.diff(m.indptr).max()) if m.nnz else 0 for m in per))
