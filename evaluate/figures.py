@@ -42,20 +42,32 @@ def variant_label(r: dict) -> str:
     return ", ".join(parts)
 
 
+def setting_label(r: dict, sigma_digits: int = 3) -> str:
+    """A run's method and capture setting: ``qian k=2 sigma=0.1``, or its image count for methods without ``k``."""
+    if r.get("k") is None:
+        return f"{r['method']} {r.get('images', r.get('m'))} images"
+    return f"{r['method']} k={r['k']} sigma={r['sigma']:.{sigma_digits}g}"
+
+
+def run_label(r: dict) -> str:
+    """:func:`setting_label` and the run's variant."""
+    var = variant_label(r)
+    return setting_label(r) + (f" ({var})" if var else "")
+
+
 def varies(rows: list[dict], scene: str, key: str) -> bool:
     """Whether a scene's finished runs take more than one value of ``key``."""
     return len({str(r.get(key)) for r in _ok(rows, scene)}) > 1
 
 
 def versus_noise(rows: list[dict], scene: str) -> bytes:
-    """MSE against camera noise level, one line per k (and measurement cost)."""
+    """MSE against camera noise level, one line per method and setting (k and measurement cost)."""
     fig, ax = plt.subplots(figsize=(5, 3.6))
-    ok = [r for r in _ok(rows, scene) if r["method"] == "qian"]
-    groups = sorted({(r["k"], round(r["sigma"], 4), str(r.get("gamma")), str(r.get("precompensate"))) for r in ok})
-    for k, sigma, gamma, pre in groups:
-        pts = sorted((float(r["noise"]), r["mse"]) for r in ok if (r["k"], round(r["sigma"], 4), str(r.get("gamma")),
-                                                                  str(r.get("precompensate"))) == (k, sigma, gamma, pre))
-        ax.plot(*zip(*pts, strict=True), marker="o", label=f"k = {k}, sigma = {sigma:.3g}")
+    ok = _ok(rows, scene)
+    key = lambda r: (setting_label(r), str(r.get("gamma")), str(r.get("precompensate")))  # noqa: E731
+    for group in sorted({key(r) for r in ok}):
+        pts = sorted((float(r["noise"]), r["mse"]) for r in ok if key(r) == group)
+        ax.plot(*zip(*pts, strict=True), marker="o", label=group[0])
     ax.set_yscale("log")
     ax.set_xlabel("shot-noise std at full scale")
     ax.set_ylabel("MSE")
@@ -66,20 +78,21 @@ def versus_noise(rows: list[dict], scene: str) -> bytes:
 
 
 def versus_gamma(rows: list[dict], scene: str) -> bytes:
-    """MSE for each display gamma, patterns shown as they are and pre-compensated, one pair per k."""
+    """MSE for each display gamma, patterns shown as they are and pre-compensated, one pair per method and k."""
     fig, ax = plt.subplots(figsize=(5, 3.6))
-    ok = [r for r in _ok(rows, scene) if r["method"] == "qian" and r.get("noise") in (0, 0.0, None, "")]
+    ok = [r for r in _ok(rows, scene) if r.get("noise") in (0, 0.0, None, "")]
     gammas = sorted({str(r.get("gamma")) for r in ok})
-    ks = sorted({r["k"] for r in ok})
+    label = lambda r: r["method"] + (f", k = {r['k']}" if r.get("k") is not None else "")  # noqa: E731
+    ks = sorted({label(r) for r in ok})
     width = 0.8 / max(1, 2 * len(ks))
     for i, k in enumerate(ks):
         for j, pre in enumerate((False, True)):
             vals = []
             for g in gammas:
-                m = [r["mse"] for r in ok if r["k"] == k and str(r.get("gamma")) == g and r.get("precompensate") is pre]
+                m = [r["mse"] for r in ok if label(r) == k and str(r.get("gamma")) == g and r.get("precompensate") is pre]
                 vals.append(np.mean(m) if m else np.nan)
             x = np.arange(len(gammas)) + (2 * i + j - len(ks) + 0.5) * width
-            ax.bar(x, vals, width, label=f"k = {k}, " + ("pre-compensated" if pre else "as shown"),
+            ax.bar(x, vals, width, label=f"{k}, " + ("pre-compensated" if pre else "as shown"),
                    color=f"C{i}", hatch="//" if pre else None, alpha=0.55 if pre else 0.9, edgecolor="black", lw=0.4)
     ax.set_xticks(np.arange(len(gammas)), [f"gamma {g}" for g in gammas])
     ax.set_ylim(0, None)
@@ -113,23 +126,26 @@ def over_seeds(rows: list[dict], metric: str):
 
 
 def versus_sigma(rows: list[dict], scene: str, metric: str, ylabel: str, logy: bool = True) -> bytes:
-    """Fig. 2 of the paper: ``metric`` against measurement cost, one line per k; DFT as markers.
+    """Fig. 2 of the paper: ``metric`` against measurement cost, one line per method and k.
 
-    Several seeds of a setting are averaged, their range shaded (CS) or as error bars (DFT).
+    A method and setting measured at several costs is a line (the CS method's
+    sigma), one measured at a single cost a marker (the DFT method, which
+    captures every frame; Duan et al.'s fixed image counts). Several seeds of
+    a setting are averaged, their range shaded or as error bars.
     """
     fig, ax = plt.subplots(figsize=(5, 3.6))
     ok = _ok(rows, scene)
-    for k, var in sorted({(r["k"], variant_label(r)) for r in ok}):
-        mine = [r for r in ok if r["k"] == k and variant_label(r) == var]
-        tag = f"k = {k}" + (f", {var}" if var else "")
-        x, mean, lo, hi = over_seeds([r for r in mine if r["method"] == "qian"], metric)
-        if len(x):
-            line = ax.plot(x, mean, marker="o", label=f"CS, {tag}")[0]
+    key = lambda r: (r["method"], str(r["k"]), variant_label(r))  # noqa: E731
+    for method, k, var in sorted({key(r) for r in ok}):
+        mine = [r for r in ok if key(r) == (method, k, var)]
+        tag = method + (f", k = {k}" if k != "None" else "") + (f", {var}" if var else "")
+        x, mean, lo, hi = over_seeds(mine, metric)
+        if len(x) > 1:
+            line = ax.plot(x, mean, marker="o", label=tag)[0]
             if np.any(hi > lo):  # several seeds: their range
                 ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
-        x, mean, lo, hi = over_seeds([r for r in mine if r["method"] == "dft"], metric)
-        if len(x):
-            ax.errorbar(x, mean, yerr=[mean - lo, hi - mean], fmt="x", ms=7, capsize=2, label=f"DFT, {tag}")
+        else:
+            ax.errorbar(x, mean, yerr=[mean - lo, hi - mean], fmt="x", ms=7, capsize=2, label=tag)
     if metric == "mse" and ok:
         ax.axhline(np.mean([r["noise_floor_mse"] for r in ok]), color="gray", ls=":", label="noise floor")
         if "oracle_mse" in ok[0]:
@@ -151,7 +167,7 @@ def error_vs_time(rows: list[dict], scene: str) -> bytes:
     fig, ax = plt.subplots(figsize=(5, 3.6))
     if ok:
         pts = np.array([(r["extract_seconds"], r["mse"]) for r in ok])
-        labels = [f"{r['method']} k={r['k']} s={r['sigma']:.2g} {variant_label(r)}".strip() for r in ok]
+        labels = [f"{setting_label(r, 2)} {variant_label(r)}".strip() for r in ok]
         ax.scatter(pts[:, 0], pts[:, 1], c="tab:blue", s=20)
         front = pareto_front(pts)
         ax.plot(pts[front, 0], pts[front, 1], "r-", lw=1, label="Pareto front")

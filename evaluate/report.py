@@ -31,11 +31,6 @@ def _fmt(v):
     return f"{v:.4g}" if isinstance(v, float) else v
 
 
-def _label(r: dict) -> str:
-    var = figures.variant_label(r)
-    return f"{r['method']} k={r['k']} sigma={r['sigma']:.3g}" + (f" ({var})" if var else "")
-
-
 def dispersion_panels(scene_rows: list[dict], out_dir: Path | None) -> list[dict]:
     """Fig. 6: for runs the sweep paired by dispersion (their ``pair`` column), the ground truth and both composites.
 
@@ -57,7 +52,7 @@ def dispersion_panels(scene_rows: list[dict], out_dir: Path | None) -> list[dict
         diff = f"cache/pairs/{key}.png"
         if out_dir is not None and not (out_dir / diff).exists():
             diff = None
-        pairs.append({"label": _label(r), "truth": f"{d}/colour_truth.png", "composite": f"{d}/colour_composite.png",
+        pairs.append({"label": figures.run_label(r), "truth": f"{d}/colour_truth.png", "composite": f"{d}/colour_composite.png",
                       "flat": f"cache/images/{o['matte']}/colour_composite.png", "difference": diff,
                       "detail": f"colour MSE {_fmt(r.get('colour_mse', ''))}, checkerboard MSE {_fmt(r['mse'])}",
                       "flat_detail": f"against the dispersive truth: colour MSE {_fmt(o.get('colour_mse_vs_dispersive', ''))}, "
@@ -88,8 +83,8 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
             figs.append({"file": f"{name}-gamma.png",
                          "caption": "display gamma: patterns as shown (harmonics alias onto other rows) and pre-compensated"})
         scene_rows = sorted((r for r in ok if r["scene"] == name),
-                            key=lambda r: (r["method"], r["k"], r["sigma"], figures.variant_label(r)))
-        grid = [{"label": _label(r),
+                            key=lambda r: (r["method"], str(r["k"]), r["sigma"], figures.variant_label(r)))
+        grid = [{"label": figures.run_label(r),
                  "detail": f"{r.get('images', r['m'])} images ({r['acquisition_minutes']:.1f} min), extraction {r['extract_seconds']:.2f} s, "
                            f"MSE {r['mse']:.4f}",
                  "composite": f"cache/images/{r['matte']}/composite.png", "error": f"cache/images/{r['matte']}/error.png",
@@ -115,8 +110,8 @@ MAPS = ["composite", "error", "mask", "rho", "F", "source"]
 def render_scene(rows: list[dict], scene: str) -> str:
     """A scene's page: the maps of every run (from the sweep's cached images)."""
     ok = sorted((r for r in rows if r.get("status") == "ok" and r["scene"] == scene and r.get("matte")),
-                key=lambda r: (r["method"], r["k"], r["sigma"]))
-    runs = [{"label": _label(r), "mse": _fmt(r["mse"]),
+                key=lambda r: (r["method"], str(r["k"]), r["sigma"]))
+    runs = [{"label": figures.run_label(r), "mse": _fmt(r["mse"]),
              "dir": f"cache/images/{r['matte']}"} for r in ok]
     return _env().get_template("scene.html").render(scene=scene, runs=runs, maps=MAPS)
 
