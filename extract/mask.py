@@ -20,9 +20,11 @@ MORPH_SIZE = 5
 
 def stripe_pairs(entries: list[dict], reference: list[dict]) -> list[tuple[int, int]]:
     """Indices ``(frame, reference frame)`` showing the same stripe backdrop."""
-    key = {(e["axis"], e["level"]): i for i, e in enumerate(reference) if e["family"] == "stripes"}
-    return [(i, key[(e["axis"], e["level"])]) for i, e in enumerate(entries)
-            if e["family"] == "stripes" and (e["axis"], e["level"]) in key]
+    def ident(e):
+        return e["axis"], e["level"], bool(e.get("inverse"))
+
+    key = {ident(e): i for i, e in enumerate(reference) if e["family"] == "stripes"}
+    return [(i, key[ident(e)]) for i, e in enumerate(entries) if e["family"] == "stripes" and ident(e) in key]
 
 
 def object_mask(diff: np.ndarray, threshold: float = MASK_THRESHOLD, size: int = MORPH_SIZE) -> np.ndarray:

@@ -6,6 +6,8 @@
 - ``dft``: Zhu & Yang 2004: the DFT of all ``N`` frames of each family.
 - ``duan``: Duan et al. 2011/2014: random block backdrops, DGS over blocks, coarse then fine
   (:mod:`extract.duan`).
+- ``zongker``: Zongker et al. 1999: one rectangle per pixel from the stripes (:mod:`extract.stripes`).
+- ``graycode``: Gray-code correspondence: one backdrop cell per pixel, stripes and their inverses.
 
 Each entry (:class:`envmatte.registry.Method`) declares its backdrop plan,
 its parameters, what an acquisition must hold, and its extractor; plug-ins
@@ -19,7 +21,7 @@ import numpy as np
 
 from envmatte.registry import Method, Parameter, Registry
 from envmatte.simulate import backdrops, phases
-from envmatte.simulate.plan import make_block_plan, make_plan
+from envmatte.simulate.plan import make_block_plan, make_plan, make_stripe_plan
 
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
@@ -28,6 +30,7 @@ from .params import (CANDIDATES, LINES, NOISE_MODEL, SOLVER, SOLVER_OPTIONS, THR
                      check_positive, sensor_model)
 from .solvers import SOLVERS
 from .stream import ambient_frames
+from .stripes import extract_correspondences, extract_rectangles, stripe_frames
 
 
 def qian_transform(solver: str = "dgs", **options):
@@ -133,7 +136,33 @@ DUAN = Method(
         n, coarse, fine, coarse_images, fine_images, seed=seed),
     needs=_duan_needs, extract=_duan)
 
-METHODS = Registry("method", {"qian": QIAN, "dft": DFT, "duan": DUAN}, group="envmatte.methods", kind=Method)
+def _stripes_needs(inverse: bool):
+    def needs(acq) -> None:
+        ambient_frames(acq.entries)
+        stripe_frames(acq.entries)
+        if inverse:
+            stripe_frames(acq.entries, inverse=True)
+    return needs
+
+
+ZONGKER = Method(
+    name="zongker", paper="Zongker, Werner, Curless & Salesin, SIGGRAPH 1999 (environment matting and compositing)",
+    captures="the calibration's coarse-to-fine Gray-code stripes only: 2 log2(n) images (10 levels per axis at most)",
+    parameters=(Parameter("window", 3, "cells each end of the interval may move per level of the search",
+                          check=check_positive("window")),),
+    plan=lambda n, seed=0: make_stripe_plan(n), needs=_stripes_needs(False),
+    extract=lambda acq, fg, *, window, **run: extract_rectangles(acq, fg, window=window, **run))
+
+GRAYCODE = Method(
+    name="graycode", paper="Gray-code correspondence with inverse patterns (the ground truth of TOM-Net, Chen et al., "
+                           "CVPR 2018)",
+    captures="the Gray-code stripes and their inverses: 4 log2(n) images, one backdrop cell per pixel",
+    parameters=(),
+    plan=lambda n, seed=0: make_stripe_plan(n, inverse=True), needs=_stripes_needs(True),
+    extract=lambda acq, fg, **run: extract_correspondences(acq, fg, **run))
+
+METHODS = Registry("method", {"qian": QIAN, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE},
+                   group="envmatte.methods", kind=Method)
 
 
 def get_method(name: str) -> Method:

@@ -127,6 +127,32 @@ def calibration_frames(n: int) -> list[dict]:
 
 
 @dataclass(frozen=True)
+class StripePlan:
+    """The calibration frames' Gray-code stripes, with their inverses when asked: Zongker et al.'s and
+    Gray-code correspondence's backdrops."""
+
+    n: int
+    inverse: bool
+    frames: list = field(repr=False)
+
+    @property
+    def m(self) -> int:
+        """Stripe images, as Table 2 counts them."""
+        return sum(1 for f in self.frames if f["family"] == "stripes")
+
+    def params(self) -> dict:
+        return {"n": self.n, "levels": backdrops.stripe_levels(self.n), "inverse": self.inverse, "m": self.m}
+
+
+def make_stripe_plan(n: int, inverse: bool = False) -> StripePlan:
+    """The calibration frames, then (``inverse``) every stripe backdrop again with black and white swapped."""
+    frames = calibration_frames(n)
+    if inverse:
+        frames += [dict(e, inverse=True) for e in frames if e["family"] == "stripes"]
+    return StripePlan(n=n, inverse=inverse, frames=frames)
+
+
+@dataclass(frozen=True)
 class BlockPlan:
     """Duan et al.'s two-level random block backdrops: ``M_c`` coarse patterns, then ``M_f`` fine ones."""
 
@@ -184,7 +210,8 @@ def profile(entry: dict, n: int):
     if fam == "solid":
         return "const", float(entry.get("value", 1.0))
     if fam == "stripes":
-        return entry["axis"], backdrops.stripe_profile(n, entry["level"], entry.get("levels"))
+        v = backdrops.stripe_profile(n, entry["level"], entry.get("levels"))
+        return entry["axis"], 1.0 - v if entry.get("inverse") else v
     if fam == "frequency":
         table = backdrops.frequency_table(n, entry["k"], entry["phases_deg"], [entry["t"]],
                                           entry["N"], entry.get("f_offset", backdrops.F_OFFSET))

@@ -98,7 +98,7 @@ def planted_block_acquisition(path, n=32, coarse=4, fine=4, coarse_images=16, fi
     """
     import scipy.sparse as sp
 
-    from envmatte.simulate import acquisition, compose, plan
+    from envmatte.simulate import plan
 
     rng = np.random.default_rng(seed)
     p = plan.make_block_plan(n, coarse, fine, coarse_images, fine_images, seed=seed)
@@ -117,11 +117,23 @@ def planted_block_acquisition(path, n=32, coarse=4, fine=4, coarse_images=16, fi
     rho = rng.uniform(0.4, 0.9, P)
     T = sp.csr_matrix(T.reshape(P, -1) * rho[:, None])
     F = np.full(P, ambient)
-    frames = compose.compose(T, F, compose.group(p.frames, n))
-    frames = frames + noise * rng.standard_normal(frames.shape).astype(np.float32)
-    ref_entries = [e for e in p.frames if e["family"] in acquisition.REFERENCE_FAMILIES]
-    ref = compose.compose(sp.identity(n * n, format="csr")[:P], np.zeros(P), compose.group(ref_entries, n))
-    h, w = 5, P // 5
-    acquisition.write_acquisition(path, frames.reshape(h, w, 1, -1), p.frames, n, reference=ref.reshape(h, w, 1, -1),
-                                  reference_entries=ref_entries)
+    composed_acquisition(path, p.frames, n, T, F, noise=noise, rng=rng)
     return path, {"T": T, "F": F, "rho": rho, "blocks": blocks, "plan": p}
+
+
+def composed_acquisition(path, entries, n, T, F, noise=0.0, rng=None, width=6):
+    """Frames ``F + T B`` of ``entries`` composed exactly (Eq. (1)), plus Gaussian noise of std ``noise``;
+    the reference sees the monitor straight on, so every pixel is "object". Written as ``P / width x width``."""
+    import scipy.sparse as sp
+
+    from envmatte.simulate import acquisition, compose
+
+    P = T.shape[0]
+    frames = compose.compose(T, F, compose.group(entries, n))
+    if noise:
+        frames = frames + noise * rng.standard_normal(frames.shape).astype(np.float32)
+    ref_entries = [e for e in entries if e["family"] in acquisition.REFERENCE_FAMILIES]
+    ref = compose.compose(sp.identity(n * n, format="csr")[:P], np.zeros(P), compose.group(ref_entries, n))
+    h = P // width
+    return acquisition.write_acquisition(path, frames.reshape(h, width, 1, -1), entries, n,
+                                         reference=ref.reshape(h, width, 1, -1), reference_entries=ref_entries)

@@ -26,13 +26,16 @@ REF = f"{PLUGIN}:METHOD"
 def test_methods_command_lists_each_method_with_its_images(capsys):
     assert cli.main(["methods"]) == 0
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
-    assert set(lines) == {"qian", "dft", "duan"}
+    assert set(lines) == {"qian", "dft", "duan", "zongker", "graycode"}
     # images at n = 1024: black, solid, 10 stripe levels per axis, then the frequency frames
     # (qian: 2 families x round(0.1 * 1024) ids; dft: 2 families x the whole period N of Section 4.1)
     assert "ICCV 2015" in lines["qian"] and f"{2 + 20 + 2 * 102} images at n=1024, k=2, sigma=0.1," in lines["qian"]
     assert "Zhu & Yang" in lines["dft"] and f"{2 + 20 + 2 * backdrops.period(1024, 2)} images at n=1024" in lines["dft"]
     # duan: 40 coarse and 300 fine random patterns (Fig. 3, Table 1's 340)
     assert "Duan" in lines["duan"] and f"{2 + 20 + 340} images at n=1024, coarse=16, fine=8" in lines["duan"]
+    # zongker: the calibration's 20 stripes only; graycode: and their 20 inverses (log2 1024 = 10 levels per axis)
+    assert "SIGGRAPH 1999" in lines["zongker"] and "22 images at n=1024" in lines["zongker"]
+    assert "42 images at n=1024" in lines["graycode"]
     assert cli.main(["methods", "--long", "--n", "64"]) == 0
     out = capsys.readouterr().out
     assert "solver (extract, default 'dgs')" in out
@@ -57,7 +60,7 @@ def test_simulate_captures_what_the_method_needs(tmp_path, capsys):
                      "--solver", "fista"]) == 2
     assert "takes no solver" in capsys.readouterr().err
     assert cli.main(["simulate", *base, "-o", str(tmp_path / "z"), "--method", "zongkr"]) == 2
-    assert "unknown method 'zongkr'; known: ['dft', 'duan', 'qian']" in capsys.readouterr().err
+    assert "unknown method 'zongkr'; known: ['dft', 'duan', 'graycode', 'qian', 'zongker']" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
 
 
