@@ -63,16 +63,22 @@ def colour_backdrops(acq: Acquisition) -> list[tuple[str, np.ndarray]]:
 
 
 def colour_errors(matte, acq: Acquisition, mask: np.ndarray) -> dict:
-    """Per-channel MSE of the matte's composites in front of the colour backdrops (empty without colour truth)."""
+    """MSE of the matte's composites in front of the truth's test image (``image_mse``) and, for colour
+    scenes, per channel in front of every colour backdrop (``colour_mse``); empty without such truth."""
     pairs = colour_backdrops(acq)
     if not pairs:
         return {}
     gt = acq.truth["colour"][:]
     per = np.array([_masked_mse(matte.composite(B), gt[..., j], mask, True) for j, (_, B) in enumerate(pairs)])
     info = acq.manifest["truth"]["colour"]
-    return {"colour_mse": float(per.mean()), "colour_mse_per_channel": per.mean(axis=0).tolist(),
-            "colour_mse_per_backdrop": per.mean(axis=1).tolist(),
-            "colour_noise_floor_mse": float(np.mean(info["noise_floor_mse"]))}
+    # the photograph-like test image, in every scene: its fine lines show a blocky or blurred transport
+    j = [name for name, _ in pairs].index("test-image")
+    out = {"image_mse": float(per[j].mean()), "image_noise_floor_mse": float(np.mean(info["noise_floor_mse"][j]))}
+    if len(pairs) > 1:  # a colour scene's: the colour checkerboard too
+        out.update({"colour_mse": float(per.mean()), "colour_mse_per_channel": per.mean(axis=0).tolist(),
+                    "colour_mse_per_backdrop": per.mean(axis=1).tolist(),
+                    "colour_noise_floor_mse": float(np.mean(info["noise_floor_mse"]))})
+    return out
 
 
 _ORACLE_FLOORS: dict = {}

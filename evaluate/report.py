@@ -14,7 +14,7 @@ import jinja2
 
 from . import figures
 
-COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
+COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "image_mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
            "oracle_threshold_mse", "mask_iou", "source_error_median_px", "support_coverage", "low_confidence",
            "acquisition_minutes", "extract_seconds"]
 

@@ -24,7 +24,7 @@ import zarr
 from tqdm.auto import tqdm
 
 from . import acquisition as acq
-from . import modes, preview, seeds
+from . import modes, preview, seeds, testimages
 from . import plan as plan_mod
 from .backend import choose_variant
 
@@ -229,7 +229,10 @@ def _write_truth(scene, transports, path: Path, progress: bool):
             renderer.write(entries, arr, progress=bar.update)
         renders[name] = arr[:]
     floor = _noise_floor(renders["checker"], renders["checker_repeat"], mask)
-    colour = _write_colour_truth(scene, renderer, g, mask, progress) if len(transports) > 1 else None
+    # every scene gets the photograph-like test image (its fine lines show blocky or blurred transports, which
+    # the aligned checkerboards cannot); scenes of several channels also the colour checkerboard
+    names = testimages.NAMES if len(transports) > 1 else ("test-image",)
+    colour = _write_colour_truth(scene, renderer, g, mask, progress, names)
 
     worst = float(cut_energy[mask].mean()) if mask.any() else 0.0
     info = {
@@ -257,13 +260,11 @@ def _noise_floor(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> list[float]:
     return ((a - b) ** 2)[mask].mean(axis=(0, 1)).tolist()
 
 
-def _write_colour_truth(scene, renderer, g, mask, progress) -> dict:
+def _write_colour_truth(scene, renderer, g, mask, progress, names) -> dict:
     """Direct renders in front of colour backdrops, twice (noise floor), each channel seeing its primaries."""
-    from . import testimages
-
     mix = testimages.channel_mix(scene)
     display = scene.spectra["display"]
-    entries = [{"name": name} for name in testimages.NAMES]
+    entries = [{"name": name} for name in names]
     w, h = scene.resolution
     renders = {}
     for name in ("colour", "colour_repeat"):

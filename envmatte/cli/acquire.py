@@ -61,8 +61,8 @@ def _simulate(args) -> int:
     print(f"  paths cut at max_depth={cut['max_depth']}: {cut['mean_fraction']:.2%} of samples, "
           f"{cut['mask_mean_energy']:.3%} of the object's light (worst pixel: {cut['max_fraction']:.1%} of its samples)")
     if "colour" in t:
-        print(f"  colour ground truth: {', '.join(b['name'] for b in t['colour']['backdrops'])} "
-              f"({len(a.manifest['channels'])} channels: {', '.join(a.manifest['channels'])})")
+        print(f"  image ground truth: {', '.join(b['name'] for b in t['colour']['backdrops'])} "
+              f"({len(a.manifest['channels'])} channel(s): {', '.join(a.manifest['channels'])})")
     print(f"  preview: {out / 'preview.png'}")
     return 0
 
