@@ -212,6 +212,8 @@ class Method:
         Its short name and the paper it comes from.
     captures : str
         What its backdrops are, in a phrase (``envmatte methods``).
+    assumes : str
+        What it assumes of the light transport, in a phrase (the report's Table 2).
     parameters : tuple of Parameter
     plan : callable
         ``plan(n, seed, **capture_params)`` -> an object with ``frames`` (the
@@ -234,6 +236,7 @@ class Method:
     plan: Callable = field(compare=False)
     needs: Callable = field(compare=False)
     extract: Callable = field(compare=False)
+    assumes: str = ""
 
     def names(self, stage: str | None = None) -> list[str]:
         """Its parameters' names (of one stage, or all)."""

@@ -106,12 +106,20 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
     src = source_errors(matte, acq, per_pixel=True).get("source_error_map", np.full(mask.shape, np.nan))
     boxes = zoom_boxes(mask)
     truth8, comp8 = to_srgb8(_rgb(gt)), to_srgb8(_rgb(comp))
-    zooms = {f"zoom{i}": _png(np.concatenate([zoom(truth8, b), np.full((zoom(truth8, b).shape[0], 4, 3), 255, np.uint8),
-                                              zoom(comp8, b)], axis=1)) for i, b in enumerate(boxes)}
-    return {"truth": _png(draw_boxes(truth8, boxes)), "composite": _png(draw_boxes(comp8, boxes)), **zooms,
+    return {"truth": _png(draw_boxes(truth8, boxes)), "composite": _png(draw_boxes(comp8, boxes)),
+            **zoom_pairs(truth8, comp8, boxes, "zoom"),
             "error": _png(heatmap(err, mask)), "mask": _png(mask_overlay(matte.mask, mask)),
             "rho": _png(scalar_map(rho, 1.0)), "F": _png(scalar_map(F, max(float(F.max()), 1e-6))),
-            "source": _png(scalar_map(src, 8.0, "inferno")), **colour_images(matte, acq)}
+            "source": _png(scalar_map(src, 8.0, "inferno")), **colour_images(matte, acq, boxes)}
+
+
+def zoom_pairs(truth8: np.ndarray, comp8: np.ndarray, boxes, prefix: str) -> dict[str, bytes]:
+    """``PREFIXi``: box ``i`` enlarged, truth left and composite right (the paper's Fig. 3 zooms)."""
+    out = {}
+    for i, b in enumerate(boxes):
+        a, c = zoom(truth8, b), zoom(comp8, b)
+        out[f"{prefix}{i}"] = _png(np.concatenate([a, np.full((a.shape[0], 4, 3), 255, np.uint8), c], axis=1))
+    return out
 
 
 def channels_to_srgb(img: np.ndarray, mix: np.ndarray, display: str) -> np.ndarray:
@@ -126,9 +134,9 @@ def channels_to_srgb(img: np.ndarray, mix: np.ndarray, display: str) -> np.ndarr
     return to_srgb(rgb, display)
 
 
-def colour_images(matte, acq) -> dict[str, bytes]:
-    """``colour_truth``/``colour_composite`` (test image) and ``checker_truth``/``checker_composite``
-    (colour checkerboard) in sRGB, for acquisitions with a colour ground truth; else nothing."""
+def colour_images(matte, acq, boxes=()) -> dict[str, bytes]:
+    """``colour_truth``/``colour_composite`` (test image, zoom ``boxes`` drawn, ``image_zoom0/1``) and
+    ``checker_truth``/``checker_composite`` (colour checkerboard) in sRGB, where the ground truth has them."""
     from .metrics import colour_backdrops
 
     pairs = colour_backdrops(acq)
@@ -140,8 +148,13 @@ def colour_images(matte, acq) -> dict[str, bytes]:
     for j, (name, B) in enumerate(pairs):
         prefix = "colour" if name == "test-image" else "checker"
         comp = matte.composite(B, outside=gt[..., j])
-        out[f"{prefix}_truth"] = _png(channels_to_srgb(gt[..., j], info["mix"], info["display"]))
-        out[f"{prefix}_composite"] = _png(channels_to_srgb(comp, info["mix"], info["display"]))
+        truth8 = channels_to_srgb(gt[..., j], info["mix"], info["display"])
+        comp8 = channels_to_srgb(comp, info["mix"], info["display"])
+        if name == "test-image":
+            out.update(zoom_pairs(truth8, comp8, boxes, "image_zoom"))
+            truth8, comp8 = draw_boxes(truth8, boxes), draw_boxes(comp8, boxes)
+        out[f"{prefix}_truth"] = _png(truth8)
+        out[f"{prefix}_composite"] = _png(comp8)
     return out
 
 

@@ -104,6 +104,68 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
     return html, files
 
 
+#: Table 2's columns: (heading, row key, how it is summarised over scenes).
+TABLE2 = [("images", "images", "first"), ("acquisition minutes", "acquisition_minutes", "first"),
+          ("extraction s", "extract_seconds", "mean"), ("MSE", "mse", "mean"), ("image MSE", "image_mse", "mean"),
+          ("PSNR", "psnr", "mean"), ("source error median px", "source_error_median_px", "mean"),
+          ("support coverage", "support_coverage", "mean"), ("mask IoU", "mask_iou", "mean")]
+
+
+def _method_info(name: str) -> tuple[str, str]:
+    """The paper and the assumption a run's method declares (blank for a method no longer loadable)."""
+    from envmatte.errors import EnvmatteError
+    from envmatte.extract.methods import get_method
+
+    try:
+        m = get_method(name)
+    except EnvmatteError:
+        return "", ""
+    return m.paper, m.assumes
+
+
+def _summary(values: list, how: str):
+    vals = [v for v in values if isinstance(v, (int, float)) and v == v]
+    if not vals:
+        return ""
+    return _fmt(float(vals[0]) if how == "first" else float(sum(vals) / len(vals)))
+
+
+def render_methods(rows: list[dict], provenance: dict | None = None, title: str = "sweep") -> str:
+    """The methods page: Table 2 (one row per method and setting), Table 1 (scene x run), Fig. 3 (composites)."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    runs = sorted({figures.setting_label(r) for r in ok}, key=lambda s: (s.split()[0], s))
+    scenes = sorted({r["scene"] for r in ok})
+    table2 = []
+    for run in runs:
+        mine = [r for r in ok if figures.setting_label(r) == run]
+        paper, assumes = _method_info(mine[0]["method"])
+        table2.append({"run": run, **{h: _summary([r.get(key) for r in mine], how) for h, key, how in TABLE2},
+                       "assumes": assumes, "paper": paper})
+    table1 = []
+    for scene in scenes:
+        cells = []
+        for run in runs:
+            r = next((r for r in ok if r["scene"] == scene and figures.setting_label(r) == run), None)
+            cells.append("" if r is None else f"{_fmt(r['mse'])} / {_fmt(r.get('image_mse'))} / "
+                                              f"{_fmt(r['extract_seconds'])}")
+        table1.append({"scene": scene, "cells": cells})
+    figure3 = []
+    for scene in scenes:
+        mine = sorted((r for r in ok if r["scene"] == scene and r.get("matte")), key=figures.run_label)
+        if not mine:
+            continue
+        d = lambda r: f"cache/images/{r['matte']}"  # noqa: E731
+        figure3.append({"scene": scene, "truth": f"{d(mine[0])}/colour_truth.png",
+                        "runs": [{"label": figures.run_label(r), "composite": f"{d(r)}/colour_composite.png",
+                                  "zooms": [f"{d(r)}/image_zoom{i}.png" for i in range(2)],
+                                  "detail": f"image MSE {_fmt(r.get('image_mse'))}, {_fmt(r['extract_seconds'])} s"}
+                                 for r in mine]})
+    return _env().get_template("methods.html").render(
+        title=title, machine=(provenance or {}).get("machine", "unknown"), n_scenes=len(scenes),
+        table2_columns=["run", *(h for h, _, _ in TABLE2), "assumes", "paper"], table2=table2,
+        table1_runs=runs, table1=table1, figure3=figure3)
+
+
 MAPS = ["composite", "error", "mask", "rho", "F", "source"]
 
 
@@ -122,6 +184,7 @@ def write_report(out: str | os.PathLike, rows: list[dict], provenance: dict | No
     html, files = render_index(rows, provenance, title=out.name, out_dir=out)
     for name in sorted({r["scene"] for r in rows if r.get("status") == "ok"}):
         files[f"scene-{name}.html"] = render_scene(rows, name).encode()
+    files["methods.html"] = render_methods(rows, provenance, title=out.name).encode()
     for name, data in files.items():
         (out / name).write_bytes(data)
     tmp = out / f"index.html.tmp-{os.getpid()}"

@@ -90,13 +90,15 @@ QIAN = Method(
     captures="cosine row/column backdrops, M of the period's N frame ids per family and phase setting",
     parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
                 SOLVER, THRESHOLD, LINES, SOLVER_OPTIONS, NOISE_MODEL),
-    plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian"), extract=_qian)
+    plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian"), extract=_qian,
+    assumes="row times column (separable) transport, each sparse in frequency; k phase regions")
 
 DFT = Method(
     name="dft", paper="Zhu & Yang, Pacific Graphics 2004 (frequency-based environment matting)",
     captures="cosine row/column backdrops, every one of the period's N frame ids per family and phase setting",
     parameters=(K, O, CANDIDATES, THRESHOLD, LINES),
-    plan=_dft_plan, needs=lambda acq: check_families(acq, complete=True, method="dft"), extract=_dft)
+    plan=_dft_plan, needs=lambda acq: check_families(acq, complete=True, method="dft"), extract=_dft,
+    assumes="row times column (separable) transport; every frame captured")
 
 
 def _duan(acq, fg, *, threshold, coarse_threshold, max_coarse, max_boxes, solver_options, noise_model,
@@ -134,7 +136,8 @@ DUAN = Method(
                 SOLVER_OPTIONS, NOISE_MODEL),
     plan=lambda n, seed=0, coarse=16, fine=8, coarse_images=40, fine_images=300: make_block_plan(
         n, coarse, fine, coarse_images, fine_images, seed=seed),
-    needs=_duan_needs, extract=_duan)
+    needs=_duan_needs, extract=_duan,
+    assumes="multi-region transport, constant over fine blocks (block assumption), sparse in blocks")
 
 def _stripes_needs(inverse: bool):
     def needs(acq) -> None:
@@ -151,7 +154,8 @@ ZONGKER = Method(
     parameters=(Parameter("window", 3, "cells each end of the interval may move per level of the search",
                           check=check_positive("window")),),
     plan=lambda n, seed=0: make_stripe_plan(n), needs=_stripes_needs(False),
-    extract=lambda acq, fg, *, window, **run: extract_rectangles(acq, fg, window=window, **run))
+    extract=lambda acq, fg, *, window, **run: extract_rectangles(acq, fg, window=window, **run),
+    assumes="one axis-aligned, evenly weighted rectangle per pixel (single region, block assumption)")
 
 GRAYCODE = Method(
     name="graycode", paper="Gray-code correspondence with inverse patterns (the ground truth of TOM-Net, Chen et al., "
@@ -159,7 +163,8 @@ GRAYCODE = Method(
     captures="the Gray-code stripes and their inverses: 4 log2(n) images, one backdrop cell per pixel",
     parameters=(),
     plan=lambda n, seed=0: make_stripe_plan(n, inverse=True), needs=_stripes_needs(True),
-    extract=lambda acq, fg, **run: extract_correspondences(acq, fg, **run))
+    extract=lambda acq, fg, **run: extract_correspondences(acq, fg, **run),
+    assumes="one backdrop texel per pixel (a one-to-one correspondence)")
 
 METHODS = Registry("method", {"qian": QIAN, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE},
                    group="envmatte.methods", kind=Method)

@@ -107,3 +107,18 @@ def test_seeds_are_averaged_in_fig2():
     np.testing.assert_allclose(mean, [0.02, 0.005])
     np.testing.assert_allclose(lo, [0.01, 0.005])
     np.testing.assert_allclose(hi, [0.03, 0.005])
+
+
+def test_methods_page_tables():
+    from envmatte.evaluate.report import render_methods
+
+    rows = [{"scene": s, "method": m, "k": k, "sigma": sg, "images": im, "acquisition_minutes": im / 120,
+             "extract_seconds": t, "mse": mse, "image_mse": 2 * mse, "psnr": 20.0, "source_error_median_px": 1.0,
+             "support_coverage": 0.9, "mask_iou": 0.95, "status": "ok", "matte": f"{s}{m}"}
+            for s in ("sphere", "goblet")
+            for m, k, sg, im, t, mse in (("qian", 2, 0.156, 320, 10.0, 0.01), ("duan", None, 0.166, 340, 60.0, 0.02))]
+    html = render_methods(rows, {"machine": "here"}, title="t")
+    # one Table 2 row per method and setting, means over the two scenes, with each method's declared assumption
+    assert "qian k=2 sigma=0.156" in html and "duan 340 images" in html and "block assumption" in html
+    assert html.count("cache/images/sphereqian/colour_composite.png") == 1  # Fig. 3: each run's photograph
+    assert "0.01 / 0.02 / 10" in html and "0.02 / 0.04 / 60" in html  # Table 1's cells

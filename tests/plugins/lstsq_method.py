@@ -63,4 +63,5 @@ METHOD = Method(
     parameters=(Parameter("k", 2, "phase regions", "capture"),
                 Parameter("sigma", 1.0, "measurement cost m / 2n", "capture"),
                 Parameter("threshold", 0.5, "T of Section 4.3.2")),
-    plan=plan, needs=needs, extract=extract)
+    plan=plan, needs=needs, extract=extract,
+    assumes="row times column (separable) transport; at least 2n/k frames per family")
