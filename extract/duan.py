@@ -135,8 +135,8 @@ def solve_batch(sig: np.ndarray, fams: dict, ambient: tuple, n: int, opts: dict)
             sl = slice(p0, p0 + FINE_BATCH)
             A = A_f[:, cand[sl]].transpose(1, 0, 2) * valid[sl, None, :]  # (p, M_f, candidates)
             yf = s[sl][:, jf] - dc[sl]
-            rf = adadgs(BlockOperator(A, (opts["max_coarse"], f, f)), yf, noise=_noise(yf, dc[sl, 0], opts["sensor"]),
-                        **opts["solver_options"])
+            grid = (cand.shape[1] // (f * f), f, f)  # each candidate coarse block's fine blocks
+            rf = adadgs(BlockOperator(A, grid), yf, noise=_noise(yf, dc[sl, 0], opts["sensor"]), **opts["solver_options"])
             x = np.where(rho[sl, None] > 0, rf.X, 0.0)  # no light from the backdrop: W = 0
             out["box_index"][sl, ch], out["box_weight"][sl, ch] = fine_boxes(x, cand[sl], Gf, n, opts["threshold"], R)
             out["residual"][sl, ch] = np.stack([rc.residual[sl], rf.residual], axis=1)
