@@ -185,3 +185,36 @@ def expand_blocks(values: np.ndarray, n: int) -> np.ndarray:
     check_blocks(n, G)
     s = n // G
     return np.repeat(np.repeat(np.asarray(values, dtype=float), s, axis=0), s, axis=1)
+
+
+#: Gaussian stripe directions (degrees): the direction the stripe moves, 0 down the rows, 90 along the columns.
+SWEEP_ANGLES = (0, 45, 90, 135)
+
+
+def sweep_range(n: int, angle: int) -> tuple[float, float]:
+    """The stripe's distance ``d`` (texels, along its direction) over the monitor: first and last texel."""
+    span = (n - 1) / np.sqrt(2)
+    return {0: (0.0, n - 1.0), 90: (0.0, n - 1.0), 45: (0.0, 2 * span), 135: (-span, span)}[angle]
+
+
+def gaussian_stripe(n: int, angle: int, position: float, width: float):
+    """Chuang et al.'s swept stripe: ``exp(-(d - position)^2 / (2 width^2))`` as a line profile.
+
+    Returns ``(kind, values)``: ``('row', (n,))`` for angle 0 (the stripe
+    moves down the rows, ``d = r``), ``('col', (n,))`` for 90 (``d = c``),
+    ``('diag', (2n - 1,))`` for 45 (``d = (r + c) / sqrt 2``, line ``r + c``),
+    ``('anti', (2n - 1,))`` for 135 (``d = (r - c) / sqrt 2``, line ``r - c + n - 1``).
+    """
+    if width <= 0:
+        msg = f"stripe width must be > 0 texels, got {width}"
+        raise ValueError(msg)
+    if angle in (0, 90):
+        d, kind = np.arange(n, dtype=float), "row" if angle == 0 else "col"
+    elif angle == 45:
+        d, kind = np.arange(2 * n - 1) / np.sqrt(2), "diag"
+    elif angle == 135:
+        d, kind = (np.arange(2 * n - 1) - (n - 1)) / np.sqrt(2), "anti"
+    else:
+        msg = f"stripe angle must be one of {SWEEP_ANGLES}, got {angle}"
+        raise ValueError(msg)
+    return kind, np.exp(-((d - position) ** 2) / (2 * width**2))

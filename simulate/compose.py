@@ -24,15 +24,17 @@ class Backdrops:
     ``V`` is ``(1 + 2n, frames)``: a constant frame ``b`` has ``b`` in row 0, a
     row-based frame its profile in rows ``1..n``, a column-based frame in rows
     ``n+1..2n``. Block patterns need only the transport's block sums: for a
-    ``G x G`` grid, ``blocks[G] = (frame index, values (G*G, m_G))``. Other
-    2-D frames (``image_index``) need the full transport and ``images``
-    ``(n*n, m_img)``.
+    ``G x G`` grid, ``blocks[G] = (frame index, values (G*G, m_G))``; patterns
+    constant along diagonals only its diagonal marginals (:func:`diagonal_operators`),
+    ``diagonal = (frame index, values (2 (2n - 1), m_d))``. Other 2-D frames
+    (``image_index``) need the full transport and ``images`` ``(n*n, m_img)``.
     """
 
     V: np.ndarray
     image_index: np.ndarray
     images: np.ndarray
     blocks: dict = field(default_factory=dict)
+    diagonal: tuple | None = None
 
 
 def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops:
@@ -43,7 +45,7 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
     value, so a row pattern stays a row pattern.
     """
     V = np.zeros((1 + 2 * n, len(entries)))
-    image_index, images, blocks = [], [], {}
+    image_index, images, blocks, diag = [], [], {}, []
     for j, e in enumerate(entries):
         kind, v = plan_mod.profile(e, n)
         v = devices.show(v, display)
@@ -53,6 +55,10 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
             V[1:n + 1, j] = v
         elif kind == "col":
             V[n + 1:, j] = v
+        elif kind in ("diag", "anti"):
+            d = np.zeros(2 * (2 * n - 1))
+            d[slice(0, 2 * n - 1) if kind == "diag" else slice(2 * n - 1, None)] = v
+            diag.append((j, d))
         elif kind == "blocks":
             backdrops.check_blocks(n, v.shape[0])
             blocks.setdefault(v.shape[0], ([], []))
@@ -63,7 +69,17 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
             images.append(np.asarray(v, dtype=float).ravel())
     imgs = np.stack(images, axis=1) if images else np.zeros((n * n, 0))
     blocks = {G: (np.asarray(idx, dtype=np.int64), np.stack(vals, axis=1)) for G, (idx, vals) in blocks.items()}
-    return Backdrops(V, np.asarray(image_index, dtype=np.int64), imgs, blocks)
+    diagonal = (np.array([j for j, _ in diag]), np.stack([d for _, d in diag], axis=1)) if diag else None
+    return Backdrops(V, np.asarray(image_index, dtype=np.int64), imgs, blocks, diagonal)
+
+
+def diagonal_operators(n: int) -> sp.csr_matrix:
+    """``(n^2, 2 (2n - 1))`` matrix taking a transport row to its sums along the diagonals ``r + c`` and the
+    anti-diagonals ``r - c + n - 1`` (the line indices of patterns constant along either)."""
+    tex = np.arange(n * n)
+    r, c = tex // n, tex % n
+    cols = np.concatenate([r + c, 2 * n - 1 + r - c + n - 1])
+    return sp.csr_matrix((np.ones(2 * n * n), (np.concatenate([tex, tex]), cols)), shape=(n * n, 2 * (2 * n - 1)))
 
 
 def block_sums(n: int, G: int) -> sp.csr_matrix:
@@ -104,8 +120,12 @@ def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, margins: sp.csr_matri
     if margins is None:
         margins = T @ marginal_operators((b.V.shape[0] - 1) // 2)
     out = np.asarray(margins @ b.V, dtype=np.float32)
+    n = (b.V.shape[0] - 1) // 2
     for G, (idx, vals) in b.blocks.items():
-        out[:, idx] = np.asarray((T @ block_sums((b.V.shape[0] - 1) // 2, G)) @ vals, dtype=np.float32)
+        out[:, idx] = np.asarray((T @ block_sums(n, G)) @ vals, dtype=np.float32)
+    if b.diagonal is not None:
+        idx, vals = b.diagonal
+        out[:, idx] = np.asarray((T @ diagonal_operators(n)) @ vals, dtype=np.float32)
     if b.image_index.size:
         out[:, b.image_index] = np.asarray(T @ b.images, dtype=np.float32)
     out += np.asarray(F, dtype=np.float32)[:, None]

@@ -153,6 +153,40 @@ def make_stripe_plan(n: int, inverse: bool = False) -> StripePlan:
 
 
 @dataclass(frozen=True)
+class SweepPlan:
+    """Chuang et al.'s swept Gaussian stripes: for each angle, a stripe stepped across the monitor."""
+
+    n: int
+    angles: tuple
+    width: float
+    step: float
+    frames: list = field(repr=False)
+
+    @property
+    def m(self) -> int:
+        return sum(1 for f in self.frames if f["family"] == "sweep")
+
+    def params(self) -> dict:
+        return {"n": self.n, "angles": list(self.angles), "width": self.width, "step": self.step, "m": self.m}
+
+
+def make_sweep_plan(n: int, angles=backdrops.SWEEP_ANGLES, width: float = 4.0, step: float = 1.5) -> SweepPlan:
+    """Calibration frames, then for each angle a Gaussian stripe of std ``width`` stepped by ``step`` texels
+    from ``3 width`` before the monitor's first texel to ``3 width`` past its last."""
+    if step <= 0:
+        msg = f"sweep step must be > 0 texels, got {step}"
+        raise ValueError(msg)
+    frames = calibration_frames(n)
+    for angle in angles:
+        backdrops.gaussian_stripe(n, int(angle), 0.0, width)  # checks the angle and width
+        lo, hi = backdrops.sweep_range(n, int(angle))
+        positions = np.arange(lo - 3 * width, hi + 3 * width + 1e-9, step)
+        frames += [{"family": "sweep", "angle": int(angle), "position": round(float(s), 6), "width": float(width)}
+                   for s in positions]
+    return SweepPlan(n=n, angles=tuple(int(a) for a in angles), width=float(width), step=float(step), frames=frames)
+
+
+@dataclass(frozen=True)
 class BlockPlan:
     """Duan et al.'s two-level random block backdrops: ``M_c`` coarse patterns, then ``M_f`` fine ones."""
 
@@ -201,8 +235,10 @@ def profile(entry: dict, n: int):
     """A frame's backdrop as ``(kind, values)`` for composing it from a transport.
 
     Returns ``('const', b)``, ``('row', v)``/``('col', v)`` with ``v`` of shape
-    ``(n,)`` for separable backdrops, ``('blocks', V)`` with ``V`` ``(G, G)`` for
-    a block pattern, or ``('image', B)`` with ``B`` ``(n, n)``.
+    ``(n,)`` for separable backdrops, ``('diag', v)``/``('anti', v)`` with ``v``
+    ``(2n - 1,)`` for patterns constant along diagonals ``r + c`` / anti-diagonals
+    ``r - c + n - 1``, ``('blocks', V)`` with ``V`` ``(G, G)`` for a block
+    pattern, or ``('image', B)`` with ``B`` ``(n, n)``.
     """
     fam = entry["family"]
     if fam == "black":
@@ -218,6 +254,8 @@ def profile(entry: dict, n: int):
         return entry["axis"], table[:, 0]
     if fam == "blocks":
         return "blocks", backdrops.random_blocks(int(entry["blocks"]), int(entry["seed"]), int(entry["t"]))
+    if fam == "sweep":
+        return backdrops.gaussian_stripe(n, int(entry["angle"]), float(entry["position"]), float(entry["width"]))
     if fam == "checkerboard":
         return "image", backdrops.checkerboard(n, entry["size"], entry.get("offset", 0))
     msg = f"unknown backdrop family {fam!r} in frame entry {entry}"
@@ -233,4 +271,7 @@ def image(entry: dict, n: int) -> np.ndarray:
         return v
     if kind == "blocks":
         return backdrops.expand_blocks(v, n)
+    if kind in ("diag", "anti"):
+        r, c = np.indices((n, n))
+        return np.asarray(v)[r + c if kind == "diag" else r - c + n - 1]
     return backdrops.expand(v, kind)

@@ -69,3 +69,19 @@ def test_expand_orientation():
     assert backdrops.expand(v, "col")[0].tolist() == [0, 1, 2]
     with pytest.raises(ValueError, match="axis"):
         backdrops.expand(v, "diag")
+
+
+@pytest.mark.parametrize("angle,line", [(0, lambda r, c: r), (90, lambda r, c: c), (45, lambda r, c: (r + c) / np.sqrt(2)),
+                                        (135, lambda r, c: (r - c) / np.sqrt(2))])
+def test_swept_gaussian_stripes(angle, line):
+    # Chuang et al.'s stripe: exp(-(d - s)^2 / 2 w^2) with d the texel's distance along the sweep direction
+    from envmatte.simulate import plan
+
+    n, s, w = 16, 4.2, 1.5
+    img = plan.image({"family": "sweep", "angle": angle, "position": s, "width": w}, n)
+    r, c = np.indices((n, n))
+    np.testing.assert_allclose(img, np.exp(-((line(r, c) - s) ** 2) / (2 * w**2)), atol=1e-12)
+    lo, hi = backdrops.sweep_range(n, angle)
+    assert lo == pytest.approx(line(r, c).min()) and hi == pytest.approx(line(r, c).max())
+    p = plan.make_sweep_plan(n, angles=(angle,), width=w, step=1.0)
+    assert p.m == len(np.arange(lo - 3 * w, hi + 3 * w + 1e-9, 1.0))

@@ -64,10 +64,12 @@ def test_marginal_operators(n):
 def test_frame_operator_against_full_backdrop_images(n, k):
     # compose: a transport row -> the frames it records (Eq. (1) without F). Its adjoint is built from each
     # frame's full n x n backdrop image (plan.image), so the dot test also checks that the separable shortcut
-    # (marginals times a pattern table), the block shortcut (block sums times block patterns) and the 2-D
+    # (marginals times a pattern table), the block shortcut (block sums times block patterns), the diagonal
+    # shortcut (sums along diagonals times Chuang et al.'s swept stripes at 45 and 135 degrees) and the 2-D
     # path (checkerboards) equal the plain sum over texels.
     blocks = [{"family": "blocks", "blocks": G, "seed": 3, "t": t} for G in (2, n // 2) for t in range(3)]
-    entries = plan.make_plan(n, k, 0.5, seed=1).frames + blocks + [{"family": "checkerboard", "size": 2}]
+    sweeps = [{"family": "sweep", "angle": a, "position": s, "width": 1.5} for a in (0, 45, 90, 135) for s in (0.5, 3)]
+    entries = plan.make_plan(n, k, 0.5, seed=1).frames + blocks + sweeps + [{"family": "checkerboard", "size": 2}]
     b = compose.group(entries, n)
     images = np.stack([plan.image(e, n).ravel() for e in entries], axis=1)  # (n^2, frames)
     rng = np.random.default_rng(3)
