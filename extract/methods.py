@@ -21,8 +21,9 @@ import numpy as np
 
 from envmatte.registry import Method, Parameter, Registry
 from envmatte.simulate import backdrops, phases
-from envmatte.simulate.plan import make_block_plan, make_plan, make_stripe_plan
+from envmatte.simulate.plan import make_block_plan, make_plan, make_stripe_plan, make_sweep_plan
 
+from .chuang import extract_gaussians, sweep_frames
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
 from .operators import FrequencyOperator
@@ -166,8 +167,28 @@ GRAYCODE = Method(
     extract=lambda acq, fg, **run: extract_correspondences(acq, fg, **run),
     assumes="one backdrop texel per pixel (a one-to-one correspondence)")
 
-METHODS = Registry("method", {"qian": QIAN, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE},
-                   group="envmatte.methods", kind=Method)
+def _chuang_needs(acq) -> None:
+    ambient_frames(acq.entries)
+    sweep_frames(acq.entries)
+
+
+CHUANG = Method(
+    name="chuang", paper="Chuang, Zongker, Hindorff, Curless, Salesin & Szeliski, SIGGRAPH 2000 (environment "
+                         "matting extensions)",
+    captures="a Gaussian stripe swept across the monitor in four directions (rows, columns, both diagonals)",
+    parameters=(Parameter("width", 4.0, "std of the swept Gaussian stripe, in texels", "capture"),
+                Parameter("step", 1.5, "texels between successive stripe positions", "capture"),
+                Parameter("second", 0.05, "relative misfit of one Gaussian above which a second is tried",
+                          check=check_fraction("second")),
+                Parameter("max_boxes", 256, "cells kept per pixel to hold its Gaussians",
+                          check=check_positive("max_boxes"))),
+    plan=lambda n, seed=0, width=4.0, step=1.5: make_sweep_plan(n, width=width, step=step), needs=_chuang_needs,
+    extract=lambda acq, fg, *, second, max_boxes, **run: extract_gaussians(acq, fg, second=second,
+                                                                          max_boxes=max_boxes, **run),
+    assumes="one or two oriented elliptical Gaussians per pixel (multi-region, smooth)")
+
+METHODS = Registry("method", {"qian": QIAN, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
+                              "chuang": CHUANG}, group="envmatte.methods", kind=Method)
 
 
 def get_method(name: str) -> Method:
