@@ -115,16 +115,26 @@ def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
     assert "runs done" in capsys.readouterr().out
 
 
-def _expected_skip(run: dict, grid: dict) -> str | None:
-    """What each shipped run should come to, by the rules the sweeps were written with (not by the code under test)."""
-    if run["method"] == "dft" and run["sigma"] != grid["sigma"][0]:
-        return "repeats an earlier run"  # the DFT method captures every frame: one run, whatever sigma
+#: The grid keys each shipped method takes, as the methods' papers have them (not read from the code under test).
+TAKES = {"qian": {"k", "sigma", "solver", "threshold"}, "dft": {"k", "threshold"}, "duan": {"threshold"},
+         "zongker": set(), "graycode": set(), "chuang": set()}
+
+
+def _expected_skip(run: dict, seen: set) -> str | None:
+    """What each shipped run should come to, by the rules the sweeps were written with (not by the code under test):
+    a method that ignores the only keys two runs differ in runs once; pre-compensation at gamma 1 changes nothing."""
+    key = tuple(sorted((k, str(v)) for k, v in run.items()
+                       if k not in ("k", "sigma", "solver", "threshold") or k in TAKES[run["method"]]))
+    if key in seen:
+        return "repeats an earlier run"
+    seen.add(key)
     if run["precompensate"] is True and run["gamma"] == 1:
         return "gamma 1"  # nothing to pre-compensate
     return None
 
 
-@pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma"])
+@pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma",
+                                  "methods"])
 def test_shipped_sweeps_are_valid(name):
     from math import prod
 
@@ -137,8 +147,9 @@ def test_shipped_sweeps_are_valid(name):
         assert len(runs) == prod(len(s.grid[k]) for k in crossed) * (len(s.grid[s.zipped[0]]) if s.zipped else 1)
         rows, todo = sw.plan_runs(s, settings)
         assert todo, "nothing to do"
+        seen = set()
         for i, run in enumerate(runs):
-            want = _expected_skip(run, s.grid)
+            want = _expected_skip(run, seen)
             if want is None:
                 assert rows[i] is None, (run, rows[i])
             else:
@@ -146,6 +157,9 @@ def test_shipped_sweeps_are_valid(name):
         for _, run, scene in todo:
             # what each run will capture, from the registry: the paper's plan, or every frame for dft
             plan = sw.run_plan(run, scene)
+            if run["method"] not in ("qian", "dft"):  # their own backdrops, each plan its own pattern count
+                assert plan.m > 0 and len(plan.frames) > plan.m
+                continue
             fams = families([dict(e, index=j) for j, e in enumerate(plan.frames)])
             full = all(f.complete for fl in fams.values() for f in fl)
             assert fams["row"][0].k == run["k"] and full == (run["method"] == "dft" or plan.M == plan.N)
