@@ -24,7 +24,7 @@ def _env() -> jinja2.Environment:
                               undefined=jinja2.StrictUndefined, autoescape=True)
 
 
-def _fmt(v):
+def cell(v):
     """A table cell: floats to four digits, a missing value blank."""
     if v is None:
         return ""
@@ -54,9 +54,9 @@ def dispersion_panels(scene_rows: list[dict], out_dir: Path | None) -> list[dict
             diff = None
         pairs.append({"label": figures.run_label(r), "truth": f"{d}/colour_truth.png", "composite": f"{d}/colour_composite.png",
                       "flat": f"cache/images/{o['matte']}/colour_composite.png", "difference": diff,
-                      "detail": f"colour MSE {_fmt(r.get('colour_mse', ''))}, checkerboard MSE {_fmt(r['mse'])}",
-                      "flat_detail": f"against the dispersive truth: colour MSE {_fmt(o.get('colour_mse_vs_dispersive', ''))}, "
-                                     f"checkerboard MSE {_fmt(o.get('mse_vs_dispersive', ''))}"})
+                      "detail": f"colour MSE {cell(r.get('colour_mse', ''))}, checkerboard MSE {cell(r['mse'])}",
+                      "flat_detail": f"against the dispersive truth: colour MSE {cell(o.get('colour_mse_vs_dispersive', ''))}, "
+                                     f"checkerboard MSE {cell(o.get('mse_vs_dispersive', ''))}"})
     return pairs
 
 
@@ -93,7 +93,7 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
         truth = f"cache/images/{scene_rows[0]['matte']}/truth.png" if grid else None
         scenes.append({"name": name, "figures": figs, "grid": grid, "truth": truth,
                        "dispersion": dispersion_panels(scene_rows, out_dir),
-                       "rows": [{c: _fmt(r.get(c)) for c in COLUMNS} | {"variant": figures.variant_label(r)}
+                       "rows": [{c: cell(r.get(c)) for c in COLUMNS} | {"variant": figures.variant_label(r)}
                                 for r in scene_rows]})
     html = _env().get_template("index.html").render(
         title=title, scenes=scenes, columns=COLUMNS,
@@ -123,11 +123,11 @@ def _method_info(name: str) -> tuple[str, str]:
     return m.paper, m.assumes
 
 
-def _summary(values: list, how: str):
+def summarise(values: list, how: str):
     vals = [v for v in values if isinstance(v, (int, float)) and v == v]
     if not vals:
         return ""
-    return _fmt(float(vals[0]) if how == "first" else float(sum(vals) / len(vals)))
+    return cell(float(vals[0]) if how == "first" else float(sum(vals) / len(vals)))
 
 
 def render_methods(rows: list[dict], provenance: dict | None = None, title: str = "sweep") -> str:
@@ -139,15 +139,15 @@ def render_methods(rows: list[dict], provenance: dict | None = None, title: str 
     for run in runs:
         mine = [r for r in ok if figures.setting_label(r) == run]
         paper, assumes = _method_info(mine[0]["method"])
-        table2.append({"run": run, **{h: _summary([r.get(key) for r in mine], how) for h, key, how in TABLE2},
+        table2.append({"run": run, **{h: summarise([r.get(key) for r in mine], how) for h, key, how in TABLE2},
                        "assumes": assumes, "paper": paper})
     table1 = []
     for scene in scenes:
         cells = []
         for run in runs:
             r = next((r for r in ok if r["scene"] == scene and figures.setting_label(r) == run), None)
-            cells.append("" if r is None else f"{_fmt(r['mse'])} / {_fmt(r.get('image_mse'))} / "
-                                              f"{_fmt(r['extract_seconds'])}")
+            cells.append("" if r is None else f"{cell(r['mse'])} / {cell(r.get('image_mse'))} / "
+                                              f"{cell(r['extract_seconds'])}")
         table1.append({"scene": scene, "cells": cells})
     figure3 = []
     for scene in scenes:
@@ -158,7 +158,7 @@ def render_methods(rows: list[dict], provenance: dict | None = None, title: str 
         figure3.append({"scene": scene, "truth": f"{d(mine[0])}/colour_truth.png",
                         "runs": [{"label": figures.run_label(r), "composite": f"{d(r)}/colour_composite.png",
                                   "zooms": [f"{d(r)}/image_zoom{i}.png" for i in range(2)],
-                                  "detail": f"image MSE {_fmt(r.get('image_mse'))}, {_fmt(r['extract_seconds'])} s"}
+                                  "detail": f"image MSE {cell(r.get('image_mse'))}, {cell(r['extract_seconds'])} s"}
                                  for r in mine]})
     return _env().get_template("methods.html").render(
         title=title, machine=(provenance or {}).get("machine", "unknown"), n_scenes=len(scenes),
@@ -173,7 +173,7 @@ def render_scene(rows: list[dict], scene: str) -> str:
     """A scene's page: the maps of every run (from the sweep's cached images)."""
     ok = sorted((r for r in rows if r.get("status") == "ok" and r["scene"] == scene and r.get("matte")),
                 key=lambda r: (r["method"], str(r["k"]), r["sigma"]))
-    runs = [{"label": figures.run_label(r), "mse": _fmt(r["mse"]),
+    runs = [{"label": figures.run_label(r), "mse": cell(r["mse"]),
              "dir": f"cache/images/{r['matte']}"} for r in ok]
     return _env().get_template("scene.html").render(scene=scene, runs=runs, maps=MAPS)
 
