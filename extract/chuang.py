@@ -122,6 +122,34 @@ def _unpack(x: np.ndarray, G: int) -> np.ndarray:
     return np.array(out)
 
 
+def jacobian(x: np.ndarray, G: int, u: np.ndarray, s: np.ndarray, w: float) -> np.ndarray:
+    """``d z(s) / d x`` ``(J, len(x))`` for :func:`_unpack`'s parameters (the chain rule through
+    ``m = u . mu``, ``t = w^2 + u^T L L^T u`` and the logistic weight), so the fit needs no finite differences."""
+    params = _unpack(x, G)
+    out = np.zeros((len(s), len(x)))
+    for g in range(G):
+        a, mr, mc, srr, src, scc = params[g]
+        l1, L21, l2 = x[5 * g + 2:5 * g + 5]
+        L11, L22 = np.exp(np.clip(l1, -20, 8)) + MIN_STD, np.exp(np.clip(l2, -20, 8)) + MIN_STD
+        m = u[:, 0] * mr + u[:, 1] * mc
+        t = w**2 + u[:, 0] ** 2 * srr + 2 * u[:, 0] * u[:, 1] * src + u[:, 1] ** 2 * scc
+        f = a * w / np.sqrt(t) * np.exp(-((s - m) ** 2) / (2 * t))
+        dm = f * (s - m) / t
+        dt = f * (-1 / (2 * t) + (s - m) ** 2 / (2 * t**2))
+        # t's derivatives by S_rr, S_rc, S_cc, then by L11, L21, L22
+        ts = np.stack([u[:, 0] ** 2, 2 * u[:, 0] * u[:, 1], u[:, 1] ** 2], axis=1)
+        dL11 = ts @ np.array([2 * L11, L21, 0.0])
+        dL21 = ts @ np.array([0.0, L11, 2 * L21])
+        dL22 = ts @ np.array([0.0, 0.0, 2 * L22])
+        grow = lambda v: np.exp(v) if -20 < v < 8 else 0.0  # noqa: E731  (the clip is flat outside)
+        out[:, 5 * g:5 * g + 5] = np.stack([dm * u[:, 0], dm * u[:, 1], dt * dL11 * grow(l1), dt * dL21,
+                                            dt * dL22 * grow(l2)], axis=1)
+        if G == 2:
+            sig = params[0, 0]
+            out[:, -1] += f / a * sig * (1 - sig) * (1 if g == 0 else -1)
+    return out
+
+
 def _pack(params: np.ndarray) -> np.ndarray:
     x = []
     for a, mr, mc, srr, src, scc in params:
@@ -139,7 +167,8 @@ def fit_pixel(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float, two: float 
     def fit(start):
         G = len(start)
         with np.errstate(all="ignore"):  # trial steps far out overflow harmlessly; the fit rejects them
-            r = least_squares(lambda x: response(_unpack(x, G), u, s, w) - z, _pack(start), method="trf")
+            r = least_squares(lambda x: response(_unpack(x, G), u, s, w) - z, _pack(start), method="trf",
+                              jac=lambda x: jacobian(x, G, u, s, w))
         return _unpack(r.x, G), np.linalg.norm(r.fun) / norm
 
     one, res1 = fit(moments(z, u, s, w)[None])
@@ -155,6 +184,8 @@ def fit_pixel(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float, two: float 
                                 [0.5, mr - step[0], mc - step[1], small, 0, small]]))
         if r < res2:
             best, res2 = pair, r
+        if res2 < 0.5 * res1 and res2 <= two:  # good enough: no more starts
+            break
     return (best, res2) if res2 < 0.5 * res1 else (one, res1)
 
 

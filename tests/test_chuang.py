@@ -45,7 +45,8 @@ def test_the_stripe_response_is_the_texel_sum():
     bi, bw = gaussian_boxes(params, n, 1 << 14)
     W = np.zeros((n, n))
     for (r0, r1, c0, c1), w in zip(bi, bw, strict=True):
-        W[r0:r1, c0:c1] += w / ((r1 - r0) * (c1 - c0))
+        if r0 >= 0:
+            W[r0:r1, c0:c1] += w / ((r1 - r0) * (c1 - c0))
     p = plan.make_sweep_plan(n)
     sweeps = [e for e in p.frames if e["family"] == "sweep"]
     exact = np.array([(W * plan.image(e, n)).sum() for e in sweeps])
@@ -79,6 +80,7 @@ def test_it_needs_swept_stripes(tmp_path):
         extract(path, method="chuang", mask="all", progress=False)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,ratio", [("sphere", 0.8), ("goblet-on-pan", 1.25)])
 def test_scenes(tmp_path, name, ratio):
     # 48 px, n = 64, 16 / 32 spp, 270 swept stripes. Against the separable oracle, seeds 0-1 gave 0.62 / 0.63
@@ -93,3 +95,19 @@ def test_scenes(tmp_path, name, ratio):
     oracle = float(np.mean(composite_errors(oracle_matte(a), a, mask)))
     assert mse < ratio * oracle, (mse, oracle)
     assert source_errors(m, a)["source_error_median_px"] < 0.5
+
+
+def test_the_jacobian_is_the_derivative():
+    # the fit's analytic Jacobian against central differences, one and two Gaussians
+    from envmatte.extract.chuang import DIRECTIONS, _pack, _unpack, jacobian
+
+    p = plan.make_sweep_plan(32)
+    sweeps = [e for e in p.frames if e["family"] == "sweep"]
+    u = np.array([DIRECTIONS[e["angle"]] for e in sweeps])
+    s = np.array([e["position"] for e in sweeps])
+    for params in ([[1.0, 14.0, 12.5, 6.0, 2.0, 3.0]], [[0.7, 10.0, 9.0, 4.0, -1.0, 2.5], [0.3, 20.0, 22.0, 2.0, 0.5, 5.0]]):
+        x = _pack(np.array(params))
+        G, h = len(params), 1e-6
+        num = np.stack([(response(_unpack(x + h * e, G), u, s, 4.0) - response(_unpack(x - h * e, G), u, s, 4.0))
+                        / (2 * h) for e in np.eye(len(x))], axis=1)
+        np.testing.assert_allclose(jacobian(x, G, u, s, 4.0), num, atol=1e-7)
