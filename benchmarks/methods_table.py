@@ -10,35 +10,25 @@ from __future__ import annotations
 
 import argparse
 
-from envmatte.evaluate import figures
-from envmatte.evaluate.report import TABLE2, cell, summarise
+from envmatte.evaluate.report import TABLE2, method_tables
 from envmatte.evaluate.results import read_results
+
+
+def markdown(head: list[str], rows: list[list]) -> str:
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(str(c) for c in r) + " |" for r in rows])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweep", help="a sweep's output directory (results.parquet)")
     args = parser.parse_args()
-    ok = [r for r in read_results(args.sweep) if r.get("status") == "ok"]
-    runs = sorted({figures.setting_label(r) for r in ok}, key=lambda s: (s.split()[0], s))
-    scenes = sorted({r["scene"] for r in ok})
+    t = method_tables(read_results(args.sweep))
     heads = [h for h, _, _ in TABLE2]
-    print(f"Table 2: means over {len(scenes)} scenes ({', '.join(scenes)})\n")
-    print("| run | " + " | ".join(heads) + " |")
-    print("|---" * (len(heads) + 1) + "|")
-    for run in runs:
-        mine = [r for r in ok if figures.setting_label(r) == run]
-        print(f"| {run} | " + " | ".join(str(summarise([r.get(k) for r in mine], how)) for _, k, how in TABLE2) + " |")
+    print(f"Table 2: means over {len(t['scenes'])} scenes ({', '.join(t['scenes'])})\n")
+    print(markdown(["run", *heads], [[r["run"], *(r[h] for h in heads)] for r in t["table2"]]))
     print("\nTable 1: MSE / image MSE / extraction seconds\n")
-    print("| scene | " + " | ".join(runs) + " |")
-    print("|---" * (len(runs) + 1) + "|")
-    for scene in scenes:
-        cells = []
-        for run in runs:
-            r = next((r for r in ok if r["scene"] == scene and figures.setting_label(r) == run), None)
-            cells.append("" if r is None else f"{cell(r['mse'])} / {cell(r.get('image_mse'))} / "
-                                              f"{cell(r['extract_seconds'])}")
-        print(f"| {scene} | " + " | ".join(cells) + " |")
+    print(markdown(["scene", *t["runs"]], [[r["scene"], *r["cells"]] for r in t["table1"]]))
 
 
 if __name__ == "__main__":

@@ -130,8 +130,10 @@ def summarise(values: list, how: str):
     return cell(float(vals[0]) if how == "first" else float(sum(vals) / len(vals)))
 
 
-def render_methods(rows: list[dict], provenance: dict | None = None, title: str = "sweep") -> str:
-    """The methods page: Table 2 (one row per method and setting), Table 1 (scene x run), Fig. 3 (composites)."""
+def method_tables(rows: list[dict]) -> dict:
+    """Table 2 (one row per method and setting, means over scenes) and Table 1 (scene x run) as plain data:
+    ``runs``, ``scenes``, ``table2`` (dicts keyed by :data:`TABLE2`'s headings, ``run``, ``assumes``,
+    ``paper``) and ``table1`` (``scene``, ``cells``: "MSE / image MSE / extraction s")."""
     ok = [r for r in rows if r.get("status") == "ok"]
     runs = sorted({figures.setting_label(r) for r in ok}, key=lambda s: (s.split()[0], s))
     scenes = sorted({r["scene"] for r in ok})
@@ -149,6 +151,14 @@ def render_methods(rows: list[dict], provenance: dict | None = None, title: str 
             cells.append("" if r is None else f"{cell(r['mse'])} / {cell(r.get('image_mse'))} / "
                                               f"{cell(r['extract_seconds'])}")
         table1.append({"scene": scene, "cells": cells})
+    return {"runs": runs, "scenes": scenes, "table2": table2, "table1": table1}
+
+
+def render_methods(rows: list[dict], provenance: dict | None = None, title: str = "sweep") -> str:
+    """The methods page: Table 2 (one row per method and setting), Table 1 (scene x run), Fig. 3 (composites)."""
+    t = method_tables(rows)
+    ok = [r for r in rows if r.get("status") == "ok"]
+    scenes = t["scenes"]
     figure3 = []
     for scene in scenes:
         mine = sorted((r for r in ok if r["scene"] == scene and r.get("matte")), key=figures.run_label)
@@ -162,8 +172,8 @@ def render_methods(rows: list[dict], provenance: dict | None = None, title: str 
                                  for r in mine]})
     return _env().get_template("methods.html").render(
         title=title, machine=(provenance or {}).get("machine", "unknown"), n_scenes=len(scenes),
-        table2_columns=["run", *(h for h, _, _ in TABLE2), "assumes", "paper"], table2=table2,
-        table1_runs=runs, table1=table1, figure3=figure3)
+        table2_columns=["run", *(h for h, _, _ in TABLE2), "assumes", "paper"], table2=t["table2"],
+        table1_runs=t["runs"], table1=t["table1"], figure3=figure3)
 
 
 MAPS = ["composite", "error", "mask", "rho", "F", "source"]
