@@ -31,7 +31,7 @@ from envmatte.registry import check_format
 FORMAT = "envmatte-acquisition"
 VERSION = 1
 CHUNK = 32
-FAMILIES = {"black", "solid", "stripes", "frequency", "blocks", "sweep", "checkerboard", "image"}
+FAMILIES = {"black", "solid", "stripes", "frequency", "blocks", "sweep", "haar", "checkerboard", "image"}
 #: Families captured again without the object (reference.zarr): what the mask, F and rho need.
 REFERENCE_FAMILIES = {"black", "solid", "stripes"}
 
@@ -150,6 +150,7 @@ def validate_manifest(m: dict, where: str) -> None:
             raise AcquisitionError(msg)
         need = {"stripes": ("axis", "level"), "frequency": ("axis", "k", "phase_setting", "phases_deg", "t", "N"),
                 "blocks": ("blocks", "seed", "t"), "sweep": ("angle", "position", "width"),
+                "haar": ("level", "row", "col", "kind"),
                 "checkerboard": ("size",)}.get(fam, ())
         missing = [k for k in need if k not in e]
         if missing:

@@ -218,3 +218,28 @@ def gaussian_stripe(n: int, angle: int, position: float, width: float):
         msg = f"stripe angle must be one of {SWEEP_ANGLES}, got {angle}"
         raise ValueError(msg)
     return kind, np.exp(-((d - position) ** 2) / (2 * width**2))
+
+
+#: The three 2-D Haar wavelets of a cell: ``h`` changes sign between its top and bottom halves, ``v``
+#: between its left and right, ``d`` between its diagonal quarters.
+HAAR_KINDS = ("h", "v", "d")
+
+
+def haar_wavelet(level: int, row: int, col: int, kind: str) -> np.ndarray:
+    """Peers & Dutre's backdrop for one Haar wavelet ``psi`` (+-1 on its cell): ``(1 + psi) / 2`` on the
+    ``2^level``-grid cell ``(row, col)``, 1/2 elsewhere, as a ``G x G`` block pattern, ``G = 2^(level + 1)``.
+
+    A pixel then records ``C = F + rho (1 + <W, psi>) / 2`` (the transport ``W`` sums to 1).
+    """
+    if kind not in HAAR_KINDS:
+        msg = f"Haar wavelet kind must be one of {HAAR_KINDS}, got {kind!r}"
+        raise ValueError(msg)
+    cells = 2**level
+    if not (0 <= row < cells and 0 <= col < cells):
+        msg = f"cell ({row}, {col}) outside the {cells} x {cells} grid of level {level}"
+        raise ValueError(msg)
+    G = 2 * cells
+    out = np.full((G, G), 0.5)
+    q = {"h": [[1, 1], [0, 0]], "v": [[1, 0], [1, 0]], "d": [[1, 0], [0, 1]]}[kind]
+    out[2 * row:2 * row + 2, 2 * col:2 * col + 2] = q
+    return out

@@ -254,6 +254,9 @@ def profile(entry: dict, n: int):
         return entry["axis"], table[:, 0]
     if fam == "blocks":
         return "blocks", backdrops.random_blocks(int(entry["blocks"]), int(entry["seed"]), int(entry["t"]))
+    if fam == "haar":
+        return "blocks", backdrops.haar_wavelet(int(entry["level"]), int(entry["row"]), int(entry["col"]),
+                                                entry["kind"])
     if fam == "sweep":
         return backdrops.gaussian_stripe(n, int(entry["angle"]), float(entry["position"]), float(entry["width"]))
     if fam == "checkerboard":

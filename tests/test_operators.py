@@ -69,7 +69,10 @@ def test_frame_operator_against_full_backdrop_images(n, k):
     # path (checkerboards) equal the plain sum over texels.
     blocks = [{"family": "blocks", "blocks": G, "seed": 3, "t": t} for G in (2, n // 2) for t in range(3)]
     sweeps = [{"family": "sweep", "angle": a, "position": s, "width": 1.5} for a in (0, 45, 90, 135) for s in (0.5, 3)]
-    entries = plan.make_plan(n, k, 0.5, seed=1).frames + blocks + sweeps + [{"family": "checkerboard", "size": 2}]
+    haar = [{"family": "haar", "level": lv, "row": lv // 2, "col": lv % 2, "kind": kd} for lv in (0, 1, 2)
+            for kd in ("h", "v", "d") if n % 2 ** (lv + 1) == 0]
+    entries = (plan.make_plan(n, k, 0.5, seed=1).frames + blocks + sweeps + haar
+               + [{"family": "checkerboard", "size": 2}])
     b = compose.group(entries, n)
     images = np.stack([plan.image(e, n).ravel() for e in entries], axis=1)  # (n^2, frames)
     rng = np.random.default_rng(3)
