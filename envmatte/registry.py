@@ -214,6 +214,9 @@ class Method:
         What its backdrops are, in a phrase (``envmatte methods``).
     assumes : str
         What it assumes of the light transport, in a phrase (the report's Table 2).
+    refine : callable, optional
+        For an adaptive method: ``refine(acquisition)`` -> the next frame entries to capture, from the
+        frames so far (empty: done). The plan gives the first round.
     parameters : tuple of Parameter
     plan : callable
         ``plan(n, seed, **capture_params)`` -> an object with ``frames`` (the
@@ -237,6 +240,12 @@ class Method:
     needs: Callable = field(compare=False)
     extract: Callable = field(compare=False)
     assumes: str = ""
+    refine: Callable | None = field(default=None, compare=False)
+
+    @property
+    def adaptive(self) -> bool:
+        """Whether it chooses its next backdrops from the frames it has seen (a photographed capture cannot replay it)."""
+        return self.refine is not None
 
     def names(self, stage: str | None = None) -> list[str]:
         """Its parameters' names (of one stage, or all)."""

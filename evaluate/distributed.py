@@ -17,7 +17,7 @@ def _simulate_task(scene, run, reuse, settings, mode, cache, versions) -> float:
     """:func:`simulate_stage` for a run, the plan made on the worker (a plug-in's plan may not pickle)."""
     from envmatte.extract.methods import get_method
 
-    return simulate_stage(scene, run_plan(run, scene), get_method(run["method"]).name, settings, mode, cache,
+    return simulate_stage(scene, run_plan(run, scene), get_method(run["method"]), settings, mode, cache,
                           versions, reuse)
 
 

@@ -69,21 +69,20 @@ def truth_key(scene, settings: dict, mode: str, versions: dict) -> str:
                    "versions": versions})
 
 
-def simulate_stage(scene, plan, method: str, settings: dict, mode: str, cache: Path, versions: dict,
+def simulate_stage(scene, plan, method, settings: dict, mode: str, cache: Path, versions: dict,
                    reuse: Path | None = None) -> float:
     """The acquisition of a scene and plan (cached); returns its simulation seconds.
 
     ``reuse``: a finished acquisition with the same :func:`truth_key`, whose
     transport and ground truth are copied instead of traced and rendered again.
     """
+    from envmatte.extract.adaptive import capture
     from envmatte.simulate.acquisition import open_acquisition
-    from envmatte.simulate.pipeline import simulate
 
     _, acq_dir = acquisition_entry(scene, plan, settings, mode, cache, versions)
     donor = reuse if reuse is not None and (Path(reuse).with_name(Path(reuse).name + ".json")).exists() else None
     with _RENDER_LOCK:
-        seconds, _ = stage(acq_dir, lambda p: simulate(scene, p, mode=mode, progress=False, reuse=donor, plan=plan,
-                                                       method=method),
+        seconds, _ = stage(acq_dir, lambda p: capture(scene, p, method, plan, mode=mode, progress=False, reuse=donor),
                            lambda p: open_acquisition(p).truth["mask"])
     return seconds
 
@@ -138,7 +137,7 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
         plan = run_plan(run, scene)
         params = method_args(run, method)[1]
         acq_key, acq_dir = acquisition_entry(scene, plan, settings, mode, cache, versions)
-        t_sim = simulate_stage(scene, plan, method.name, settings, mode, cache, versions, reuse)
+        t_sim = simulate_stage(scene, plan, method, settings, mode, cache, versions, reuse)
         matte_key = digest({"acq": acq_key, "method": run["method"], "params": params,
                             "code": code_digest(method.extract, method.needs)})
         matte_dir = cache / "mattes" / f"{matte_key}.zarr"

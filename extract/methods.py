@@ -21,12 +21,14 @@ import numpy as np
 
 from envmatte.registry import Method, Parameter, Registry
 from envmatte.simulate import backdrops, phases
-from envmatte.simulate.plan import make_block_plan, make_plan, make_stripe_plan, make_sweep_plan
+from envmatte.simulate.plan import make_block_plan, make_haar_plan, make_plan, make_stripe_plan, make_sweep_plan
 
 from .chuang import extract_gaussians, sweep_frames
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
 from .operators import FrequencyOperator
+from .peers import extract_wavelets, haar_frames
+from .peers import refine as refine_haar
 from .params import (CANDIDATES, LINES, NOISE_MODEL, SOLVER, SOLVER_OPTIONS, THRESHOLD, K, O, check_fraction,
                      check_positive, sensor_model)
 from .solvers import SOLVERS
@@ -187,8 +189,29 @@ CHUANG = Method(
                                                                           max_boxes=max_boxes, **run),
     assumes="one or two oriented elliptical Gaussians per pixel (multi-region, smooth)")
 
+def _peers_needs(acq) -> None:
+    ambient_frames(acq.entries)
+    haar_frames(acq.entries)
+
+
+PEERS = Method(
+    name="peers", paper="Peers & Dutre, EGSR 2003 (wavelet environment matting)",
+    captures="Haar wavelet backdrops, chosen round by round from what the previous rounds showed (adaptive)",
+    parameters=(Parameter("threshold", 0.02, "a cell is refined where a coefficient |<W, psi>| reaches this",
+                          "capture", check_fraction("threshold")),
+                Parameter("max_level", 5, "finest wavelet level (cells of n / 2^max_level texels)", "capture"),
+                Parameter("leaf_threshold", 0.02, "a pixel's transport is rebuilt below a cell only where one of "
+                          "its coefficients there reaches this", check=check_fraction("leaf_threshold")),
+                Parameter("max_boxes", 256, "leaf cells kept per pixel", check=check_positive("max_boxes"))),
+    plan=lambda n, seed=0, threshold=0.02, max_level=5: make_haar_plan(n, threshold, max_level),
+    needs=_peers_needs,
+    extract=lambda acq, fg, *, leaf_threshold, max_boxes, **run: extract_wavelets(
+        acq, fg, threshold=leaf_threshold, max_boxes=max_boxes, **run),
+    assumes="a sparse Haar wavelet transport, piecewise constant on the finest cells measured (adaptive)",
+    refine=refine_haar)
+
 METHODS = Registry("method", {"qian": QIAN, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
-                              "chuang": CHUANG}, group="envmatte.methods", kind=Method)
+                              "chuang": CHUANG, "peers": PEERS}, group="envmatte.methods", kind=Method)
 
 
 def get_method(name: str) -> Method:

@@ -153,6 +153,37 @@ def make_stripe_plan(n: int, inverse: bool = False) -> StripePlan:
 
 
 @dataclass(frozen=True)
+class HaarPlan:
+    """Peers & Dutre's first round: the calibration frames and the coarsest Haar wavelets; the method
+    chooses the finer ones from what it sees (:meth:`envmatte.registry.Method.refine`)."""
+
+    n: int
+    threshold: float
+    max_level: int
+    frames: list = field(repr=False)
+
+    @property
+    def m(self) -> int:
+        return sum(1 for f in self.frames if f["family"] == "haar")
+
+    def params(self) -> dict:
+        return {"n": self.n, "threshold": self.threshold, "max_level": self.max_level, "m": self.m}
+
+
+def make_haar_plan(n: int, threshold: float = 0.02, max_level: int = 5) -> HaarPlan:
+    """Calibration frames, then the three Haar wavelets of the whole monitor (level 0)."""
+    if n & (n - 1) or n < 2:
+        msg = f"Haar wavelet backdrops need n a power of two, got n = {n}"
+        raise ValueError(msg)
+    if not 0 <= max_level < int(np.log2(n)):
+        msg = f"max_level must be in 0..{int(np.log2(n)) - 1} at n = {n} (finest cells 2 texels), got {max_level}"
+        raise ValueError(msg)
+    frames = calibration_frames(n) + [{"family": "haar", "level": 0, "row": 0, "col": 0, "kind": k}
+                                      for k in backdrops.HAAR_KINDS]
+    return HaarPlan(n=n, threshold=float(threshold), max_level=int(max_level), frames=frames)
+
+
+@dataclass(frozen=True)
 class SweepPlan:
     """Chuang et al.'s swept Gaussian stripes: for each angle, a stripe stepped across the monitor."""
 

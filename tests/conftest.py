@@ -121,7 +121,7 @@ def planted_block_acquisition(path, n=32, coarse=4, fine=4, coarse_images=16, fi
     return path, {"T": T, "F": F, "rho": rho, "blocks": blocks, "plan": p}
 
 
-def composed_acquisition(path, entries, n, T, F, noise=0.0, rng=None, width=6):
+def composed_acquisition(path, entries, n, T, F, noise=0.0, rng=None, width=6, **meta):
     """Frames ``F + T B`` of ``entries`` composed exactly (Eq. (1)), plus Gaussian noise of std ``noise``;
     the reference sees the monitor straight on, so every pixel is "object". Written as ``P / width x width``."""
     import scipy.sparse as sp
@@ -136,4 +136,4 @@ def composed_acquisition(path, entries, n, T, F, noise=0.0, rng=None, width=6):
     ref = compose.compose(sp.identity(n * n, format="csr")[:P], np.zeros(P), compose.group(ref_entries, n))
     h = P // width
     return acquisition.write_acquisition(path, frames.reshape(h, width, 1, -1), entries, n,
-                                         reference=ref.reshape(h, width, 1, -1), reference_entries=ref_entries)
+                                         reference=ref.reshape(h, width, 1, -1), reference_entries=ref_entries, **meta)

@@ -117,7 +117,7 @@ def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
 
 #: The grid keys each shipped method takes, as the methods' papers have them (not read from the code under test).
 TAKES = {"qian": {"k", "sigma", "solver", "threshold"}, "dft": {"k", "threshold"}, "duan": {"threshold"},
-         "zongker": set(), "graycode": set(), "chuang": set()}
+         "zongker": set(), "graycode": set(), "chuang": set(), "peers": set()}
 
 
 def _expected_skip(run: dict, seen: set) -> str | None:

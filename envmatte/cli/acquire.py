@@ -29,6 +29,8 @@ def _methods(args) -> int:
             count = f"{len(m.plan(args.n, 0, **defaults).frames)} images at n={args.n}, {shown}"
         except ValueError as err:  # its defaults do not fit this n: say why, list the rest
             count = f"not at n={args.n} with its defaults ({err})"
+        if m.adaptive:
+            count += "; adaptive: it chooses the later rounds from what it sees (a photographed capture cannot replay it)"
         print(f"{name:<{width}}  {m.paper}; captures {m.captures}: {count}")
         if args.long:
             for p in m.parameters:
@@ -37,7 +39,7 @@ def _methods(args) -> int:
 
 
 def _simulate(args) -> int:
-    from envmatte.simulate.pipeline import simulate
+    from envmatte.extract.adaptive import capture
 
     method = get_method(args.method)
     scene = load_scene(args.scene).override(
@@ -45,10 +47,9 @@ def _simulate(args) -> int:
         max_depth=args.max_depth, truth_spp=args.truth_spp, noise=args.noise, gamma=_gamma(args.gamma),
         precompensate=args.precompensate or None, dispersion=False if args.no_dispersion else None,
         channels="mono" if args.mono else None)
-    capture = method.capture_args({"k": args.k, "sigma": args.sigma}, scene.acquisition)
-    plan = method.plan(scene.n, scene.render["seed"], **capture)
-    out = simulate(scene, args.output, mode=args.mode, overwrite=args.overwrite, progress=not args.quiet,
-                   plan=plan, method=method.name)
+    given = method.capture_args({"k": args.k, "sigma": args.sigma}, scene.acquisition)
+    plan = method.plan(scene.n, scene.render["seed"], **given)
+    out = capture(scene, args.output, method, plan, mode=args.mode, overwrite=args.overwrite, progress=not args.quiet)
     a = open_acquisition(out)
     p = a.manifest["plan"]
     t = a.manifest["truth"]
