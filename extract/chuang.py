@@ -160,8 +160,25 @@ def _pack(params: np.ndarray) -> np.ndarray:
     return np.array(x)
 
 
+def window(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float, spread: float = 5.0) -> np.ndarray:
+    """The frames worth fitting: per direction, within ``spread`` response stds of its moment mean
+    (elsewhere data and model are both ~0; a sweep of thousands of frames shrinks to a few hundred)."""
+    keep = np.zeros(len(s), dtype=bool)
+    for d in np.unique(u, axis=0):
+        sel = np.all(u == d, axis=1)
+        zz = np.maximum(z[sel], 0.0)
+        if zz.sum() <= 0:
+            continue
+        m = (zz * s[sel]).sum() / zz.sum()
+        sd = np.sqrt(max((zz * (s[sel] - m) ** 2).sum() / zz.sum(), w**2))
+        keep[sel] = np.abs(s[sel] - m) <= spread * sd
+    return keep if keep.sum() >= 12 else np.ones(len(s), dtype=bool)
+
+
 def fit_pixel(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float, two: float = 0.05):
     """One pixel's Gaussians (1 or 2, rows of ``(a, mu_r, mu_c, S_rr, S_rc, S_cc)``) and relative misfit."""
+    keep = window(z, u, s, w)
+    z, u, s = z[keep], u[keep], s[keep]
     norm = max(np.linalg.norm(z), 1e-12)
 
     def fit(start):
