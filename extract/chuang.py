@@ -77,6 +77,17 @@ def response(params: np.ndarray, u: np.ndarray, s: np.ndarray, w: float) -> np.n
     return z
 
 
+def direction_moments(z: np.ndarray, u: np.ndarray, s: np.ndarray):
+    """Per sweep direction with any light: ``(direction, its frames, mean position, variance)`` of the response."""
+    for d in np.unique(u, axis=0):
+        sel = np.all(u == d, axis=1)
+        zz = np.maximum(z[sel], 0.0)
+        if zz.sum() <= 0:
+            continue
+        m = (zz * s[sel]).sum() / zz.sum()
+        yield d, sel, m, (zz * (s[sel] - m) ** 2).sum() / zz.sum()
+
+
 def moments(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float) -> np.ndarray:
     """One Gaussian ``(a, mu_r, mu_c, S_rr, S_rc, S_cc)`` from each direction's response moments.
 
@@ -84,13 +95,8 @@ def moments(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float) -> np.ndarray
     less the stripe's ``v_d = u_d^T Sigma u_d``; least squares over the directions.
     """
     rows_m, rhs_m, rows_v, rhs_v = [], [], [], []
-    for d in np.unique(u, axis=0):
-        sel = np.all(u == d, axis=1)
-        zz = np.maximum(z[sel], 0.0)
-        if zz.sum() <= 0:
-            continue
-        m = (zz * s[sel]).sum() / zz.sum()
-        v = (zz * (s[sel] - m) ** 2).sum() / zz.sum() - w**2
+    for d, _, m, var in direction_moments(z, u, s):
+        v = var - w**2
         rows_m.append(d)
         rhs_m.append(m)
         rows_v.append([d[0] ** 2, 2 * d[0] * d[1], d[1] ** 2])
@@ -164,14 +170,8 @@ def window(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float, spread: float 
     """The frames worth fitting: per direction, within ``spread`` response stds of its moment mean
     (elsewhere data and model are both ~0; a sweep of thousands of frames shrinks to a few hundred)."""
     keep = np.zeros(len(s), dtype=bool)
-    for d in np.unique(u, axis=0):
-        sel = np.all(u == d, axis=1)
-        zz = np.maximum(z[sel], 0.0)
-        if zz.sum() <= 0:
-            continue
-        m = (zz * s[sel]).sum() / zz.sum()
-        sd = np.sqrt(max((zz * (s[sel] - m) ** 2).sum() / zz.sum(), w**2))
-        keep[sel] = np.abs(s[sel] - m) <= spread * sd
+    for _, sel, m, var in direction_moments(z, u, s):
+        keep[sel] = np.abs(s[sel] - m) <= spread * np.sqrt(max(var, w**2))
     return keep if keep.sum() >= 12 else np.ones(len(s), dtype=bool)
 
 

@@ -136,7 +136,10 @@ DUAN = Method(
                           "candidates", check=check_fraction("coarse_threshold")),
                 Parameter("max_coarse", 4, "coarse blocks refined per pixel", check=check_positive("max_coarse")),
                 Parameter("max_boxes", 32, "fine blocks kept per pixel", check=check_positive("max_boxes")),
-                SOLVER_OPTIONS, NOISE_MODEL),
+                SOLVER_OPTIONS,
+                Parameter("noise_model", None, "camera noise model that stops both fits at the noise level: a "
+                          "sensor table, 'auto' (the manifest's sensor), or None (fit until the residual stalls)",
+                          check=NOISE_MODEL.check)),
     plan=lambda n, seed=0, coarse=16, fine=8, coarse_images=40, fine_images=300: make_block_plan(
         n, coarse, fine, coarse_images, fine_images, seed=seed),
     needs=_duan_needs, extract=_duan,
