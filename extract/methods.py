@@ -104,6 +104,15 @@ DFT = Method(
     assumes="row times column (separable) transport; every frame captured")
 
 
+def frames_needed(*checks):
+    """A ``needs``: the black and solid frames (F, rho), then each ``check(entries)`` of the method's own frames."""
+    def needs(acq) -> None:
+        ambient_frames(acq.entries)
+        for check in checks:
+            check(acq.entries)
+    return needs
+
+
 def _duan(acq, fg, *, threshold, coarse_threshold, max_coarse, max_boxes, solver_options, noise_model,
           progress=True, workers=None, batch=None):
     sensor = sensor_model(acq, noise_model)
@@ -112,11 +121,6 @@ def _duan(acq, fg, *, threshold, coarse_threshold, max_coarse, max_boxes, solver
                            workers=workers, batch=batch)
     matte.meta["noise_model"] = sensor
     return matte
-
-
-def _duan_needs(acq) -> None:
-    ambient_frames(acq.entries)
-    block_families(acq.entries)
 
 
 DUAN = Method(
@@ -142,24 +146,15 @@ DUAN = Method(
                           check=NOISE_MODEL.check)),
     plan=lambda n, seed=0, coarse=16, fine=8, coarse_images=40, fine_images=300: make_block_plan(
         n, coarse, fine, coarse_images, fine_images, seed=seed),
-    needs=_duan_needs, extract=_duan,
+    needs=frames_needed(block_families), extract=_duan,
     assumes="multi-region transport, constant over fine blocks (block assumption), sparse in blocks")
-
-def _stripes_needs(inverse: bool):
-    def needs(acq) -> None:
-        ambient_frames(acq.entries)
-        stripe_frames(acq.entries)
-        if inverse:
-            stripe_frames(acq.entries, inverse=True)
-    return needs
-
 
 ZONGKER = Method(
     name="zongker", paper="Zongker, Werner, Curless & Salesin, SIGGRAPH 1999 (environment matting and compositing)",
     captures="the calibration's coarse-to-fine Gray-code stripes only: 2 log2(n) images (10 levels per axis at most)",
     parameters=(Parameter("window", 3, "cells each end of the interval may move per level of the search",
                           check=check_positive("window")),),
-    plan=lambda n, seed=0: make_stripe_plan(n), needs=_stripes_needs(False),
+    plan=lambda n, seed=0: make_stripe_plan(n), needs=frames_needed(stripe_frames),
     extract=lambda acq, fg, *, window, **run: extract_rectangles(acq, fg, window=window, **run),
     assumes="one axis-aligned, evenly weighted rectangle per pixel (single region, block assumption)")
 
@@ -168,14 +163,10 @@ GRAYCODE = Method(
                            "CVPR 2018)",
     captures="the Gray-code stripes and their inverses: 4 log2(n) images, one backdrop cell per pixel",
     parameters=(),
-    plan=lambda n, seed=0: make_stripe_plan(n, inverse=True), needs=_stripes_needs(True),
+    plan=lambda n, seed=0: make_stripe_plan(n, inverse=True),
+    needs=frames_needed(stripe_frames, lambda entries: stripe_frames(entries, inverse=True)),
     extract=lambda acq, fg, **run: extract_correspondences(acq, fg, **run),
     assumes="one backdrop texel per pixel (a one-to-one correspondence)")
-
-def _chuang_needs(acq) -> None:
-    ambient_frames(acq.entries)
-    sweep_frames(acq.entries)
-
 
 CHUANG = Method(
     name="chuang", paper="Chuang, Zongker, Hindorff, Curless, Salesin & Szeliski, SIGGRAPH 2000 (environment "
@@ -187,15 +178,11 @@ CHUANG = Method(
                           check=check_fraction("second")),
                 Parameter("max_boxes", 256, "cells kept per pixel to hold its Gaussians",
                           check=check_positive("max_boxes"))),
-    plan=lambda n, seed=0, width=4.0, step=1.5: make_sweep_plan(n, width=width, step=step), needs=_chuang_needs,
+    plan=lambda n, seed=0, width=4.0, step=1.5: make_sweep_plan(n, width=width, step=step),
+    needs=frames_needed(sweep_frames),
     extract=lambda acq, fg, *, second, max_boxes, **run: extract_gaussians(acq, fg, second=second,
                                                                           max_boxes=max_boxes, **run),
     assumes="one or two oriented elliptical Gaussians per pixel (multi-region, smooth)")
-
-def _peers_needs(acq) -> None:
-    ambient_frames(acq.entries)
-    haar_frames(acq.entries)
-
 
 PEERS = Method(
     name="peers", paper="Peers & Dutre, EGSR 2003 (wavelet environment matting)",
@@ -207,7 +194,7 @@ PEERS = Method(
                           "its coefficients there reaches this", check=check_fraction("leaf_threshold")),
                 Parameter("max_boxes", 256, "leaf cells kept per pixel", check=check_positive("max_boxes"))),
     plan=lambda n, seed=0, threshold=0.02, max_level=5: make_haar_plan(n, threshold, max_level),
-    needs=_peers_needs,
+    needs=frames_needed(haar_frames),
     extract=lambda acq, fg, *, leaf_threshold, max_boxes, **run: extract_wavelets(
         acq, fg, threshold=leaf_threshold, max_boxes=max_boxes, **run),
     assumes="a sparse Haar wavelet transport, piecewise constant on the finest cells measured (adaptive)",

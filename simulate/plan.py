@@ -127,50 +127,41 @@ def calibration_frames(n: int) -> list[dict]:
 
 
 @dataclass(frozen=True)
-class StripePlan:
-    """The calibration frames' Gray-code stripes, with their inverses when asked: Zongker et al.'s and
-    Gray-code correspondence's backdrops."""
+class PatternPlan:
+    """A method's plan other than the paper's: the calibration frames, then its own pattern frames.
 
-    n: int
-    inverse: bool
+    Attributes
+    ----------
+    frames : list of dict
+        Every frame entry, in capture order.
+    family : str
+        The family of the method's own patterns (the ones its image count counts, as Table 2 does).
+    settings : dict
+        The parameters the patterns were made from, recorded in the manifest's ``plan``.
+    """
+
     frames: list = field(repr=False)
+    family: str
+    settings: dict
 
     @property
     def m(self) -> int:
-        """Stripe images, as Table 2 counts them."""
-        return sum(1 for f in self.frames if f["family"] == "stripes")
+        """The method's own pattern images."""
+        return sum(1 for f in self.frames if f["family"] == self.family)
 
     def params(self) -> dict:
-        return {"n": self.n, "levels": backdrops.stripe_levels(self.n), "inverse": self.inverse, "m": self.m}
+        return {**self.settings, "m": self.m}
 
 
-def make_stripe_plan(n: int, inverse: bool = False) -> StripePlan:
+def make_stripe_plan(n: int, inverse: bool = False) -> PatternPlan:
     """The calibration frames, then (``inverse``) every stripe backdrop again with black and white swapped."""
     frames = calibration_frames(n)
     if inverse:
         frames += [dict(e, inverse=True) for e in frames if e["family"] == "stripes"]
-    return StripePlan(n=n, inverse=inverse, frames=frames)
+    return PatternPlan(frames, "stripes", {"n": n, "levels": backdrops.stripe_levels(n), "inverse": inverse})
 
 
-@dataclass(frozen=True)
-class HaarPlan:
-    """Peers & Dutre's first round: the calibration frames and the coarsest Haar wavelets; the method
-    chooses the finer ones from what it sees (:meth:`envmatte.registry.Method.refine`)."""
-
-    n: int
-    threshold: float
-    max_level: int
-    frames: list = field(repr=False)
-
-    @property
-    def m(self) -> int:
-        return sum(1 for f in self.frames if f["family"] == "haar")
-
-    def params(self) -> dict:
-        return {"n": self.n, "threshold": self.threshold, "max_level": self.max_level, "m": self.m}
-
-
-def make_haar_plan(n: int, threshold: float = 0.02, max_level: int = 5) -> HaarPlan:
+def make_haar_plan(n: int, threshold: float = 0.02, max_level: int = 5) -> PatternPlan:
     """Calibration frames, then the three Haar wavelets of the whole monitor (level 0)."""
     if n & (n - 1) or n < 2:
         msg = f"Haar wavelet backdrops need n a power of two, got n = {n}"
@@ -180,28 +171,10 @@ def make_haar_plan(n: int, threshold: float = 0.02, max_level: int = 5) -> HaarP
         raise ValueError(msg)
     frames = calibration_frames(n) + [{"family": "haar", "level": 0, "row": 0, "col": 0, "kind": k}
                                       for k in backdrops.HAAR_KINDS]
-    return HaarPlan(n=n, threshold=float(threshold), max_level=int(max_level), frames=frames)
+    return PatternPlan(frames, "haar", {"n": n, "threshold": float(threshold), "max_level": int(max_level)})
 
 
-@dataclass(frozen=True)
-class SweepPlan:
-    """Chuang et al.'s swept Gaussian stripes: for each angle, a stripe stepped across the monitor."""
-
-    n: int
-    angles: tuple
-    width: float
-    step: float
-    frames: list = field(repr=False)
-
-    @property
-    def m(self) -> int:
-        return sum(1 for f in self.frames if f["family"] == "sweep")
-
-    def params(self) -> dict:
-        return {"n": self.n, "angles": list(self.angles), "width": self.width, "step": self.step, "m": self.m}
-
-
-def make_sweep_plan(n: int, angles=backdrops.SWEEP_ANGLES, width: float = 4.0, step: float = 1.5) -> SweepPlan:
+def make_sweep_plan(n: int, angles=backdrops.SWEEP_ANGLES, width: float = 4.0, step: float = 1.5) -> PatternPlan:
     """Calibration frames, then for each angle a Gaussian stripe of std ``width`` stepped by ``step`` texels
     from ``3 width`` before the monitor's first texel to ``3 width`` past its last."""
     if step <= 0:
@@ -214,33 +187,12 @@ def make_sweep_plan(n: int, angles=backdrops.SWEEP_ANGLES, width: float = 4.0, s
         positions = np.arange(lo - 3 * width, hi + 3 * width + 1e-9, step)
         frames += [{"family": "sweep", "angle": int(angle), "position": round(float(s), 6), "width": float(width)}
                    for s in positions]
-    return SweepPlan(n=n, angles=tuple(int(a) for a in angles), width=float(width), step=float(step), frames=frames)
-
-
-@dataclass(frozen=True)
-class BlockPlan:
-    """Duan et al.'s two-level random block backdrops: ``M_c`` coarse patterns, then ``M_f`` fine ones."""
-
-    n: int
-    coarse: int
-    fine: int
-    coarse_images: int
-    fine_images: int
-    seed: int
-    frames: list = field(repr=False)
-
-    @property
-    def m(self) -> int:
-        """Pattern images (the calibration frames aside), as Table 1 counts them."""
-        return self.coarse_images + self.fine_images
-
-    def params(self) -> dict:
-        return {"n": self.n, "coarse": self.coarse, "fine": self.fine, "coarse_images": self.coarse_images,
-                "fine_images": self.fine_images, "m": self.m, "seed": self.seed}
+    return PatternPlan(frames, "sweep", {"n": n, "angles": [int(a) for a in angles], "width": float(width),
+                                         "step": float(step)})
 
 
 def make_block_plan(n: int, coarse: int = 16, fine: int = 8, coarse_images: int = 40, fine_images: int = 300,
-                    seed: int = 0) -> BlockPlan:
+                    seed: int = 0) -> PatternPlan:
     """Calibration frames, then random on/off patterns over a ``coarse x coarse`` block grid and over its
     ``coarse * fine`` refinement (each coarse block split into ``fine x fine``).
 
@@ -258,8 +210,8 @@ def make_block_plan(n: int, coarse: int = 16, fine: int = 8, coarse_images: int 
     frames = calibration_frames(n)
     for level, G, M in (("coarse", coarse, coarse_images), ("fine", coarse * fine, fine_images)):
         frames += [{"family": "blocks", "level": level, "blocks": G, "seed": seed, "t": t} for t in range(M)]
-    return BlockPlan(n=n, coarse=coarse, fine=fine, coarse_images=coarse_images, fine_images=fine_images,
-                     seed=seed, frames=frames)
+    return PatternPlan(frames, "blocks", {"n": n, "coarse": coarse, "fine": fine, "coarse_images": coarse_images,
+                                          "fine_images": fine_images, "seed": seed})
 
 
 def profile(entry: dict, n: int):

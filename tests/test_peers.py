@@ -57,7 +57,8 @@ def test_an_acquisition_grows_from_its_transport(tmp_path):
     first = plan.make_haar_plan(16, max_level=2)
     more = [{"family": "haar", "level": 1, "row": 1, "col": 0, "kind": k} for k in ("h", "v", "d")]
     grown = extend(scene, simulate(scene, tmp_path / "a", progress=False, plan=first), more, stream="round-1")
-    whole = simulate(scene, tmp_path / "b", progress=False, plan=plan.HaarPlan(16, 0.02, 2, first.frames + more))
+    both = plan.PatternPlan(first.frames + more, "haar", first.settings)
+    whole = simulate(scene, tmp_path / "b", progress=False, plan=both)
     a, b = open_acquisition(grown), open_acquisition(whole)
     assert a.entries == b.entries
     np.testing.assert_allclose(a.frames[:], b.frames[:], atol=1e-6)  # an ideal camera: the same frames
