@@ -21,3 +21,7 @@ class MatteError(EnvmatteError):
 
 class RegistryError(EnvmatteError):
     """An unknown name (the message lists the known ones), or a plug-in entry that cannot be loaded."""
+
+
+class AssumptionError(EnvmatteError):
+    """Data that contradict what a method assumes of the object (the message says what and how much)."""

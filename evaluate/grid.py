@@ -50,7 +50,8 @@ VARIANT_KEYS = {
     "gamma": "display gamma (1 = linear, or 'srgb'; 'scene' = the scene's display)",
     "precompensate": "show the patterns pre-compensated for the display gamma ('scene' = the scene's choice)",
     "dispersion": "false replaces each dispersive glass by its fixed IOR n_d",
-    "channels": "'scene' (the scene's channels) or 'mono' (one monochrome channel of white patterns)",
+    "channels": "'scene' (the scene's channels), 'mono' (one monochrome channel of white patterns) or 'rgb' "
+                "(one per display primary)",
 }
 #: Every run has these; the other grid keys are method parameters.
 RUN_KEYS = ("scene", "method", "seed", *VARIANT_KEYS)

@@ -99,6 +99,7 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
         title=title, scenes=scenes, columns=COLUMNS,
         runs_ok=len(ok), runs_skipped=sum(r.get("status") == "skipped" for r in rows),
         runs_failed=sum(r.get("status") == "error" for r in rows),
+        runs_refused=sum(r.get("status") == "refused" for r in rows),
         skipped=[r for r in rows if r.get("status") != "ok"],
         provenance=json.dumps(provenance or {}, indent=1, default=str))
     return html, files

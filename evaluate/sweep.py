@@ -21,6 +21,7 @@ import threading
 import time
 from pathlib import Path
 
+from envmatte.errors import AssumptionError
 from envmatte.extract.methods import get_method
 
 from .cache import code_digest, digest, git_commit, stage, versions, write_json
@@ -150,6 +151,8 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
         stage(cache / "images" / matte_key, lambda p: _write_images(p, matte_dir, acq_dir), _check_images)
         return {**row, "status": "ok", "reason": "", **metrics, "simulate_seconds": t_sim,
                 "extract_wall_seconds": t_ext, "evaluate_seconds": t_eval, "acquisition": acq_key, "matte": matte_key}
+    except AssumptionError as err:  # the method declined the scene: an outcome, not a failure
+        return {**row, "status": "refused", "reason": str(err)}
     except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
         return {**row, "status": "error", "reason": f"{type(err).__name__}: {err}"}
 

@@ -8,6 +8,9 @@
   (:mod:`extract.duan`).
 - ``zongker``: Zongker et al. 1999: one rectangle per pixel from the stripes (:mod:`extract.stripes`).
 - ``graycode``: Gray-code correspondence: one backdrop cell per pixel, stripes and their inverses.
+- ``chuang``: Chuang et al. 2000: oriented Gaussians from swept stripes (:mod:`extract.chuang`);
+  ``chuang-single``: their single-image mode for colourless specular objects (:mod:`extract.chuang_single`).
+- ``peers``: Peers & Dutre 2003: adaptive Haar wavelets (:mod:`extract.peers`).
 
 Each entry (:class:`envmatte.registry.Method`) declares its backdrop plan,
 its parameters, what an acquisition must hold, and its extractor; plug-ins
@@ -21,9 +24,11 @@ import numpy as np
 
 from envmatte.registry import Method, Parameter, Registry
 from envmatte.simulate import backdrops, phases
-from envmatte.simulate.plan import make_block_plan, make_haar_plan, make_plan, make_stripe_plan, make_sweep_plan
+from envmatte.simulate.plan import (make_block_plan, make_haar_plan, make_plan, make_ramp_plan, make_stripe_plan,
+                                    make_sweep_plan)
 
 from .chuang import extract_gaussians, sweep_frames
+from .chuang_single import extract_single, ramp_frame
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
 from .operators import FrequencyOperator
@@ -184,6 +189,22 @@ CHUANG = Method(
                                                                           max_boxes=max_boxes, **run),
     assumes="one or two oriented elliptical Gaussians per pixel (multi-region, smooth)")
 
+CHUANG_SINGLE = Method(
+    name="chuang-single", paper="Chuang, Zongker, Hindorff, Curless, Salesin & Szeliski, SIGGRAPH 2000, Section 5 "
+                                "(single-image environment matting)",
+    captures="one backdrop whose colour codes the position (red along the columns, green down the rows); needs a "
+             "camera channel per display primary",
+    parameters=(Parameter("tolerance", 0.25, "fraction of the lit foreground that may contradict the assumptions "
+                          "before the extraction refuses", check=check_fraction("tolerance", closed=True)),
+                Parameter("agree", 1 / 64, "how far (a fraction of the backdrop side) the stripes' cell may lie from "
+                          "the colour's texel and still confirm it", check=check_fraction("agree")),
+                Parameter("tint", 0.1, "largest relative spread of rho over the channels of a colourless pixel",
+                          check=check_fraction("tint"))),
+    plan=lambda n, seed=0: make_ramp_plan(n), needs=lambda acq: (ambient_frames(acq.entries), ramp_frame(acq)),
+    extract=lambda acq, fg, *, tolerance, agree, tint, **run: extract_single(acq, fg, tolerance=tolerance,
+                                                                             agree=agree, tint=tint, **run),
+    assumes="a colourless, purely specular object: one backdrop point per pixel, the same in every channel")
+
 PEERS = Method(
     name="peers", paper="Peers & Dutre, EGSR 2003 (wavelet environment matting)",
     captures="Haar wavelet backdrops, chosen round by round from what the previous rounds showed (adaptive)",
@@ -201,7 +222,8 @@ PEERS = Method(
     refine=refine_haar)
 
 METHODS = Registry("method", {"qian": QIAN, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
-                              "chuang": CHUANG, "peers": PEERS}, group="envmatte.methods", kind=Method)
+                              "chuang": CHUANG, "chuang-single": CHUANG_SINGLE, "peers": PEERS},
+                   group="envmatte.methods", kind=Method)
 
 
 def get_method(name: str) -> Method:

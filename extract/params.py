@@ -55,11 +55,12 @@ THRESHOLD = Parameter("threshold", weights.PAPER_THRESHOLD,
 LINES = Parameter("max_lines", MAX_LINES, "rows / columns kept per pixel", check=_check_lines)
 
 
-def check_fraction(name: str):
-    """A check that a value lies in ``[0, 1)``."""
+def check_fraction(name: str, closed: bool = False):
+    """A check that a value lies in ``[0, 1)`` (``closed``: ``[0, 1]``)."""
     def check(value) -> None:
-        if not isinstance(value, (int, float)) or not 0 <= value < 1:
-            msg = f"{name} must be in [0, 1), got {value!r}"
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not (
+                0 <= value <= 1 if closed else 0 <= value < 1):
+            msg = f"{name} must be in [0, 1{']' if closed else ')'}, got {value!r}"
             raise ValueError(msg)
     return check
 

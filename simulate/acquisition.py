@@ -31,7 +31,7 @@ from envmatte.registry import check_format
 FORMAT = "envmatte-acquisition"
 VERSION = 1
 CHUNK = 32
-FAMILIES = {"black", "solid", "stripes", "frequency", "blocks", "sweep", "haar", "checkerboard", "image"}
+FAMILIES = {"black", "solid", "stripes", "frequency", "blocks", "sweep", "haar", "ramp", "checkerboard", "image"}
 #: Families captured again without the object (reference.zarr): what the mask, F and rho need.
 REFERENCE_FAMILIES = {"black", "solid", "stripes"}
 

@@ -220,6 +220,18 @@ def gaussian_stripe(n: int, angle: int, position: float, width: float):
     return kind, np.exp(-((d - position) ** 2) / (2 * width**2))
 
 
+def colour_ramp(n: int) -> np.ndarray:
+    """Chuang et al.'s single backdrop (Section 5 of their paper), as we draw it: ``(n, n, 3)`` primaries
+    ``(x, y, 1 - (x + y) / 2)``, ``x = (c + 1/2) / n`` along the columns and ``y = (r + 1/2) / n`` down the rows.
+
+    Each texel's colour is distinct and linear in its position, so a colourless, purely specular pixel's
+    ``C - F = rho B(x, y)`` gives ``rho`` (blue plus half of red and green) and then ``(x, y)``.
+    """
+    x = (np.arange(n) + 0.5) / n
+    col, row = np.meshgrid(x, x)
+    return np.stack([col, row, 1.0 - (col + row) / 2], axis=-1)
+
+
 #: The three 2-D Haar wavelets of a cell: ``h`` changes sign between its top and bottom halves, ``v``
 #: between its left and right, ``d`` between its diagonal quarters.
 HAAR_KINDS = ("h", "v", "d")

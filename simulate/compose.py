@@ -27,7 +27,8 @@ class Backdrops:
     ``G x G`` grid, ``blocks[G] = (frame index, values (G*G, m_G))``; patterns
     constant along diagonals only its diagonal marginals (:func:`diagonal_operators`),
     ``diagonal = (frame index, values (2 (2n - 1), m_d))``. Other 2-D frames
-    (``image_index``) need the full transport and ``images`` ``(n*n, m_img)``.
+    (``image_index``) need the full transport and ``images`` ``(n*n, m_img)``; colour frames, one image per
+    display primary, ``colour = (frame index, values (n*n, 3, m_c))``, each channel its mix of the three.
     """
 
     V: np.ndarray
@@ -35,6 +36,7 @@ class Backdrops:
     images: np.ndarray
     blocks: dict = field(default_factory=dict)
     diagonal: tuple | None = None
+    colour: tuple | None = None
 
 
 def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops:
@@ -45,7 +47,7 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
     value, so a row pattern stays a row pattern.
     """
     V = np.zeros((1 + 2 * n, len(entries)))
-    image_index, images, blocks, diag = [], [], {}, []
+    image_index, images, blocks, diag, colour = [], [], {}, [], []
     for j, e in enumerate(entries):
         kind, v = plan_mod.profile(e, n)
         v = devices.show(v, display)
@@ -59,6 +61,8 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
             d = np.zeros(2 * (2 * n - 1))
             d[slice(0, 2 * n - 1) if kind == "diag" else slice(2 * n - 1, None)] = v
             diag.append((j, d))
+        elif kind == "colour":
+            colour.append((j, np.asarray(v, dtype=float).reshape(n * n, 3)))
         elif kind == "blocks":
             backdrops.check_blocks(n, v.shape[0])
             blocks.setdefault(v.shape[0], ([], []))
@@ -70,7 +74,8 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
     imgs = np.stack(images, axis=1) if images else np.zeros((n * n, 0))
     blocks = {G: (np.asarray(idx, dtype=np.int64), np.stack(vals, axis=1)) for G, (idx, vals) in blocks.items()}
     diagonal = (np.array([j for j, _ in diag]), np.stack([d for _, d in diag], axis=1)) if diag else None
-    return Backdrops(V, np.asarray(image_index, dtype=np.int64), imgs, blocks, diagonal)
+    rgb = (np.array([j for j, _ in colour]), np.stack([v for _, v in colour], axis=2)) if colour else None
+    return Backdrops(V, np.asarray(image_index, dtype=np.int64), imgs, blocks, diagonal, rgb)
 
 
 def diagonal_operators(n: int) -> sp.csr_matrix:
@@ -99,7 +104,8 @@ def marginal_operators(n: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(3 * n * n), (rows, cols)), shape=(n * n, 1 + 2 * n))
 
 
-def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, margins: sp.csr_matrix | None = None) -> np.ndarray:
+def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, margins: sp.csr_matrix | None = None,
+            mix: np.ndarray | None = None) -> np.ndarray:
     """Frames ``F + T B`` for a block of pixels (Eq. (1) with ``rho W = T``).
 
     Parameters
@@ -112,6 +118,9 @@ def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, margins: sp.csr_matri
         From :func:`group`.
     margins : csr_matrix, shape (P, 1 + 2n), optional
         ``T @ marginal_operators(n)``, if already computed.
+    mix : ndarray, shape (3,), optional
+        How much of each display primary this channel sees (``simulate.testimages.channel_mix``); needed
+        only for colour frames.
 
     Returns
     -------
@@ -128,5 +137,11 @@ def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, margins: sp.csr_matri
         out[:, idx] = np.asarray((T @ diagonal_operators(n)) @ vals, dtype=np.float32)
     if b.image_index.size:
         out[:, b.image_index] = np.asarray(T @ b.images, dtype=np.float32)
+    if b.colour is not None:
+        if mix is None:
+            msg = "colour backdrops need the channel's mix of display primaries (mix=)"
+            raise ValueError(msg)
+        idx, vals = b.colour
+        out[:, idx] = np.asarray(T @ np.einsum("tpm,p->tm", vals, np.asarray(mix, dtype=float)), dtype=np.float32)
     out += np.asarray(F, dtype=np.float32)[:, None]
     return out

@@ -18,7 +18,7 @@ import numpy as np
 
 from envmatte.registry import lookup
 
-from . import compose, devices, materials, mitsuba_scene, seeds, transport
+from . import compose, devices, materials, mitsuba_scene, seeds, testimages, transport
 from . import plan as plan_mod
 from .backend import mitsuba
 
@@ -118,12 +118,13 @@ class TransportMode:
         w, h = self.scene.resolution
         n = self.scene.n
         b = compose.group(entries, n, self.display)
+        mix = testimages.channel_mix(self.scene)
         R = compose.marginal_operators(n)
         margins = [(t.T @ R).tocsr() for t in self.transports]
         for y0 in range(0, h, TILE):
             y1 = min(h, y0 + TILE)
             p = slice(y0 * w, y1 * w)
-            block = np.stack([compose.compose(t.T[p], t.F[p], b, margins[c][p])
+            block = np.stack([compose.compose(t.T[p], t.F[p], b, margins[c][p], mix[c])
                               for c, t in enumerate(self.transports)], axis=1)
             block = devices.capture(block, self.sensor, _sensor_rng(self.scene, stream, y0))
             out[y0:y1, :, :, :] = block.reshape(y1 - y0, w, len(self.transports), -1)
@@ -190,13 +191,16 @@ class DirectMode:
     def write(self, entries: list[dict], out, progress=None, stream: str = "frames") -> None:
         n = self.scene.n
         w, h = self.scene.resolution
+        mix = testimages.channel_mix(self.scene)
         for j0 in range(0, len(entries), FRAME_BLOCK):
             chunk = entries[j0:j0 + FRAME_BLOCK]
             buf = np.empty((h, w, len(self.weights), len(chunk)), np.float32)
             for j, e in enumerate(chunk):
                 # a fresh seed per frame: independent noise, as in a real capture
-                buf[..., j] = self.render(devices.show(plan_mod.image(e, n), self.display),
-                                          seed=seeds.derive(self.seed, "frame", j0 + j))
+                img = devices.show(plan_mod.image(e, n), self.display)
+                if img.ndim == 3:  # one image per display primary (as emitted): each channel sees its mix
+                    img = img @ mix.T
+                buf[..., j] = self.render(img, seed=seeds.derive(self.seed, "frame", j0 + j))
                 if progress is not None:
                     progress(1)
             out[:, :, :, j0:j0 + len(chunk)] = devices.capture(buf, self.sensor, _sensor_rng(self.scene, stream, j0))

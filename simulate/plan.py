@@ -191,6 +191,11 @@ def make_sweep_plan(n: int, angles=backdrops.SWEEP_ANGLES, width: float = 4.0, s
                                          "step": float(step)})
 
 
+def make_ramp_plan(n: int) -> PatternPlan:
+    """Calibration frames, then Chuang et al.'s single colour backdrop (:func:`simulate.backdrops.colour_ramp`)."""
+    return PatternPlan(calibration_frames(n) + [{"family": "ramp"}], "ramp", {"n": n})
+
+
 def make_block_plan(n: int, coarse: int = 16, fine: int = 8, coarse_images: int = 40, fine_images: int = 300,
                     seed: int = 0) -> PatternPlan:
     """Calibration frames, then random on/off patterns over a ``coarse x coarse`` block grid and over its
@@ -221,7 +226,8 @@ def profile(entry: dict, n: int):
     ``(n,)`` for separable backdrops, ``('diag', v)``/``('anti', v)`` with ``v``
     ``(2n - 1,)`` for patterns constant along diagonals ``r + c`` / anti-diagonals
     ``r - c + n - 1``, ``('blocks', V)`` with ``V`` ``(G, G)`` for a block
-    pattern, or ``('image', B)`` with ``B`` ``(n, n)``.
+    pattern, ``('image', B)`` with ``B`` ``(n, n)``, or ``('colour', B)`` with ``B`` ``(n, n, 3)`` (one image
+    per display primary; each camera channel sees its mix of them).
     """
     fam = entry["family"]
     if fam == "black":
@@ -244,16 +250,18 @@ def profile(entry: dict, n: int):
         return backdrops.gaussian_stripe(n, int(entry["angle"]), float(entry["position"]), float(entry["width"]))
     if fam == "checkerboard":
         return "image", backdrops.checkerboard(n, entry["size"], entry.get("offset", 0))
+    if fam == "ramp":
+        return "colour", backdrops.colour_ramp(n)
     msg = f"unknown backdrop family {fam!r} in frame entry {entry}"
     raise ValueError(msg)
 
 
 def image(entry: dict, n: int) -> np.ndarray:
-    """A frame's backdrop as a full ``(n, n)`` image."""
+    """A frame's backdrop as a full ``(n, n)`` image (``(n, n, 3)`` primaries for a colour backdrop)."""
     kind, v = profile(entry, n)
     if kind == "const":
         return backdrops.solid(n, v)
-    if kind == "image":
+    if kind in ("image", "colour"):
         return v
     if kind == "blocks":
         return backdrops.expand_blocks(v, n)

@@ -34,6 +34,10 @@ DEFAULTS = {
     "channels": [{"name": "mono", "wavelengths": [550.0], "weights": [1.0]}],
     "objects": [],
 }
+#: Channel overrides: the display's white to a monochrome camera (one channel over the whole spectrum), or
+#: each display primary to its own channel (a colour capture, as the trophy scene's).
+CHANNEL_SETS = {"mono": [{"name": "mono", "primary": "white"}],
+                "rgb": [{"name": p, "primary": p} for p in ("red", "green", "blue")]}
 CHANNEL_KEYS = {"name", "wavelengths", "weights", "primary", "sensor_channel", "bins"}
 #: Wavelength bins per channel when ``spectra.bins = "auto"`` and an object is dispersive.
 AUTO_BINS = 3
@@ -113,10 +117,10 @@ class Scene:
         if kw.get("dispersion") is False:
             s.objects = [without_dispersion(o) for o in s.objects]
         if kw.get("channels") not in (None, "scene"):
-            if kw["channels"] != "mono":
-                raise SceneError(f"channels override must be 'scene' or 'mono', got {kw['channels']!r}")
-            # the display's white to a monochrome camera: one channel over the whole spectrum
-            s.channels = [{"name": "mono", "primary": "white"}]
+            if kw["channels"] not in CHANNEL_SETS:
+                raise SceneError(f"channels override must be 'scene' or one of {sorted(CHANNEL_SETS)}, "
+                                 f"got {kw['channels']!r}")
+            s.channels = [dict(c) for c in CHANNEL_SETS[kw["channels"]]]
         validate(s)
         return s
 

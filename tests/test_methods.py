@@ -26,7 +26,7 @@ REF = f"{PLUGIN}:METHOD"
 def test_methods_command_lists_each_method_with_its_images(capsys):
     assert cli.main(["methods"]) == 0
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
-    assert set(lines) == {"qian", "dft", "duan", "zongker", "graycode", "chuang", "peers"}
+    assert set(lines) == {"qian", "dft", "duan", "zongker", "graycode", "chuang", "chuang-single", "peers"}
     # images at n = 1024: black, solid, 10 stripe levels per axis, then the frequency frames
     # (qian: 2 families x round(0.1 * 1024) ids; dft: 2 families x the whole period N of Section 4.1)
     assert "ICCV 2015" in lines["qian"] and f"{2 + 20 + 2 * 102} images at n=1024, k=2, sigma=0.1," in lines["qian"]
@@ -39,6 +39,8 @@ def test_methods_command_lists_each_method_with_its_images(capsys):
     # chuang: a stripe stepped 1.5 texels over each direction's span plus 3 widths each side (Table 2: ~1800 at 512)
     per = [int((span + 6 * 4.0) // 1.5) + 1 for span in (1023, 1023 * 2**0.5)]  # rows / columns, diagonals
     assert f"{22 + 2 * per[0] + 2 * per[1]} images at n=1024" in lines["chuang"]
+    # chuang-single: the calibration and one colour backdrop
+    assert "23 images at n=1024" in lines["chuang-single"] and "per display primary" in lines["chuang-single"]
     # peers: its first round (the whole monitor's three wavelets), and it says it is adaptive
     assert "25 images at n=1024" in lines["peers"] and "photographed capture cannot replay it" in lines["peers"]
     assert cli.main(["methods", "--long", "--n", "64"]) == 0
@@ -65,8 +67,8 @@ def test_simulate_captures_what_the_method_needs(tmp_path, capsys):
                      "--solver", "fista"]) == 2
     assert "takes no solver" in capsys.readouterr().err
     assert cli.main(["simulate", *base, "-o", str(tmp_path / "z"), "--method", "zongkr"]) == 2
-    assert "unknown method 'zongkr'; known: ['chuang', 'dft', 'duan', 'graycode', 'peers', 'qian', 'zongker']" in \
-        capsys.readouterr().err
+    known = "['chuang', 'chuang-single', 'dft', 'duan', 'graycode', 'peers', 'qian', 'zongker']"
+    assert f"unknown method 'zongkr'; known: {known}" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
 
 

@@ -117,7 +117,7 @@ def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
 
 #: The grid keys each shipped method takes, as the methods' papers have them (not read from the code under test).
 TAKES = {"qian": {"k", "sigma", "solver", "threshold"}, "dft": {"k", "threshold"}, "duan": {"threshold"},
-         "zongker": set(), "graycode": set(), "chuang": set(), "peers": set()}
+         "zongker": set(), "graycode": set(), "chuang": set(), "chuang-single": set(), "peers": set()}
 
 
 def _expected_skip(run: dict, seen: set) -> str | None:
@@ -134,7 +134,7 @@ def _expected_skip(run: dict, seen: set) -> str | None:
 
 
 @pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma",
-                                  "methods"])
+                                  "methods", "single-image", "duan-images"])
 def test_shipped_sweeps_are_valid(name):
     from math import prod
 

@@ -46,7 +46,7 @@ def _simulate(args) -> int:
         resolution=args.resolution, backdrop_res=args.backdrop_res, spp=args.spp, seed=args.seed,
         max_depth=args.max_depth, truth_spp=args.truth_spp, noise=args.noise, gamma=_gamma(args.gamma),
         precompensate=args.precompensate or None, dispersion=False if args.no_dispersion else None,
-        channels="mono" if args.mono else None)
+        channels="mono" if args.mono else args.channels)
     given = method.capture_args({"k": args.k, "sigma": args.sigma}, scene.acquisition)
     plan = method.plan(scene.n, scene.render["seed"], **given)
     out = capture(scene, args.output, method, plan, mode=args.mode, overwrite=args.overwrite, progress=not args.quiet)
@@ -107,6 +107,8 @@ def register(sub) -> None:
     p.add_argument("--precompensate", action="store_true", help="pre-compensate the patterns for the display gamma")
     p.add_argument("--no-dispersion", action="store_true", help="every dispersive glass at its fixed IOR n_d")
     p.add_argument("--mono", action="store_true", help="one monochrome channel of white patterns")
+    p.add_argument("--channels", choices=("scene", "mono", "rgb"), default=None,
+                   help="the scene's channels, one monochrome channel, or one channel per display primary")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_simulate)
