@@ -6,8 +6,9 @@ shot noise and prints, on the same acquisitions:
 - k = 4 and 8 with the paper's plain rejection-sampled phase settings
   (``phase_candidates = 1``) beside the best-conditioned of 64 valid draws
   (the default): cond(Q), MSE, median source-location error;
-- k = 2 extracted with the camera noise model (the default) and without
-  (``noise_model=None``): extraction seconds and MSE.
+- k = 2 extracted with the noise estimated from the frames (the default), with the simulated sensor's
+  true noise (``noise_model='auto'``) and without a noise stop (``noise_model=None``): the estimate's
+  standard deviation at intensity 0.5 beside the true one, extraction seconds and MSE.
 
     .venv/bin/python benchmarks/camera_noise.py [--noise 0.04]
 """
@@ -51,13 +52,15 @@ def main() -> None:
                           f"  MSE {r['mse']:.4f}  median source error {r['source_error_median_px']:.2f} px")
             path = simulate(base.override(k=2, noise=noise or None), Path(tmp) / f"n{noise}-k2", progress=False,
                             reuse=donor)
-            for model in ("auto", None):
+            for model in ("estimate", "auto", None):
                 t0 = time.perf_counter()
                 m = extract(path, progress=False, noise_model=model)
                 dt = time.perf_counter() - t0
                 r = evaluate(m, path, oracle=False)
-                print(f"  k=2 noise model {'on ' if model else 'off'}: {dt:6.1f} s  MSE {r['mse']:.4f}  "
-                      f"capped {m.capped.any(axis=-1).mean():.1%}")
+                rec = m.meta["noise_model"]
+                std = "" if rec is None else f"  std at 0.5: {np.sqrt(rec['shot'] * 0.5 + rec['read']):.4f}"
+                print(f"  k=2 noise model {str(model):>8}: {dt:6.1f} s  MSE {r['mse']:.4f}  "
+                      f"capped {m.capped.any(axis=-1).mean():.1%}{std}")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from envmatte.simulate.acquisition import (
 )
 
 from .oracle import oracle_matte
+from .transport_metrics import transport_errors
 
 #: Section 5.2: patterns shown at 2 frames per second, so minutes = images / 120.
 FRAMES_PER_MINUTE = 120
@@ -179,7 +180,8 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
         ``colour_mse_per_backdrop``, ``colour_noise_floor_mse``; ``noise_floor_mse``, ``oracle_mse`` (separable oracle, no
         threshold) and ``oracle_threshold_mse`` (with the matte's threshold),
         ``mask_iou``, ``rho_error``, ``F_error`` (mean absolute, over the true
-        mask), ``source_error_px``, ``support_coverage``, ``low_confidence``
+        mask), ``source_error_px``, ``support_coverage``, ``transport_w1_px``,
+        ``transport_far``, ``misplaced_weight`` (:mod:`evaluate.transport_metrics`), ``low_confidence``
         (fraction of pixels), ``m``, ``sigma``, ``k`` (per channel, as the paper
         counts), ``captures`` (times the pattern sequence is shown: once per
         display primary), ``images`` (m x captures), ``acquisition_minutes``
@@ -209,6 +211,7 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
     out["rho_error"] = float(np.abs(matte.rho - truth["rho"][:])[mask].mean()) if mask.any() else 0.0
     out["F_error"] = float(np.abs(matte.F - truth["F"][:])[mask].mean()) if mask.any() else 0.0
     out.update(source_errors(matte, acq))
+    out.update({k: v for k, v in transport_errors(matte, acq).items() if not k.endswith("_map")})
     out["low_confidence"] = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
     plan = acq.manifest.get("plan", {})
     m = int(matte.meta.get("m", plan.get("m", 0)))

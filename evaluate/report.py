@@ -15,8 +15,8 @@ import jinja2
 from . import figures
 
 COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "image_mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
-           "oracle_threshold_mse", "mask_iou", "source_error_median_px", "support_coverage", "low_confidence",
-           "acquisition_minutes", "extract_seconds"]
+           "oracle_threshold_mse", "mask_iou", "source_error_median_px", "support_coverage", "transport_w1_px",
+           "transport_far", "misplaced_weight", "low_confidence", "acquisition_minutes", "extract_seconds"]
 
 
 def _env() -> jinja2.Environment:
@@ -109,7 +109,8 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
 TABLE2 = [("images", "images", "first"), ("acquisition minutes", "acquisition_minutes", "first"),
           ("extraction s", "extract_seconds", "mean"), ("MSE", "mse", "mean"), ("image MSE", "image_mse", "mean"),
           ("PSNR", "psnr", "mean"), ("source error median px", "source_error_median_px", "mean"),
-          ("support coverage", "support_coverage", "mean"), ("mask IoU", "mask_iou", "mean")]
+          ("support coverage", "support_coverage", "mean"), ("transport W1 px", "transport_w1_px", "mean"),
+          ("misplaced weight", "misplaced_weight", "mean"), ("mask IoU", "mask_iou", "mean")]
 
 
 def _method_info(name: str) -> tuple[str, str]:

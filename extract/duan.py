@@ -107,7 +107,7 @@ def fine_boxes(x: np.ndarray, cand: np.ndarray, Gf: int, n: int, threshold: floa
     return box, out
 
 
-def _noise(y: np.ndarray, level: np.ndarray, sensor: dict | None):
+def _noise(y: np.ndarray, level: np.ndarray, sensor):
     """Each pixel's relative residual the camera's noise alone leaves (None without a noise model)."""
     return None if sensor is None else noise_floor(y, level, sensor)
 
@@ -145,7 +145,7 @@ def solve_batch(sig: np.ndarray, fams: dict, ambient: tuple, n: int, opts: dict)
 
 
 def extract_blocks(acq, fg: np.ndarray, *, threshold: float, coarse_threshold: float, max_coarse: int,
-                   max_boxes: int, solver_options: dict | None, sensor: dict | None = None, progress: bool = True,
+                   max_boxes: int, solver_options: dict | None, sensor=None, progress: bool = True,
                    workers: int | None = None, batch: int | None = None) -> EnvironmentMatte:
     """Duan et al.'s matte of the foreground pixels ``fg`` (see the module docstring)."""
     fams = block_families(acq.entries)

@@ -62,8 +62,8 @@ class FrequencyOptions:
         ``T`` of Section 4.3.2.
     max_lines : int
         ``L``, lines kept per pixel and axis.
-    sensor : dict, optional
-        A camera noise model (:mod:`simulate.devices`) that sets ``noise``.
+    sensor : NoiseModel, optional
+        The camera noise model (:mod:`extract.noise`) that sets ``noise``.
     """
 
     families: dict
@@ -74,19 +74,18 @@ class FrequencyOptions:
     transform: Callable
     threshold: float
     max_lines: int
-    sensor: dict | None = None
+    sensor: object = None
 
     @property
     def n(self) -> int:
         return self.families["row"][0].n
 
 
-def noise_floor(y: np.ndarray, level: np.ndarray, sensor: dict) -> np.ndarray:
-    """Relative residual ``sqrt(M) sigma / ||y||`` the camera's noise alone leaves in ``y`` (B, M)."""
-    from envmatte.simulate.devices import noise_std
-
+def noise_floor(y: np.ndarray, level: np.ndarray, model) -> np.ndarray:
+    """Relative residual ``sqrt(M) sigma / ||y||`` the camera's noise alone leaves in ``y`` (B, M), ``sigma`` at
+    intensity ``level`` by ``model`` (:class:`extract.noise.NoiseModel`)."""
     norm = np.linalg.norm(y, axis=1)
-    return np.sqrt(y.shape[1]) * noise_std(level, sensor) / np.where(norm > 0, norm, np.inf)
+    return np.sqrt(y.shape[1]) * model.std(level) / np.where(norm > 0, norm, np.inf)
 
 
 def _axis(s: np.ndarray, dc: np.ndarray, rho: np.ndarray, fams: list[Family], Q, opts: FrequencyOptions):
@@ -148,7 +147,7 @@ def check_families(acq, complete: bool = False, method: str = "this method") -> 
 
 
 def extract_lines(acq, fg: np.ndarray, transform: Callable, *, threshold: float, max_lines: int,
-                  sensor: dict | None = None, desc: str = "extracting", progress: bool = True,
+                  sensor=None, desc: str = "extracting", progress: bool = True,
                   workers: int | None = None, batch: int | None = None) -> EnvironmentMatte:
     """A frequency method's matte: ``transform`` on every family of every foreground pixel, then Eq. (4).
 
@@ -161,8 +160,8 @@ def extract_lines(acq, fg: np.ndarray, transform: Callable, *, threshold: float,
         ``transform(y, family, noise) -> (X, residual, capped)`` (see :class:`FrequencyOptions`).
     threshold, max_lines : float, int
         ``T`` of Section 4.3.2 and ``L``.
-    sensor : dict, optional
-        Camera noise model handed to ``transform`` as per-pixel ``noise``.
+    sensor : NoiseModel, optional
+        Camera noise model (:mod:`extract.noise`) handed to ``transform`` as per-pixel ``noise``.
 
     Returns
     -------

@@ -3,6 +3,8 @@
 - ``qian``: Qian, Gong & Yang 2015, Eq. (3): compressive sensing on the ``M``
   captured frames of each family with a solver from :mod:`extract.solvers`
   (DGS by default).
+- ``qian-coherent``: the same frames, recovered with non-negativity, one fit across phase settings,
+  candidates from the neighbouring pixels and a support chosen by the BIC (:mod:`extract.coherent`).
 - ``dft``: Zhu & Yang 2004: the DFT of all ``N`` frames of each family.
 - ``duan``: Duan et al. 2011/2014: random block backdrops, DGS over blocks, coarse then fine
   (:mod:`extract.duan`).
@@ -29,6 +31,7 @@ from envmatte.simulate.plan import (make_block_plan, make_haar_plan, make_plan, 
 
 from .chuang import extract_gaussians, sweep_frames
 from .chuang_single import extract_single, ramp_frame
+from .coherent import extract_coherent
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
 from .operators import FrequencyOperator
@@ -80,11 +83,12 @@ def _dft_plan(n: int, seed: int = 0, k: int = 2, o: int = backdrops.DEFAULT_O,
 
 def _qian(acq, fg, *, solver, threshold, max_lines, solver_options, noise_model, progress=True, workers=None,
           batch=None):
-    sensor = sensor_model(acq, noise_model)
+    sensor = sensor_model(acq, noise_model, fg)
+    stop = None if sensor is None or sensor.silent else sensor
     matte = extract_lines(acq, fg, qian_transform(solver, **(solver_options or {})), threshold=threshold,
-                          max_lines=max_lines, sensor=sensor, desc=f"extracting (qian/{solver})",
+                          max_lines=max_lines, sensor=stop, desc=f"extracting (qian/{solver})",
                           progress=progress, workers=workers, batch=batch)
-    matte.meta["noise_model"] = sensor
+    matte.meta["noise_model"] = None if sensor is None else sensor.record()
     return matte
 
 
@@ -109,6 +113,30 @@ DFT = Method(
     assumes="row times column (separable) transport; every frame captured")
 
 
+def _coherent(acq, fg, *, solver, max_lines, solver_options, noise_model, progress=True, workers=None,
+               batch=None):
+    sensor = sensor_model(acq, noise_model, fg)
+    stop = None if sensor is None or sensor.silent else sensor
+    first = extract_lines(acq, fg, qian_transform(solver, **(solver_options or {})), threshold=0.0,
+                          max_lines=max_lines, sensor=stop, desc=f"first pass (qian/{solver}, T = 0)",
+                          progress=progress, workers=workers, batch=batch)
+    matte = extract_coherent(acq, fg, first, max_lines=max_lines, noise=stop, progress=progress, workers=workers,
+                             batch=batch)
+    matte.meta["noise_model"] = None if sensor is None else sensor.record()
+    matte.meta["first_pass_seconds"] = first.meta.get("seconds")
+    return matte
+
+
+QIAN_COHERENT = Method(
+    name="qian-coherent", paper="Qian, Gong & Yang's acquisition (ICCV 2015), recovered beyond its heuristics "
+                                "(envmatte)",
+    captures=QIAN.captures,
+    parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
+                SOLVER, LINES, SOLVER_OPTIONS, NOISE_MODEL),
+    plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian-coherent"), extract=_coherent,
+    assumes="row times column (separable) transport, non-negative, its lines shared with the neighbouring pixels")
+
+
 def frames_needed(*checks):
     """A ``needs``: the black and solid frames (F, rho), then each ``check(entries)`` of the method's own frames."""
     def needs(acq) -> None:
@@ -120,11 +148,12 @@ def frames_needed(*checks):
 
 def _duan(acq, fg, *, threshold, coarse_threshold, max_coarse, max_boxes, solver_options, noise_model,
           progress=True, workers=None, batch=None):
-    sensor = sensor_model(acq, noise_model)
+    sensor = sensor_model(acq, noise_model, fg)
+    stop = None if sensor is None or sensor.silent else sensor
     matte = extract_blocks(acq, fg, threshold=threshold, coarse_threshold=coarse_threshold, max_coarse=max_coarse,
-                           max_boxes=max_boxes, solver_options=solver_options, sensor=sensor, progress=progress,
+                           max_boxes=max_boxes, solver_options=solver_options, sensor=stop, progress=progress,
                            workers=workers, batch=batch)
-    matte.meta["noise_model"] = sensor
+    matte.meta["noise_model"] = None if sensor is None else sensor.record()
     return matte
 
 
@@ -146,9 +175,7 @@ DUAN = Method(
                 Parameter("max_coarse", 4, "coarse blocks refined per pixel", check=check_positive("max_coarse")),
                 Parameter("max_boxes", 32, "fine blocks kept per pixel", check=check_positive("max_boxes")),
                 SOLVER_OPTIONS,
-                Parameter("noise_model", None, "camera noise model that stops both fits at the noise level: a "
-                          "sensor table, 'auto' (the manifest's sensor), or None (fit until the residual stalls)",
-                          check=NOISE_MODEL.check)),
+                NOISE_MODEL),
     plan=lambda n, seed=0, coarse=16, fine=8, coarse_images=40, fine_images=300: make_block_plan(
         n, coarse, fine, coarse_images, fine_images, seed=seed),
     needs=frames_needed(block_families), extract=_duan,
@@ -221,7 +248,7 @@ PEERS = Method(
     assumes="a sparse Haar wavelet transport, piecewise constant on the finest cells measured (adaptive)",
     refine=refine_haar)
 
-METHODS = Registry("method", {"qian": QIAN, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
+METHODS = Registry("method", {"qian": QIAN, "qian-coherent": QIAN_COHERENT, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
                               "chuang": CHUANG, "chuang-single": CHUANG_SINGLE, "peers": PEERS},
                    group="envmatte.methods", kind=Method)
 

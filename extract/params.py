@@ -2,30 +2,51 @@
 
 from __future__ import annotations
 
-import numpy as np
+import warnings
 
-from envmatte.registry import Parameter
+import numpy as np
 from envmatte.simulate import backdrops, phases
+
+from envmatte.errors import AcquisitionError
+from envmatte.registry import Parameter
 
 from . import weights
 from .frequency import MAX_LINES
+from .noise import NoiseModel, estimate_noise
 from .solvers import SOLVERS
 
 
-def sensor_model(acq, model) -> dict | None:
-    """The camera noise model an extraction uses: ``'auto'`` reads the manifest's ``sensor``; an ideal one is None."""
+def sensor_model(acq, model, fg: np.ndarray | None = None):
+    """The camera noise model an extraction uses (:class:`extract.noise.NoiseModel`, or None: no noise stop).
+
+    ``model``: ``'estimate'`` (from the frames, :func:`extract.noise.estimate_noise`; needs ``fg``), a sensor
+    table, a number (the noise's standard deviation at every intensity), ``'auto'`` (the sensor a simulation
+    recorded in its manifest: only when asked, as a real capture has none) or None. An ideal sensor gives None.
+    """
     from envmatte.simulate.devices import check_sensor, is_ideal_sensor
 
+    if model is None:
+        return None
+    if model == "estimate":
+        try:
+            return estimate_noise(acq, fg)
+        except AcquisitionError as err:  # e.g. mask='all': no pixel the object leaves alone
+            warnings.warn(f"no noise stop: {err}", stacklevel=3)
+            return None
+    if isinstance(model, (int, float)):
+        return NoiseModel(0.0, float(model) ** 2, "given") if model > 0 else None
     sensor = acq.manifest.get("sensor") if model == "auto" else model
     if sensor is None:
         return None
     check_sensor(sensor)
-    return None if is_ideal_sensor(sensor) else sensor
+    return None if is_ideal_sensor(sensor) else NoiseModel.from_sensor(sensor)
 
 
 def _check_noise(value) -> None:
-    if value is not None and value != "auto" and not isinstance(value, dict):
-        msg = f"noise_model must be 'auto', a sensor table or None, got {value!r}"
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if value not in (None, "auto", "estimate") and not isinstance(value, dict) and not (number and value >= 0):
+        msg = (f"noise_model must be 'estimate', a noise standard deviation >= 0, a sensor table, 'auto' "
+               f"or None, got {value!r}")
         raise ValueError(msg)
 
 
@@ -76,6 +97,7 @@ def check_positive(name: str):
 
 SOLVER_OPTIONS = Parameter("solver_options", None, 'solver keyword arguments, e.g. {"K": 4} or {"lam": 0.02}',
                            check=_check_options)
-NOISE_MODEL = Parameter("noise_model", "auto", "camera noise model that stops the solver at the noise level: "
-                        "'auto' (the manifest's sensor), a sensor table, or None", check=_check_noise)
+NOISE_MODEL = Parameter("noise_model", "estimate", "camera noise that stops the solver at the noise level: "
+                        "'estimate' (from the frames), its standard deviation, a sensor table, 'auto' (a "
+                        "simulation's recorded sensor), or None", check=_check_noise)
 SOLVER = Parameter("solver", "dgs", f"solver of Eq. (3): one of {sorted(SOLVERS)}", check=lambda v: SOLVERS.lookup(v))

@@ -88,7 +88,7 @@ def compute_mask(acq, threshold: float = mask_mod.MASK_THRESHOLD) -> np.ndarray:
 
 
 def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progress: bool = True,
-                  workers: int | None = None, batch: int = BATCH):
+                  workers: int | None = None, batch: int = BATCH, with_pixels: bool = False):
     """``F``, ``rho`` of every pixel, and ``solve`` over the foreground pixels in batches.
 
     Parameters
@@ -105,6 +105,9 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
         far better than BLAS threads inside one of them.
     batch : int
         Largest batch; smaller when that keeps every worker busy.
+    with_pixels : bool
+        Call ``solve(signals, pixels)`` with the batch's flat pixel indices (for methods that look at a
+        pixel's neighbours).
 
     Returns
     -------
@@ -128,14 +131,14 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
     with ThreadPoolExecutor(workers) as pool, tqdm(total=total, desc=desc, unit="px", disable=not progress,
                                                    leave=False) as bar:
 
-        def run(sig):
-            out = solve(sig)
+        def run(sig, px):
+            out = solve(sig, px) if with_pixels else solve(sig)
             bar.update(len(sig))
             return out
 
         def flush():
-            futures.append(pool.submit(run, np.concatenate(pending)))
             pixels.append(np.concatenate(pending_px))
+            futures.append(pool.submit(run, np.concatenate(pending), pixels[-1]))
             pending.clear()
             pending_px.clear()
             # bound the batches read ahead of the solvers (memory)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import backdrops, phases
+from . import backdrops, phases, seeds
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,8 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
     sigma : float
         Measurement cost; ``sigma = 1`` captures every frame (``M = N``) at k = 2.
     seed : int
-        Seeds the frame ids ``omega`` and the phase settings.
+        Seeds the frame ids ``omega`` and the phase settings, each from its own stream
+        (:func:`simulate.seeds.derive`).
     phase_candidates : int
         Valid phase draws among which the best-conditioned is kept
         (:func:`simulate.phases.draw_phase_settings`; 1 = the paper's plain
@@ -97,13 +98,15 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
     if M > N:
         msg = f"sigma={sigma} asks for M={M} frames per family but the period is N={N}; use sigma <= {S * N / n:.4g}"
         raise ValueError(msg)
-    rng = np.random.default_rng(seed)
+    # one stream each, so that a knob of the phase draw (phase_candidates) leaves the frame ids alone
     if phase_settings is None:
-        settings = phases.draw_phase_settings(k, rng, candidates=phase_candidates)
+        settings = phases.draw_phase_settings(k, np.random.default_rng(seeds.derive(seed, "phases")),
+                                              candidates=phase_candidates)
     else:
         settings = np.atleast_2d(np.asarray(phase_settings, dtype=float))
         phases.check_phase_settings(settings, k)
-    omega = np.sort(rng.choice(N, size=M, replace=False)) if M < N else np.arange(N)
+    omega_rng = np.random.default_rng(seeds.derive(seed, "omega"))
+    omega = np.sort(omega_rng.choice(N, size=M, replace=False)) if M < N else np.arange(N)
 
     frames = calibration_frames(n)
     for axis in ("row", "col"):

@@ -138,11 +138,16 @@ def test_noise_model_stops_fitting_noise(tmp_path):
 
     s = tiny("sphere", res=32, n=64, spp=8).override(truth_spp=16, sigma=0.4, noise=0.03)
     acq = simulate(s, tmp_path / "a", progress=False)
-    with_model = extract(acq, progress=False)
+    with_model = extract(acq, progress=False)  # the noise estimated from the frames (the default)
+    known = extract(acq, progress=False, noise_model="auto")  # the simulated sensor's, asked for
     without = extract(acq, progress=False, noise_model=None)
-    assert with_model.meta["noise_model"]["shot_noise"] and without.meta["noise_model"] is None
+    est = with_model.meta["noise_model"]
+    assert est["source"] == "estimated" and without.meta["noise_model"] is None
+    # shot noise 0.03 at full scale: std 0.03 sqrt(x) (simulate.devices.noise_sensor)
+    assert np.sqrt(est["shot"] * 0.5 + est["read"]) == pytest.approx(0.03 * np.sqrt(0.5), rel=0.2)
     a, b = evaluate(with_model, acq, oracle=False), evaluate(without, acq, oracle=False)
     assert a["mse"] < 1.1 * b["mse"]
+    assert a["mse"] < 1.1 * evaluate(known, acq, oracle=False)["mse"]
     # without the model, noisy pixels grow their sparsity to the cap and are flagged
     assert with_model.capped.mean() < without.capped.mean()
     with pytest.raises(ValueError, match="noise_model must be"):

@@ -69,3 +69,13 @@ def test_frame_images_match_profiles():
     assert np.allclose(img, img[0:1, :])  # column patterns vary along columns only
     with pytest.raises(ValueError, match="unknown backdrop family"):
         plan.profile({"family": "plaid"}, 16)
+
+
+def test_phase_draw_and_frame_ids_are_separate_streams():
+    # changing how the phases are drawn must not move the frame ids (issue 11); the seed moves both
+    a = plan.make_plan(256, k=4, sigma=0.2, seed=3, phase_candidates=1)
+    b = plan.make_plan(256, k=4, sigma=0.2, seed=3, phase_candidates=64)
+    c = plan.make_plan(256, k=4, sigma=0.2, seed=4, phase_candidates=64)
+    np.testing.assert_array_equal(a.omega, b.omega)
+    assert not np.array_equal(a.phase_settings, b.phase_settings)
+    assert not np.array_equal(b.omega, c.omega)

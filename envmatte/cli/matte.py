@@ -26,6 +26,8 @@ def method_params(args) -> dict:
     params = {k: v for k, v in given.items() if v is not None}
     if args.no_noise_model:
         params["noise_model"] = None
+    elif args.noise_std is not None:
+        params["noise_model"] = args.noise_std
     for item in args.param or []:
         name, sep, value = item.partition("=")
         if not sep or not name:
@@ -84,8 +86,12 @@ def register(sub) -> None:
     p.add_argument("--mask-threshold", type=float, default=MASK_THRESHOLD)
     p.add_argument("--max-lines", type=int, help="rows/columns kept per pixel (default 64)")
     p.add_argument("--solver-options", help='JSON, e.g. \'{"K": 4}\' or \'{"lam": 0.02}\'')
-    p.add_argument("--no-noise-model", action="store_true",
-                   help="ignore the manifest's camera noise model (DGS then fits until the residual stops falling)")
+    noise = p.add_mutually_exclusive_group()
+    noise.add_argument("--no-noise-model", action="store_true",
+                       help="no noise stop (the solver fits until the residual stops falling); by default the "
+                            "camera's noise is estimated from the calibration frames and their references")
+    noise.add_argument("--noise-std", type=float, metavar="SIGMA",
+                       help="the camera's noise standard deviation (frame units), if you know it")
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="any other parameter of the method (envmatte methods --long); repeatable")
     p.add_argument("--overwrite", action="store_true")
