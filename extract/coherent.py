@@ -1,26 +1,31 @@
-"""``qian-coherent``: the paper's acquisition, recovered beyond the paper's heuristics.
+"""``qian-coherent``: the paper's acquisition, recovered beyond the paper's heuristics (issue 11).
 
-The same frames as ``qian``; the recovery differs in four ways (issue 11):
+The same frames as ``qian``. For a row family, Eq. (1) with the patterns of Eq. (5) reads
 
-1. **Candidates from the neighbourhood.** A first pass is the paper's method without its threshold
-   (DGS per family, phase inference, every line kept). A pixel's candidate rows are the rows that pass
-   found at it *and at its 8 neighbours* (neighbouring pixels see neighbouring rows: a row one pixel
-   missed, its neighbours usually found), each with its ``k - 1`` siblings (the rows of the other phase
-   regions that share its frequency: where the phase inference chose the wrong region, the right one is
-   still a candidate).
-2. **One fit across phase settings, in the row domain.** Eq. (1) for a row family reads
-   ``C(t) - F = rho sum_r W_row(r) B(f_r, t, phi_p(r))`` with the pattern ``B`` known for every captured
-   frame (Eq. (5)): one real linear system over all the axis's frames, every phase setting at once, so
-   no setting's support can miss a frequency the others found and no phase inference (Eqs. (6)-(8))
-   is needed. A free offset absorbs the error of ``F`` (a noisy black frame), fitted with the weights.
-3. **Non-negative.** ``rho W >= 0`` is imposed in the fit itself (``scipy.optimize.nnls``).
-4. **Support by what it explains, not by a fixed fraction.** Each weight the fit keeps must lower the
-   residual by more than the Bayesian information criterion's price, ``sigma^2 log M``
-   (``sigma^2`` the fit's residual variance, at least the camera noise's); the rest are dropped and
-   the fit repeated on the survivors. No threshold ``T``.
+    C(t) - F = sum_r rho W_row(r) B(f_r, t, phi_p(r)),
 
-The matte's line weights are the fitted ``rho W_row`` normalised to sum 1 (``rho`` is the solid frame's, as
-for every method).
+one real linear system in the row marginal ``rho W_row >= 0`` over *all* the axis's frames, every phase
+setting at once, with the pattern ``B`` known for every captured frame. It holds for any transport (the row
+frames see only its row marginal), so the recovery does not need the frequency domain at all:
+
+1. **Non-negative, in the row domain, jointly over phase settings.** Non-negative least squares
+   (``scipy.optimize.nnls``) over every row of the monitor. The patterns share a positive mean, so a
+   sparse non-negative solution is unique (Bruckstein, Elad & Zibulevsky 2008): non-negativity does what
+   the group-sparse prior and the phase inference (Eqs. (6)-(8)) do in the paper, and no setting's support
+   can miss a frequency another found. A free offset, fitted with the weights, absorbs the error of ``F``
+   (a noisy black frame): the DC is fitted, not taken from one black and one solid frame.
+2. **Support by what it explains, not by a fixed fraction.** Each weight kept must lower the residual by
+   more than the Bayesian information criterion's price, ``sigma^2 log M`` (``sigma^2`` the residual
+   variance, at least the camera noise's); the others are dropped and the fit repeated. No threshold.
+3. **Spatial coherence.** Neighbouring pixels see neighbouring rows. Where a pixel's marginal lies farther
+   (1-D Wasserstein, median over its 8 neighbours) than ``FAR_PX`` texels plus twice as far as the
+   neighbours lie from each other, it is solved again on the union of their supports, widened by that
+   spacing; the new solution replaces the old where it explains the frames about as well
+   (a transport too spread for its ``M`` frames has many exact non-negative fits; the neighbours pick the
+   one that continues the surface).
+
+The matte's line weights are the fitted ``rho W_row`` normalised to sum 1 (``rho`` is the solid frame's,
+as for every method).
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from envmatte.simulate import backdrops
+from envmatte.simulate import plan as plan_mod
 
 from . import mask as mask_mod
 from .frequency import empty_lines
@@ -36,70 +42,68 @@ from .matte import EnvironmentMatte
 from .stream import ambient_frames, stream_pixels
 
 AXES = ("row", "col")
-SPREAD, SPREAD_WEIGHT, CAP, BIC = 1, 0.5, 0.8, 1.0
+#: A pixel whose marginal lies farther than this (texels) from most neighbours' is solved again on theirs.
+FAR_PX = 5.0
+#: The neighbours' solution replaces a pixel's where its relative residual is at most this much larger.
+ACCEPT = 0.005
 
 
-def line_patterns(fams: list) -> tuple[np.ndarray, np.ndarray]:
-    """``(frame positions (M,), patterns (M, n))``: every frame of one axis's families and what each line showed."""
-    idx = np.concatenate([f.index for f in fams])
-    tab = np.concatenate([backdrops.frequency_table(f.n, f.k, f.phases_deg, f.omega, f.N, f.f_offset).T
-                          for f in fams])
-    return idx, tab
+def line_patterns(fams: list, entries: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """``(frame positions (M,), patterns (M, n))``: every frame that shows one axis's lines and what each
+    line showed: the axis's frequency families (Eq. (5)) and its calibration stripes and solid frame (they
+    see the same marginal, and their coarse levels say where its weight lies)."""
+    axis, n = fams[0].axis, fams[0].n
+    idx = [np.concatenate([f.index for f in fams])]
+    tab = [np.concatenate([backdrops.frequency_table(f.n, f.k, f.phases_deg, f.omega, f.N, f.f_offset).T
+                           for f in fams])]
+    extra = [i for i, e in enumerate(entries)
+             if (e["family"] == "stripes" and e["axis"] == axis) or e["family"] == "solid"]
+    if extra:
+        idx.append(np.array(extra))
+        tab.append(np.stack([np.broadcast_to(plan_mod.image(entries[i], n)[:, 0] if axis == "row"
+                                             else plan_mod.image(entries[i], n)[0], (n,)) for i in extra]))
+    return np.concatenate(idx), np.concatenate(tab)
 
 
-def candidate_rows(first: dict, px: np.ndarray, w: int, axis: str, channel: int, n: int, k: int,
-                   cap: int) -> list[np.ndarray]:
-    """Each pixel's candidate lines: every phase region's row of each frequency the first pass found at it or
-    its neighbours, the frequencies ranked by the weight found for them there, at most ``cap`` rows."""
-    lookup, index, weight = first["lookup"], first[f"{axis}_index"][:, channel], first[f"{axis}_weight"][:, channel]
-    h, per = lookup.shape[0], n // k
-    out = []
-    for p in px:
-        y, x = divmod(int(p), w)
-        near = lookup[max(0, y - 1):y + 2, max(0, x - 1):x + 2].ravel()
-        near = near[near >= 0]
-        live = weight[near] > 0
-        if not live.any():
-            out.append(np.zeros(0, np.int64))
-            continue
-        score = np.bincount(index[near][live] % per, weight[near][live], minlength=per)
-        if SPREAD:  # a frequency's neighbours too (DGS's group prior: the true one is often next to it)
-            score = score + SPREAD_WEIGHT * sum(np.roll(score, s) for s in range(-SPREAD, SPREAD + 1) if s)
-        top = np.argsort(-score)[:max(1, cap // k)]
-        top = top[score[top] > 0]
-        out.append(np.sort((top[None, :] + per * np.arange(k)[:, None]).ravel()))
-    return out
+def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray | None = None):
+    """Non-negative ``y ~ c + A v`` (offset ``c`` free) on columns ``cols`` (default all), pruned by the BIC.
 
-
-def select(A: np.ndarray, y: np.ndarray, noise_var: float) -> tuple[np.ndarray, float]:
-    """Non-negative fit of ``y ~ c + A v`` (``c`` free) whose every kept ``v_j`` pays for itself (BIC).
-
-    Returns ``(v, relative residual)``.
+    Returns ``(v, relative residual)`` with ``v`` over every column of ``A``.
     """
     M = len(y)
+    cols = np.arange(A.shape[1]) if cols is None else np.asarray(cols)
     ones = np.ones((M, 1))
-    X = np.hstack([A, ones, -ones])
-    coef, r = nnls(X, y, maxiter=50 * X.shape[1])
-    v = coef[:A.shape[1]]
-    live = v > 0
+
+    def solve(c):
+        X = np.hstack([A[:, c], ones, -ones])
+        coef, r = nnls(X, y, maxiter=20 * X.shape[1])
+        return coef[:len(c)], r
+
+    v_c, r = solve(cols)
+    live = v_c > 0
     var = max(noise_var, r**2 / max(M - live.sum() - 1, 1))
-    # the residual a weight saves, to first order: its signal's energy
-    saves = v**2 * np.einsum("mj,mj->j", A, A)
-    keep = live & (saves > BIC * var * np.log(M))
+    saves = v_c**2 * np.einsum("mj,mj->j", A[:, cols], A[:, cols])  # to first order, what each weight explains
+    keep = live & (saves > var * np.log(M))
     if keep.sum() < live.sum():
-        v = np.zeros_like(v)
+        v_c = np.zeros(len(cols))
         if keep.any():
-            sub = np.hstack([A[:, keep], ones, -ones])
-            c2, r = nnls(sub, y, maxiter=50 * sub.shape[1])
-            v[keep] = c2[:keep.sum()]
+            v_c[keep], r = solve(cols[keep])
         else:
             r = np.linalg.norm(y - np.median(y))
+    v = np.zeros(A.shape[1])
+    v[cols] = v_c
     ny = np.linalg.norm(y)
     return v, (r / ny if ny > 0 else 0.0)
 
 
-def solve_batch(sig, px, first, patterns, ambient, w, n, k, max_lines, noise) -> dict:
-    """Line weights of a batch of pixels ``(P, c, frames)`` by the four steps of the module docstring."""
+def _lines(v: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray]:
+    order = np.argsort(-v)[:L]
+    order = order[v[order] > 0]
+    return order, v[order] / max(v[order].sum(), 1e-300)
+
+
+def first_batch(sig, patterns, ambient, max_lines, noise) -> dict:
+    """Steps 1-2 for a batch of pixels ``(P, c, frames)``: each axis's marginal on its own."""
     black, solid, b = ambient
     P, C, _ = sig.shape
     out = empty_lines(P, C, max_lines)
@@ -107,44 +111,91 @@ def solve_batch(sig, px, first, patterns, ambient, w, n, k, max_lines, noise) ->
         F, rho = mask_mod.ambient_and_attenuation(sig[:, ch, black], sig[:, ch, solid], b)
         for a, axis in enumerate(AXES):
             idx, tab = patterns[axis]
-            cands = candidate_rows(first, px, w, axis, ch, n, k, cap=max(4, int(CAP * len(idx))))
-            for i in range(P):
-                c = cands[i]
-                if rho[i] <= 0 or not len(c):
-                    continue
-                y = sig[i, ch, idx] - F[i]
-                level = F[i] + 0.5 * rho[i]
-                v, res = select(tab[:, c], y, 0.0 if noise is None else float(noise.std(level)) ** 2)
-                order = np.argsort(-v)[:max_lines]
-                order = order[v[order] > 0]
-                total = v[order].sum()
-                if total > 0:
-                    out[f"{axis}_index"][i, ch, :len(order)] = c[order]
-                    out[f"{axis}_weight"][i, ch, :len(order)] = v[order] / total
+            for i in np.flatnonzero(rho > 0):
+                var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i])) ** 2
+                v, res = fit(tab, sig[i, ch, idx] - F[i], var)
+                order, wts = _lines(v, max_lines)
+                out[f"{axis}_index"][i, ch, :len(order)], out[f"{axis}_weight"][i, ch, :len(order)] = order, wts
                 out["residual"][i, ch, a] = res
     return out
 
 
-def extract_coherent(acq, fg: np.ndarray, first, *, max_lines: int, noise=None, progress: bool = True,
+def _dense(index, weight, n):
+    d = np.zeros((len(index), n))
+    np.add.at(d, (np.repeat(np.arange(len(index)), index.shape[1]), np.maximum(index, 0).ravel()), weight.ravel())
+    return d
+
+
+def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise) -> dict:
+    """Step 3: pixels at odds with most of their neighbours solved again on the neighbours' supports."""
+    black, solid, b = ambient
+    lookup = first["lookup"]
+    h = lookup.shape[0]
+    P, C, _ = sig.shape
+    rows = lookup.ravel()[px]
+    out = {key: first[key][rows].copy() for key in ("row_index", "row_weight", "col_index", "col_weight",
+                                                      "residual")}
+    out["capped"] = np.zeros((P, C, 2), bool)
+    out["resolved"] = np.zeros((P, C, 2), bool)
+    for ch in range(C):
+        F, rho = mask_mod.ambient_and_attenuation(sig[:, ch, black], sig[:, ch, solid], b)
+        for a, axis in enumerate(AXES):
+            idx, tab = patterns[axis]
+            index, weight = first[f"{axis}_index"][:, ch], first[f"{axis}_weight"][:, ch]
+            for i in np.flatnonzero(rho > 0):
+                y, x = divmod(int(px[i]), w)
+                near = lookup[max(0, y - 1):y + 2, max(0, x - 1):x + 2].ravel()
+                near = near[(near >= 0) & (near != rows[i])]
+                near = near[weight[near].sum(1) > 0]
+                if len(near) < 3:
+                    continue
+                D = np.cumsum(_dense(index[near], weight[near], n), axis=1)
+                own = np.cumsum(_dense(index[rows[i]][None], weight[rows[i]][None], n), axis=1)
+                # neighbours differ by the local magnification: at odds means farther than they are apart
+                apart = np.abs(D[:, None] - D[None]).sum(axis=2)[np.triu_indices(len(near), 1)]
+                scale = float(np.median(apart))
+                if np.median(np.abs(D - own).sum(axis=1)) <= 2 * scale + FAR_PX:
+                    continue
+                reach = int(np.ceil(scale)) + 1  # the neighbours' rows, and as far around them as they spread
+                found = np.unique(index[near][weight[near] > 0])
+                support = np.unique(np.clip(found[:, None] + np.arange(-reach, reach + 1), 0, n - 1))
+                var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i])) ** 2
+                v, res = fit(tab, sig[i, ch, idx] - F[i], var, cols=support)
+                if res <= first["residual"][rows[i], ch, a] + ACCEPT:
+                    order, wts = _lines(v, max_lines)
+                    out[f"{axis}_index"][i, ch] = 0
+                    out[f"{axis}_weight"][i, ch] = 0
+                    out[f"{axis}_index"][i, ch, :len(order)], out[f"{axis}_weight"][i, ch, :len(order)] = order, wts
+                    out["residual"][i, ch, a] = res
+                    out["resolved"][i, ch, a] = True
+    return out
+
+
+def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progress: bool = True,
                      workers: int | None = None, batch: int | None = None) -> EnvironmentMatte:
-    """``qian-coherent``'s matte from the first pass ``first`` (the paper's method at ``T = 0``)."""
+    """``qian-coherent``'s matte (module docstring): two passes over the foreground pixels."""
     from .families import families
 
     fams = families(acq.entries)
-    h, w, _ = acq.shape
+    h, w, c = acq.shape
     n, k = int(acq.manifest["n"]), fams["row"][0].k
-    lookup = np.full((h, w), -1, np.int64)
-    lookup.ravel()[first.pixels] = np.arange(len(first.pixels))
-    prior = {"lookup": lookup, "row_index": first.row_index, "row_weight": first.row_weight,
-             "col_index": first.col_index, "col_weight": first.col_weight}
-    patterns = {axis: line_patterns(fams[axis]) for axis in AXES}
+    patterns = {axis: line_patterns(fams[axis], acq.entries) for axis in AXES}
     ambient = ambient_frames(acq.entries)
     extra = {} if batch is None else {"batch": batch}
     F, rho, px, lines = stream_pixels(
-        acq, fg, lambda sig, p: solve_batch(sig, p, prior, patterns, ambient, w, n, k, max_lines, noise),
-        desc="extracting (qian-coherent)", progress=progress, workers=workers, with_pixels=True, **extra)
-    lines = lines or empty_lines(0, acq.shape[2], max_lines)
+        acq, fg, lambda sig: first_batch(sig, patterns, ambient, max_lines, noise),
+        desc="extracting (qian-coherent, pass 1)", progress=progress, workers=workers, **extra)
+    lines = lines or empty_lines(0, c, max_lines)
+    lookup = np.full((h, w), -1, np.int64)
+    lookup.ravel()[px] = np.arange(len(px))
+    first = {**lines, "lookup": lookup}
+    _, _, px2, lines2 = stream_pixels(
+        acq, fg, lambda sig, p: second_batch(sig, p, first, patterns, ambient, w, n, max_lines, noise),
+        desc="extracting (qian-coherent, pass 2)", progress=progress, workers=workers, with_pixels=True, **extra)
+    resolved = lines2.pop("resolved") if lines2 else np.zeros((0, c, 2), bool)
+    lines = lines2 or lines
     meta = {"k": k, "N": fams["row"][0].N, "M": [f.M for f in fams["row"]],
-            "m": sum(f.M for fl in fams.values() for f in fl), "threshold": 0.0}
+            "m": sum(f.M for fl in fams.values() for f in fl), "threshold": 0.0,
+            "resolved_fraction": float(resolved.any(axis=(1, 2)).mean()) if len(resolved) else 0.0}
     return EnvironmentMatte(mask=fg, F=F, rho=rho, pixels=px, **lines, n=n, channels=list(acq.manifest["channels"]),
                             meta=meta)

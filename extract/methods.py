@@ -113,17 +113,12 @@ DFT = Method(
     assumes="row times column (separable) transport; every frame captured")
 
 
-def _coherent(acq, fg, *, solver, max_lines, solver_options, noise_model, progress=True, workers=None,
-               batch=None):
+def _coherent(acq, fg, *, max_lines, noise_model, progress=True, workers=None, batch=None):
     sensor = sensor_model(acq, noise_model, fg)
     stop = None if sensor is None or sensor.silent else sensor
-    first = extract_lines(acq, fg, qian_transform(solver, **(solver_options or {})), threshold=0.0,
-                          max_lines=max_lines, sensor=stop, desc=f"first pass (qian/{solver}, T = 0)",
-                          progress=progress, workers=workers, batch=batch)
-    matte = extract_coherent(acq, fg, first, max_lines=max_lines, noise=stop, progress=progress, workers=workers,
+    matte = extract_coherent(acq, fg, max_lines=max_lines, noise=stop, progress=progress, workers=workers,
                              batch=batch)
     matte.meta["noise_model"] = None if sensor is None else sensor.record()
-    matte.meta["first_pass_seconds"] = first.meta.get("seconds")
     return matte
 
 
@@ -132,9 +127,9 @@ QIAN_COHERENT = Method(
                                 "(envmatte)",
     captures=QIAN.captures,
     parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
-                SOLVER, LINES, SOLVER_OPTIONS, NOISE_MODEL),
+                LINES, NOISE_MODEL),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian-coherent"), extract=_coherent,
-    assumes="row times column (separable) transport, non-negative, its lines shared with the neighbouring pixels")
+    assumes="row times column (separable) transport, non-negative and sparse, continuing the neighbours'")
 
 
 def frames_needed(*checks):
