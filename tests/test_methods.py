@@ -26,7 +26,8 @@ REF = f"{PLUGIN}:METHOD"
 def test_methods_command_lists_each_method_with_its_images(capsys):
     assert cli.main(["methods"]) == 0
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
-    assert set(lines) == {"qian", "dft", "duan", "zongker", "graycode", "chuang", "chuang-single", "peers"}
+    assert set(lines) == {"qian", "qian-coherent", "dft", "duan", "zongker", "graycode", "chuang", "chuang-single",
+                          "peers"}
     # images at n = 1024: black, solid, 10 stripe levels per axis, then the frequency frames
     # (qian: 2 families x round(0.1 * 1024) ids; dft: 2 families x the whole period N of Section 4.1)
     assert "ICCV 2015" in lines["qian"] and f"{2 + 20 + 2 * 102} images at n=1024, k=2, sigma=0.1," in lines["qian"]
@@ -67,7 +68,7 @@ def test_simulate_captures_what_the_method_needs(tmp_path, capsys):
                      "--solver", "fista"]) == 2
     assert "takes no solver" in capsys.readouterr().err
     assert cli.main(["simulate", *base, "-o", str(tmp_path / "z"), "--method", "zongkr"]) == 2
-    known = "['chuang', 'chuang-single', 'dft', 'duan', 'graycode', 'peers', 'qian', 'zongker']"
+    known = "['chuang', 'chuang-single', 'dft', 'duan', 'graycode', 'peers', 'qian', 'qian-coherent', 'zongker']"
     assert f"unknown method 'zongkr'; known: {known}" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
 

@@ -116,7 +116,8 @@ def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
 
 
 #: The grid keys each shipped method takes, as the methods' papers have them (not read from the code under test).
-TAKES = {"qian": {"k", "sigma", "solver", "threshold"}, "dft": {"k", "threshold"}, "duan": {"threshold"},
+TAKES = {"qian": {"k", "sigma", "solver", "threshold"}, "qian-coherent": {"k", "sigma"}, "dft": {"k", "threshold"},
+         "duan": {"threshold"},
          "zongker": set(), "graycode": set(), "chuang": set(), "chuang-single": set(), "peers": set()}
 
 
@@ -134,7 +135,7 @@ def _expected_skip(run: dict, seen: set) -> str | None:
 
 
 @pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma",
-                                  "methods", "single-image", "duan-images"])
+                                  "methods", "single-image", "duan-images", "fidelity", "fidelity-extra"])
 def test_shipped_sweeps_are_valid(name):
     from math import prod
 
@@ -157,7 +158,7 @@ def test_shipped_sweeps_are_valid(name):
         for _, run, scene in todo:
             # what each run will capture, from the registry: the paper's plan, or every frame for dft
             plan = sw.run_plan(run, scene)
-            if run["method"] not in ("qian", "dft"):  # their own backdrops, each plan its own pattern count
+            if run["method"] not in ("qian", "qian-coherent", "dft"):  # their own backdrops and pattern counts
                 assert plan.m > 0 and len(plan.frames) > plan.m
                 continue
             fams = families([dict(e, index=j) for j, e in enumerate(plan.frames)])
