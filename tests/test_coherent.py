@@ -1,0 +1,90 @@
+"""qian-coherent (``extract/coherent.py``): planted transports the paper's recovery misses.
+
+The planted acquisitions are composed exactly by Eq. (1) (``simulate.compose``) from separable transports:
+each 3 x 3 neighbourhood shares a row marginal of three separate runs of rows over the monitor (a bowl's
+internal reflections), each pixel shifted by a row or so, as the goblet's pixels are (issue 11).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from envmatte.evaluate.transport_metrics import matte_marginals, wasserstein_1d
+from envmatte.extract.coherent import first_batch, line_patterns
+from envmatte.extract.families import families
+from envmatte.extract.pipeline import extract
+from envmatte.simulate import acquisition, compose, plan
+from envmatte.simulate.acquisition import open_acquisition
+
+N = 128
+
+
+def spread_acquisition(path, rng, h=9, w=9, sigma=0.3, offset=0.0):
+    """Frames of spread, neighbourhood-shared row marginals; ``offset`` is added to the black frame only
+    (a wrong ``F``: what the fitted offset must absorb). Returns ``(path, W_row (P, n), W_col (P, n))``."""
+    p = plan.make_plan(N, 2, sigma, seed=1)
+    P = h * w
+    Wr, Wc = np.zeros((P, N)), np.zeros((P, N))
+    for by in range(0, h, 3):
+        for bx in range(0, w, 3):
+            starts = np.sort(rng.choice(np.arange(4, N - 8, 12), 3, replace=False))
+            lengths, amps = rng.integers(2, 4, 3), rng.uniform(0.3, 1.0, 3)
+            col = rng.integers(8, N - 8)
+            for dy in range(3):
+                for dx in range(3):
+                    i = (by + dy) * w + bx + dx
+                    for s0, ln, a in zip(starts + dy, lengths, amps, strict=True):
+                        Wr[i, s0:s0 + ln] = a / ln
+                    Wc[i, col + dx:col + dx + 2] = 0.5
+    Wr /= Wr.sum(1, keepdims=True)
+    rho = rng.uniform(0.4, 0.9, P)
+    T = sp.csr_matrix(np.einsum("p,pr,pc->prc", rho, Wr, Wc).reshape(P, N * N))
+    frames = compose.compose(T, np.full(P, 0.02), compose.group(p.frames, N))
+    frames[:, [i for i, e in enumerate(p.frames) if e["family"] == "black"]] += offset
+    ref_entries = [e for e in p.frames if e["family"] in acquisition.REFERENCE_FAMILIES]
+    ref = compose.compose(sp.identity(N * N, format="csr")[:P], np.zeros(P), compose.group(ref_entries, N))
+    acquisition.write_acquisition(path, frames.reshape(h, w, 1, -1), p.frames, N,
+                                  reference=ref.reshape(h, w, 1, -1), reference_entries=ref_entries)
+    return path, Wr, Wc
+
+
+def _row_w1(m, Wr):
+    rows, _ = matte_marginals(m, 0, np.arange(len(m.pixels)))
+    rows = rows / np.maximum(rows.sum(1, keepdims=True), 1e-300)
+    return wasserstein_1d(rows, Wr[m.pixels])
+
+
+def test_recovers_the_spread_rows_qian_misses(tmp_path, rng):
+    path, Wr, _ = spread_acquisition(tmp_path / "a", rng)
+    coherent = extract(path, method="qian-coherent", mask="all", progress=False)
+    paper = extract(path, method="qian", mask="all", progress=False)
+    w_coh, w_paper = _row_w1(coherent, Wr), _row_w1(paper, Wr)
+    # measured: every pixel exact (W1 < 1e-3 texel) for qian-coherent; the paper's threshold and DGS leave
+    # 59% of the pixels more than a texel off (and without the fitted offset, the next test's case, no pixel
+    # of qian-coherent is exact: mean W1 0.50 texel)
+    assert (w_coh < 1e-3).mean() == 1.0
+    assert (w_paper > 1.0).mean() > 0.5
+
+
+def test_the_fitted_offset_absorbs_a_wrong_black_frame(tmp_path, rng):
+    path, Wr, _ = spread_acquisition(tmp_path / "a", rng, offset=0.03)
+    coherent = extract(path, method="qian-coherent", mask="all", progress=False)
+    assert (_row_w1(coherent, Wr) < 1e-3).mean() == 1.0
+
+
+def test_float32_frames_give_the_float64_supports(tmp_path, rng):
+    path, _, _ = spread_acquisition(tmp_path / "a", rng)
+    acq = open_acquisition(path)
+    fams = families(acq.entries)
+    patterns = {axis: line_patterns(fams[axis], acq.entries) for axis in ("row", "col")}
+    from envmatte.extract.stream import ambient_frames
+
+    sig64 = np.asarray(acq.frames[:]).reshape(-1, 1, len(acq.entries)).astype(np.float64)
+    sig32 = sig64.astype(np.float32).astype(np.float64) + 1e-7 * rng.standard_normal(sig64.shape)
+    a = first_batch(sig64, patterns, ambient_frames(acq.entries), 16, None)
+    b = first_batch(sig32, patterns, ambient_frames(acq.entries), 16, None)
+    for axis in ("row", "col"):
+        sa = [set(i[w > 1e-3]) for i, w in zip(a[f"{axis}_index"][:, 0], a[f"{axis}_weight"][:, 0], strict=True)]
+        sb = [set(i[w > 1e-3]) for i, w in zip(b[f"{axis}_index"][:, 0], b[f"{axis}_weight"][:, 0], strict=True)]
+        assert sa == sb
