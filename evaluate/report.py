@@ -187,7 +187,8 @@ def render_scene(rows: list[dict], scene: str) -> str:
                 key=lambda r: (r["method"], str(r["k"]), r["sigma"]))
     runs = [{"label": figures.run_label(r), "mse": cell(r["mse"]),
              "dir": f"cache/images/{r['matte']}"} for r in ok]
-    return _env().get_template("scene.html").render(scene=scene, runs=runs, maps=MAPS)
+    return _env().get_template("scene.html").render(scene=scene, runs=runs, maps=MAPS,
+                                                    inspectable=("composite", "error"))
 
 
 def write_report(out: str | os.PathLike, rows: list[dict], provenance: dict | None = None) -> Path:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import sys
 import threading
 import time
@@ -100,22 +101,31 @@ def _flat(metrics: dict) -> dict:
 
 def _check_images(path: Path) -> None:
     missing = [name for name in IMAGES if not (path / f"{name}.png").is_file()]
+    if not (path / "inspect").is_dir():
+        missing.append("inspect/")
     if missing:
         msg = f"{path} lacks {missing}"
         raise FileNotFoundError(msg)
 
 
 def _write_images(path: Path, matte_dir: Path, acq_dir: Path) -> None:
-    """The run's truth, composite and error pictures, written atomically as a directory."""
+    """The run's truth, composite and error pictures and the pixel inspector's data, written atomically as a
+    directory."""
     from envmatte.extract.matte import load_matte
     from envmatte.simulate.acquisition import open_acquisition
 
     from .images import run_images
 
+    from .inspector import write_inspector
+
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
     tmp.mkdir(parents=True, exist_ok=True)
-    for name, data in run_images(load_matte(matte_dir), open_acquisition(acq_dir)).items():
+    matte, acq = load_matte(matte_dir), open_acquisition(acq_dir)
+    for name, data in run_images(matte, acq).items():
         (tmp / f"{name}.png").write_bytes(data)
+    write_inspector(tmp, matte, acq)
+    if path.exists():  # an older picture set without the inspector's data: replaced whole
+        shutil.rmtree(path)
     os.replace(tmp, path)
 
 
