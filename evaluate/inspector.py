@@ -40,7 +40,8 @@ def inspector_tiles(matte, acq, channel: int = 0, tile: int = TILE) -> dict[str,
     px = np.asarray(matte.pixels)
     T = acq.transport(channel).tocsr()
     tiles: dict[str, dict] = {}
-    low = matte.low_confidence
+    low = matte.low_confidence  # (P, c)
+    low = low[:, channel] if low.ndim == 2 else low
     for s0 in range(0, len(px), 2048):
         sel = np.arange(s0, min(s0 + 2048, len(px)))
         mr, mc = matte_marginals(matte, channel, sel)
