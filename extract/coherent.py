@@ -65,6 +65,34 @@ def line_patterns(fams: list, entries: list[dict]) -> tuple[np.ndarray, np.ndarr
     return np.concatenate(idx), np.concatenate(tab)
 
 
+def nnls_working_set(X: np.ndarray, y: np.ndarray, fixed=(), start: int | None = None, grow: int = 32):
+    """``scipy.optimize.nnls(X, y)``, solved on a working set of columns grown until no column outside it
+    could lower the residual (the KKT conditions of the whole problem): the same solution, far fewer columns.
+
+    The set starts with ``fixed`` and the ``start`` (default ``M / 3``: about twice a sparse marginal's
+    support; measured 2x faster than the whole problem at ``n = 1024``) columns most correlated with ``y``.
+    """
+    M, J = X.shape
+    start = min(J, max(16, M // 3) if start is None else start)
+    if J <= start + len(fixed):
+        return nnls(X, y, maxiter=20 * J)
+    ws = np.zeros(J, bool)
+    ws[list(fixed)] = True
+    ws[np.argsort(-(X.T @ (y - y.mean())))[:start]] = True
+    scale = np.linalg.norm(X, axis=0)
+    while True:
+        cols = np.flatnonzero(ws)
+        c, r = nnls(X[:, cols], y, maxiter=20 * len(cols))
+        g = X.T @ (y - X[:, cols] @ c)
+        g[ws] = -np.inf
+        viol = np.flatnonzero(g > 1e-9 * scale * max(r, 1e-300))
+        if not len(viol):
+            coef = np.zeros(J)
+            coef[cols] = c
+            return coef, r
+        ws[viol[np.argsort(-g[viol])[:grow]]] = True
+
+
 def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray | None = None):
     """Non-negative ``y ~ c + A v`` (offset ``c`` free) on columns ``cols`` (default all), pruned by the BIC.
 
@@ -76,7 +104,7 @@ def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray |
 
     def solve(c):
         X = np.hstack([A[:, c], ones, -ones])
-        coef, r = nnls(X, y, maxiter=20 * X.shape[1])
+        coef, r = nnls_working_set(X, y, fixed=[len(c), len(c) + 1])
         return coef[:len(c)], r
 
     v_c, r = solve(cols)
