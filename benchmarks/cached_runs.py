@@ -1,0 +1,63 @@
+"""The metrics of every finished run in a sweep's cache, also of a sweep still running or interrupted.
+
+A sweep writes its results table when every run is done; its cache holds each run's metrics as soon as it
+is scored (``cache/metrics/KEY.metrics``, beside the matte ``cache/mattes/KEY.zarr`` and the acquisition
+its meta names). This reads them back, groups the runs by scene and setting, and prints per group the mean,
+the seed-to-seed range (relative to the mean) and the count, for the columns asked.
+
+    .venv/bin/python benchmarks/cached_runs.py out/fidelity [--columns mse oracle_mse transport_w1_px ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+COLUMNS = ["mse", "oracle_mse", "image_mse", "transport_w1_px", "transport_far", "misplaced_weight",
+           "low_confidence", "extract_seconds"]
+
+
+def cached_runs(out: Path) -> list[dict]:
+    """One record per scored run: scene, seed, sigma, noise level, method, threshold, and its metrics."""
+    rows = []
+    for f in sorted((out / "cache" / "metrics").glob("*.metrics")):
+        key = f.name.split(".")[0]
+        meta_file = out / "cache" / "mattes" / f"{key}.zarr" / "zarr.json"
+        if not meta_file.exists():
+            continue
+        meta = json.loads(meta_file.read_text())["attributes"]["meta"]
+        acq = Path(meta["acquisition"])
+        manifest = json.loads((out / "cache" / "acquisitions" / acq.name / "manifest.json").read_text())
+        sensor = manifest.get("sensor") or {}
+        noise = (1 / np.sqrt(sensor["full_well"] * sensor["exposure"])) if sensor.get("shot_noise") else 0.0
+        rows.append({"scene": manifest["provenance"]["scene"], "seed": manifest["plan"].get("seed"),
+                     "sigma": manifest["plan"].get("sigma"), "noise": round(float(noise), 4),
+                     "method": meta["method"], "threshold": meta.get("threshold"),
+                     **json.loads(f.read_text())})
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out", type=Path, help="the sweep's output directory")
+    parser.add_argument("--columns", nargs="+", default=COLUMNS)
+    args = parser.parse_args()
+    groups = defaultdict(list)
+    for r in cached_runs(args.out):
+        groups[(r["scene"], r["method"], r["threshold"], r["sigma"], r["noise"])].append(r)
+    print("| scene | method | T | sigma | noise | runs | " + " | ".join(args.columns) + " | MSE range / mean |")
+    print("|" + "---|" * (7 + len(args.columns)))
+    for (scene, method, T, sigma, noise), rs in sorted(groups.items(), key=lambda kv: [str(x) for x in kv[0]]):
+        means = [np.mean([r[c] for r in rs]) for c in args.columns]
+        mse = [r["mse"] for r in rs]
+        spread = (max(mse) - min(mse)) / np.mean(mse)
+        cells = " | ".join(f"{v:.4g}" for v in means)
+        print(f"| {scene} | {method} | {T} | {sigma:.3g} | {noise} | {len(rs)} | {cells} | {spread:.1%} |")
+
+
+if __name__ == "__main__":
+    main()
