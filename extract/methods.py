@@ -3,8 +3,9 @@
 - ``qian``: Qian, Gong & Yang 2015, Eq. (3): compressive sensing on the ``M``
   captured frames of each family with a solver from :mod:`extract.solvers`
   (DGS by default).
-- ``qian-coherent``: the same frames, recovered with non-negativity, one fit across phase settings,
-  candidates from the neighbouring pixels and a support chosen by the BIC (:mod:`extract.coherent`).
+- ``qian-coherent``: the same frames, recovered by one non-negative row-domain fit per axis over every
+  phase setting and the calibration stripes, a BIC support, and the neighbours' supports where a pixel is
+  at odds with them (:mod:`extract.coherent`).
 - ``dft``: Zhu & Yang 2004: the DFT of all ``N`` frames of each family.
 - ``duan``: Duan et al. 2011/2014: random block backdrops, DGS over blocks, coarse then fine
   (:mod:`extract.duan`).
