@@ -158,7 +158,6 @@ def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise) -> d
     """Step 3: pixels at odds with most of their neighbours solved again on the neighbours' supports."""
     black, solid, b = ambient
     lookup = first["lookup"]
-    h = lookup.shape[0]
     P, C, _ = sig.shape
     rows = lookup.ravel()[px]
     out = {key: first[key][rows].copy() for key in ("row_index", "row_weight", "col_index", "col_weight",
