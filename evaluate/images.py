@@ -91,8 +91,10 @@ def zoom(rgb: np.ndarray, box, size: int = 96) -> np.ndarray:
 def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
     """PNGs of one run: ``truth``, ``composite`` (zoom boxes drawn), ``error`` for one ground-truth
     checkerboard, ``zoom0``/``zoom1`` (the boxes enlarged: truth left, composite right), and the
-    maps ``mask`` (extracted vs true), ``rho``, ``F``, ``source`` (source-location error)."""
+    maps ``mask`` (extracted vs true), ``rho``, ``F``, ``source`` (source-location error) and ``transport``
+    (the marginals' W1 to the truth, :mod:`evaluate.transport_metrics`)."""
     from .metrics import source_errors
+    from .transport_metrics import transport_errors
 
     entry = acq.manifest["truth"]["checkerboards"][checker]
     B = backdrops.checkerboard(int(acq.manifest["n"]), entry["size"], entry.get("offset", 0))
@@ -104,13 +106,15 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
     err = np.abs(comp - gt).mean(axis=-1)
     rho, F = matte.rho.mean(axis=-1), matte.F.mean(axis=-1)
     src = source_errors(matte, acq, per_pixel=True).get("source_error_map", np.full(mask.shape, np.nan))
+    w1 = transport_errors(matte, acq)["transport_w1_map"]
     boxes = zoom_boxes(mask)
     truth8, comp8 = to_srgb8(_rgb(gt)), to_srgb8(_rgb(comp))
     return {"truth": _png(draw_boxes(truth8, boxes)), "composite": _png(draw_boxes(comp8, boxes)),
             **zoom_pairs(truth8, comp8, boxes, "zoom"),
             "error": _png(heatmap(err, mask)), "mask": _png(mask_overlay(matte.mask, mask)),
             "rho": _png(scalar_map(rho, 1.0)), "F": _png(scalar_map(F, max(float(F.max()), 1e-6))),
-            "source": _png(scalar_map(src, 8.0, "inferno")), **colour_images(matte, acq, boxes)}
+            "source": _png(scalar_map(src, 8.0, "inferno")), "transport": _png(scalar_map(w1, 8.0, "inferno")),
+            **colour_images(matte, acq, boxes)}
 
 
 def zoom_pairs(truth8: np.ndarray, comp8: np.ndarray, boxes, prefix: str) -> dict[str, bytes]:

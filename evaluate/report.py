@@ -178,7 +178,7 @@ def render_methods(rows: list[dict], provenance: dict | None = None, title: str 
         table1_runs=t["runs"], table1=t["table1"], figure3=figure3)
 
 
-MAPS = ["composite", "error", "mask", "rho", "F", "source"]
+MAPS = ["composite", "error", "mask", "rho", "F", "source", "transport"]
 
 
 def render_scene(rows: list[dict], scene: str) -> str:

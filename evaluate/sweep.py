@@ -44,7 +44,7 @@ from .results import read_results, write_results  # noqa: F401  (the sweep's pub
 #: Mitsuba/drjit renders from one thread of a process at a time (a Dask worker may run several).
 _RENDER_LOCK = threading.Lock()
 #: Pictures every run's image entry holds (see evaluate.images.run_images).
-IMAGES = ("truth", "composite", "error", "zoom0", "zoom1", "mask", "rho", "F", "source")
+IMAGES = ("truth", "composite", "error", "zoom0", "zoom1", "mask", "rho", "F", "source", "transport")
 
 
 def scene_data(scene, devices: bool = True) -> dict:
