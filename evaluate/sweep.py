@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import shutil
 import sys
 import threading
 import time
@@ -124,9 +123,7 @@ def _write_images(path: Path, matte_dir: Path, acq_dir: Path) -> None:
     for name, data in run_images(matte, acq).items():
         (tmp / f"{name}.png").write_bytes(data)
     write_inspector(tmp, matte, acq)
-    if path.exists():  # an older picture set without the inspector's data: replaced whole
-        shutil.rmtree(path)
-    os.replace(tmp, path)
+    os.replace(tmp, path)  # cache.stage has removed an incomplete or older entry before calling this
 
 
 def _named(run: dict) -> dict:

@@ -62,7 +62,7 @@ class FrequencyOptions:
         ``T`` of Section 4.3.2.
     max_lines : int
         ``L``, lines kept per pixel and axis.
-    sensor : NoiseModel, optional
+    noise : NoiseModel, optional
         The camera noise model (:mod:`extract.noise`) that sets ``noise``.
     """
 
@@ -74,7 +74,7 @@ class FrequencyOptions:
     transform: Callable
     threshold: float
     max_lines: int
-    sensor: object = None
+    noise: object = None
 
     @property
     def n(self) -> int:
@@ -93,7 +93,7 @@ def _axis(s: np.ndarray, dc: np.ndarray, rho: np.ndarray, fams: list[Family], Q,
     Xq, res, cap = [], [], []
     for fam in fams:
         y = s[:, fam.index] - dc[:, None]
-        noise = noise_floor(y, dc, opts.sensor) if opts.sensor is not None else None
+        noise = noise_floor(y, dc, opts.noise) if opts.noise is not None else None
         X, r, capped = opts.transform(y, fam, noise)
         Xq.append(X)
         res.append(r)
@@ -147,7 +147,7 @@ def check_families(acq, complete: bool = False, method: str = "this method") -> 
 
 
 def extract_lines(acq, fg: np.ndarray, transform: Callable, *, threshold: float, max_lines: int,
-                  sensor=None, desc: str = "extracting", progress: bool = True,
+                  noise=None, desc: str = "extracting", progress: bool = True,
                   workers: int | None = None, batch: int | None = None) -> EnvironmentMatte:
     """A frequency method's matte: ``transform`` on every family of every foreground pixel, then Eq. (4).
 
@@ -160,7 +160,7 @@ def extract_lines(acq, fg: np.ndarray, transform: Callable, *, threshold: float,
         ``transform(y, family, noise) -> (X, residual, capped)`` (see :class:`FrequencyOptions`).
     threshold, max_lines : float, int
         ``T`` of Section 4.3.2 and ``L``.
-    sensor : NoiseModel, optional
+    noise : NoiseModel, optional
         Camera noise model (:mod:`extract.noise`) handed to ``transform`` as per-pixel ``noise``.
 
     Returns
@@ -172,7 +172,7 @@ def extract_lines(acq, fg: np.ndarray, transform: Callable, *, threshold: float,
     black, solid, b = ambient_frames(acq.entries)
     opts = FrequencyOptions(families=fams, Q={axis: phase_q(f) for axis, f in fams.items()}, black=black,
                             solid=solid, b=b, transform=transform, threshold=threshold, max_lines=max_lines,
-                            sensor=sensor)
+                            noise=noise)
     extra = {} if batch is None else {"batch": batch}
     F, rho, px, lines = stream_pixels(acq, fg, lambda sig: solve_batch(sig, opts), desc=desc, progress=progress,
                                       workers=workers, **extra)

@@ -39,7 +39,7 @@ from .operators import FrequencyOperator
 from .peers import extract_wavelets, haar_frames
 from .peers import refine as refine_haar
 from .params import (CANDIDATES, LINES, NOISE_MODEL, SOLVER, SOLVER_OPTIONS, THRESHOLD, K, O, check_fraction,
-                     check_positive, sensor_model)
+                     check_positive, noise_stop, sensor_model)
 from .solvers import SOLVERS
 from .stream import ambient_frames
 from .stripes import extract_correspondences, extract_rectangles, stripe_frames
@@ -84,12 +84,12 @@ def _dft_plan(n: int, seed: int = 0, k: int = 2, o: int = backdrops.DEFAULT_O,
 
 def _qian(acq, fg, *, solver, threshold, max_lines, solver_options, noise_model, progress=True, workers=None,
           batch=None):
-    sensor = sensor_model(acq, noise_model, fg)
-    stop = None if sensor is None or sensor.silent else sensor
+    model = sensor_model(acq, noise_model, fg)
+    stop = noise_stop(model)
     matte = extract_lines(acq, fg, qian_transform(solver, **(solver_options or {})), threshold=threshold,
-                          max_lines=max_lines, sensor=stop, desc=f"extracting (qian/{solver})",
+                          max_lines=max_lines, noise=stop, desc=f"extracting (qian/{solver})",
                           progress=progress, workers=workers, batch=batch)
-    matte.meta["noise_model"] = None if sensor is None else sensor.record()
+    matte.meta["noise_model"] = None if model is None else model.record()
     return matte
 
 
@@ -115,11 +115,11 @@ DFT = Method(
 
 
 def _coherent(acq, fg, *, max_lines, noise_model, progress=True, workers=None, batch=None):
-    sensor = sensor_model(acq, noise_model, fg)
-    stop = None if sensor is None or sensor.silent else sensor
+    model = sensor_model(acq, noise_model, fg)
+    stop = noise_stop(model)
     matte = extract_coherent(acq, fg, max_lines=max_lines, noise=stop, progress=progress, workers=workers,
                              batch=batch)
-    matte.meta["noise_model"] = None if sensor is None else sensor.record()
+    matte.meta["noise_model"] = None if model is None else model.record()
     return matte
 
 
@@ -144,12 +144,12 @@ def frames_needed(*checks):
 
 def _duan(acq, fg, *, threshold, coarse_threshold, max_coarse, max_boxes, solver_options, noise_model,
           progress=True, workers=None, batch=None):
-    sensor = sensor_model(acq, noise_model, fg)
-    stop = None if sensor is None or sensor.silent else sensor
+    model = sensor_model(acq, noise_model, fg)
+    stop = noise_stop(model)
     matte = extract_blocks(acq, fg, threshold=threshold, coarse_threshold=coarse_threshold, max_coarse=max_coarse,
-                           max_boxes=max_boxes, solver_options=solver_options, sensor=stop, progress=progress,
+                           max_boxes=max_boxes, solver_options=solver_options, noise=stop, progress=progress,
                            workers=workers, batch=batch)
-    matte.meta["noise_model"] = None if sensor is None else sensor.record()
+    matte.meta["noise_model"] = None if model is None else model.record()
     return matte
 
 

@@ -42,6 +42,11 @@ def sensor_model(acq, model, fg: np.ndarray | None = None):
     return None if is_ideal_sensor(sensor) else NoiseModel.from_sensor(sensor)
 
 
+def noise_stop(model):
+    """The model the solvers stop at: None without one, or for a silent (noise-free) camera."""
+    return None if model is None or model.silent else model
+
+
 def _check_noise(value) -> None:
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
     if value not in (None, "auto", "estimate") and not isinstance(value, dict) and not (number and value >= 0):
