@@ -98,6 +98,10 @@ class FrequencyOperator:
         """``(B, s, s)`` entries of :attr:`gram` at each pixel's real columns ``cols`` ``(B, s)``."""
         return self.gram[cols[:, :, None], cols[:, None, :]]
 
+    def gram_rows(self, B: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(grams (1, 2K, 2K), which one each of B pixels uses)``: the form the compiled solves take."""
+        return self.gram[None], np.zeros(B, np.int64)
+
     def take(self, idx: np.ndarray) -> FrequencyOperator:
         """The operator of a subset of the pixels: every pixel shares this one."""
         return self
@@ -206,6 +210,12 @@ class BlockOperator:
         if self.batched:
             return self.gram[self._rows(len(cols))[:, None, None], cols[:, :, None], cols[:, None, :]]
         return self.gram[cols[:, :, None], cols[:, None, :]]
+
+    def gram_rows(self, B: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(grams (P, K, K), which one each of B pixels uses)``: the form the compiled solves take."""
+        if self.batched:
+            return self.gram, self._rows(B).astype(np.int64)
+        return self.gram[None], np.zeros(B, np.int64)
 
     def residual_correlation(self, Aty: np.ndarray, X: np.ndarray) -> np.ndarray:
         """``A^T (y - A X)`` from ``A^T y`` and the Gram rows of each pixel's (few) non-zero weights."""

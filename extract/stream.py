@@ -100,7 +100,7 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
         (float64, every frame of the acquisition in its order) returns a dict
         of arrays whose first axis is the ``P`` pixels.
     workers : int, optional
-        Batches solved in parallel threads (default: all cores). Each thread's
+        Batches solved in parallel threads (default: all cores): the cores used. Each thread's
         BLAS runs single-threaded: the batched small solves scale across cores
         far better than BLAS threads inside one of them.
     batch : int
@@ -127,7 +127,8 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
     total = int(fg.sum())
     # enough batches to keep every worker busy, none larger than `batch`
     batch = int(min(batch, max(256, -(-total // (2 * workers)))))
-    limits = threadpool_limits(1) if workers > 1 else None
+    # one BLAS thread per worker: the batched small solves scale across workers far better than BLAS threads
+    limits = threadpool_limits(1)
     with ThreadPoolExecutor(workers) as pool, tqdm(total=total, desc=desc, unit="px", disable=not progress,
                                                    leave=False) as bar:
 
@@ -162,8 +163,7 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
                 flush()
             results = [f.result() for f in futures]
         finally:
-            if limits is not None:
-                limits.restore_original_limits()
+            limits.restore_original_limits()
     if not results:
         return F, rho, np.zeros(0, np.int64), {}
     px = np.concatenate(pixels)

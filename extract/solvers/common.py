@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
+
+from .kernels import support_normal_solve
 
 #: Ridge added to normal equations: keeps padded or collinear columns harmless.
 RIDGE = 1e-12
@@ -82,6 +86,15 @@ def support_indices(mask: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray
     return order, valid
 
 
+@functools.cache
+def _blas_controller():
+    return ThreadpoolController()
+
+
+def _one_blas_thread():
+    return _blas_controller().limit(limits=1, user_api="blas")
+
+
 def lstsq_support(op, y: np.ndarray, mask: np.ndarray, with_residual: bool = False, Aty=None, yy=None):
     """Least squares of every pixel's signal on its own support of complex groups.
 
@@ -116,14 +129,21 @@ def lstsq_support(op, y: np.ndarray, mask: np.ndarray, with_residual: bool = Fal
     fit = np.zeros(B)
     if size:
         S, valid = support_indices(mask, size)
-        cols = (g * S[..., None] + np.arange(g)).reshape(B, -1)  # (B, g s): each group's real columns
-        v2 = np.repeat(valid, g, axis=1)
-        G = op.gram_block(cols) * (v2[:, :, None] & v2[:, None, :])
-        G += RIDGE * y.shape[1] * np.eye(cols.shape[1])  # relative to diag(G) ~ M / 2
-        rhs = np.take_along_axis(Aty, cols, axis=1) * v2
-        flat = np.linalg.solve(G, rhs[..., None])[..., 0]
-        fit = np.einsum("bj,bj->b", flat, rhs)
-        coef = flat.reshape(B, -1, g)
+        ridge = RIDGE * y.shape[1]  # relative to diag(G) ~ M / 2
+        if hasattr(op, "gram_rows"):
+            gram, rows = op.gram_rows(B)
+            with _one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
+                coef, fit = support_normal_solve(gram, rows, np.ascontiguousarray(Aty, dtype=float), S, valid, g,
+                                                 ridge)
+        else:  # an operator that only gathers its Gram blocks (a user's own): numpy's batched LU
+            cols = (g * S[..., None] + np.arange(g)).reshape(B, -1)  # (B, g s): each group's real columns
+            v2 = np.repeat(valid, g, axis=1)
+            G = op.gram_block(cols) * (v2[:, :, None] & v2[:, None, :])
+            G += ridge * np.eye(cols.shape[1])
+            rhs = np.take_along_axis(Aty, cols, axis=1) * v2
+            coef = np.linalg.solve(G, rhs[..., None])[..., 0]
+            fit = np.einsum("bj,bj->b", coef, rhs)
+        coef = coef.reshape(B, -1, g)
         value = coef[..., 0] + 1j * coef[..., 1] if g == 2 else coef[..., 0]
         # S is a prefix of a permutation: indices are distinct, padding writes zeros
         np.put_along_axis(X, S, value * valid, axis=1)

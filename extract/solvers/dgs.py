@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .common import SolverResult, lstsq_support, noise_target
 
 
@@ -40,6 +41,15 @@ def group_scores(energy: np.ndarray, weight: float = 0.5, radius: int = 1, grid:
             z[tuple(head)] += weight**2 * e[tuple(tail)]
             z[tuple(tail)] += weight**2 * e[tuple(head)]
     return z.reshape(len(energy), -1)
+
+
+def residual_energy(op, Aty: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``|A^T (y - A X)|^2`` per group (the proxy CoSaMP selects from); compiled where the operator offers its
+    Gram matrices (:meth:`gram_rows`), else from its ``residual_correlation``."""
+    if hasattr(op, "gram_rows"):
+        gram, rows = op.gram_rows(len(X))
+        return kernels.residual_energy(gram, rows, np.ascontiguousarray(Aty, dtype=float), X, op.group_size)
+    return np.abs(op.residual_correlation(Aty, X)) ** 2
 
 
 def _top(z: np.ndarray, k: int) -> np.ndarray:
@@ -104,7 +114,7 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
             break
         idx = np.nonzero(active)[0]
         ya, Xa, opa = y[idx], X[idx], op.take(idx)
-        proxy = group_scores(np.abs(opa.residual_correlation(Aty[idx], Xa)) ** 2, neighbor_weight, radius, op.grid)
+        proxy = group_scores(residual_energy(opa, Aty[idx], Xa), neighbor_weight, radius, op.grid)
         if allowed is not None:
             proxy = np.where(allowed[idx], proxy, 0.0)
         merged = _top(proxy, 2 * K) | (Xa != 0)

@@ -1,0 +1,122 @@
+"""Benchmark: one scene at the paper's scale end to end, the CS method beside the DFT method (issue 12).
+
+Simulates ``goblet`` (512 x 512 camera, n = 1024, k = 2, sigma = 0.1, 64 spp, truth 64 spp unless told),
+then the DFT method's full-sampling acquisition from the same traced transport (``simulate(reuse=...)``:
+only its frames are new), and extracts each method in its own child process (so each one's peak memory is
+its own), alternating the methods ``--repeats`` times so a slow spell of the machine falls on all of them.
+Prints, per method: mask, solve and write seconds, pixels per second, peak memory (RSS), the checkerboard
+MSE (so no speed-up hides a change of result), and each round's ratio of every method's solve to the DFT
+method's. The number issue 12 quotes; ``extract_throughput.py`` keeps the per-pixel solver comparison.
+
+    .venv/bin/python benchmarks/paper_scale.py [--scene goblet] [--resolution 512] [--repeats 1] [METHOD ...]
+    .venv/bin/python benchmarks/paper_scale.py --keep DIR     # keep the acquisitions (rerun with --reuse DIR)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+#: Methods timed by default; ``qian-coherent`` takes tens of minutes at this scale (pass it to include it).
+DEFAULT = ("qian", "dft")
+
+
+def child(method: str, acq_path: str, out: str, workers: int | None) -> None:
+    """Extract, write and score one matte; print one JSON line (run in a fresh process)."""
+    from envmatte.evaluate.metrics import composite_errors
+    from envmatte.extract.pipeline import extract
+    from envmatte.simulate.acquisition import open_acquisition
+
+    acq = open_acquisition(acq_path)
+    t0 = time.perf_counter()
+    matte = extract(acq, method=method, progress=False, workers=workers)
+    t1 = time.perf_counter()
+    matte.save(out, overwrite=True)
+    t2 = time.perf_counter()
+    mse = float(sum(composite_errors(matte, acq, acq.truth["mask"][:])) / len(acq.manifest["truth"]["checkerboards"]))
+    sec = matte.meta["seconds"]
+    print(json.dumps({"mask": sec["mask"], "solve": sec["solve"], "write": t2 - t1, "total": t2 - t0,
+                      "pixels": len(matte.pixels), "images": int(matte.meta.get("m", 0)), "mse": mse,
+                      "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}))
+
+
+def simulate_all(args, root: Path, methods) -> dict:
+    """Each method's acquisition: the first simulated in full (timed), the others from its traced transport."""
+    from envmatte.extract.methods import get_method
+    from envmatte.simulate.pipeline import simulate
+    from envmatte.simulate.scene import load_scene
+
+    scene = load_scene(args.scene).override(resolution=args.resolution, backdrop_res=args.n, spp=args.spp,
+                                            truth_spp=args.truth_spp, k=args.k, sigma=args.sigma)
+    paths, first = {}, None
+    for name in methods:
+        paths[name] = root / name
+        if paths[name].exists():
+            print(f"{name}: reusing {paths[name]}")
+        else:
+            plan = get_method(name).make_plan(scene.n, scene.render["seed"], **_capture(name, args))
+            t0 = time.perf_counter()
+            simulate(scene, paths[name], plan=plan, method=name, progress=False, reuse=first)
+            what = "from the same transport" if first else "simulated (trace, frames, references, ground truth)"
+            print(f"{name}: {plan.m} images {what} in {time.perf_counter() - t0:.1f} s", flush=True)
+        first = first or paths[name]
+    return paths
+
+
+def _capture(name: str, args) -> dict:
+    from envmatte.extract.methods import get_method
+
+    declared = {p.name for p in get_method(name).parameters if p.stage == "capture"}
+    return {key: getattr(args, key) for key in ("k", "sigma") if key in declared}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("methods", nargs="*", default=list(DEFAULT), help="registry names (default: qian dft)")
+    ap.add_argument("--scene", default="goblet")
+    ap.add_argument("--resolution", type=int, default=512)
+    ap.add_argument("--n", type=int, default=1024)
+    ap.add_argument("--k", type=int, default=2)
+    ap.add_argument("--sigma", type=float, default=0.1)
+    ap.add_argument("--spp", type=int, default=64)
+    ap.add_argument("--truth-spp", type=int, default=64)
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=None, help="extraction threads (default: all cores)")
+    ap.add_argument("--keep", type=Path, default=None, help="keep (or reuse) the acquisitions in this folder")
+    ap.add_argument("--child", nargs=3, metavar=("METHOD", "ACQ", "OUT"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        child(*args.child, args.workers)
+        return
+    methods = list(dict.fromkeys(args.methods))
+    with tempfile.TemporaryDirectory(prefix="envmatte-paper-scale-") as tmp:
+        root = args.keep or Path(tmp)
+        root.mkdir(parents=True, exist_ok=True)
+        paths = simulate_all(args, root, methods)
+        print(f"{args.scene} {args.resolution} x {args.resolution}, n = {args.n}, k = {args.k}, "
+              f"sigma = {args.sigma}, {args.spp} spp\n")
+        print(f"{'round':>5} {'method':<14} {'images':>6} {'mask s':>7} {'solve s':>8} {'write s':>7} {'px/s':>7} "
+              f"{'peak GB':>7} {'MSE':>8}  solve / dft")
+        for r in range(args.repeats):
+            rows = {}
+            for name in methods:
+                cmd = [sys.executable, __file__, "--child", name, str(paths[name]), str(Path(tmp) / f"{name}.zarr")]
+                if args.workers:
+                    cmd += ["--workers", str(args.workers)]
+                out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+                rows[name] = json.loads(out.strip().splitlines()[-1])
+            base = rows.get("dft", {}).get("solve")
+            for name, x in rows.items():
+                ratio = f"{x['solve'] / base:.2f}x" if base else "-"
+                print(f"{r + 1:>5} {name:<14} {x['images']:>6} {x['mask']:7.1f} {x['solve']:8.1f} {x['write']:7.1f} "
+                      f"{x['pixels'] / x['solve']:7.0f} {x['peak_gb']:7.2f} {x['mse']:8.5f}  {ratio}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

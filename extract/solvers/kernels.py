@@ -1,0 +1,147 @@
+"""Compiled per-pixel kernels for the batched solvers (numba): what numpy cannot do without large temporaries.
+
+:func:`support_normal_solve` is the inner step of :func:`extract.solvers.common.lstsq_support`: for every
+pixel, gather its support's block of the Gram matrix, add the ridge and solve the normal equations by
+Cholesky (LAPACK ``dposv`` from SciPy's ``cython_lapack``, so the same LAPACK numpy uses). numpy's batched
+``linalg.solve`` needs the gathered ``(B, s, s)`` blocks in memory first and factorises them by LU (twice the
+flops of Cholesky, measured 67% of the paper-scale solve); here each pixel's block lives only in a small
+workspace. The kernels release the GIL, so the extraction's threads run them on every core.
+"""
+
+from __future__ import annotations
+
+import llvmlite.binding as llvm
+import numpy as np
+from numba import njit, types
+from numba.extending import get_cython_function_address
+
+# LAPACK by symbol name, not by a pointer baked into the code: numba can then cache the compiled kernels
+# (the symbols are registered again on every import, before a cached kernel is loaded)
+for _name in ("dposv", "dgesv"):
+    llvm.add_symbol(f"envmatte_{_name}", get_cython_function_address("scipy.linalg.cython_lapack", _name))
+_ptr = types.voidptr
+_dposv = types.ExternalFunction("envmatte_dposv", types.void(*(_ptr,) * 8))
+_dgesv = types.ExternalFunction("envmatte_dgesv", types.void(*(_ptr,) * 8))
+
+
+@njit(nogil=True, cache=True)
+def _gather(G, cols, m, ridge, A, rhs, Aty_b):
+    for i in range(m):
+        ci = cols[i]
+        rhs[i] = Aty_b[ci]
+        for j in range(m):
+            A[i * m + j] = G[ci, cols[j]]
+        A[i * m + i] += ridge
+
+
+@njit(nogil=True, cache=True)
+def support_normal_solve(gram, rows, Aty, S, valid, g, ridge):
+    """Least squares of every pixel on its support from the normal equations.
+
+    Parameters
+    ----------
+    gram : ndarray, shape (P, R, R)
+        Gram matrices ``A^T A`` in the real layout (``P = 1``: one shared by every pixel).
+    rows : ndarray of int64, shape (B,)
+        Which Gram matrix each pixel uses.
+    Aty : ndarray, shape (B, R)
+    S, valid : ndarray, shape (B, s)
+        Each pixel's groups, and which of them are real (the rest is padding).
+    g : int
+        Reals per group (2 for a complex frequency).
+    ridge : float
+        Added to the diagonal (as :data:`extract.solvers.common.RIDGE` scaled by ``M``).
+
+    Returns
+    -------
+    coef : ndarray, shape (B, s * g)
+        The solution at each group's reals, 0 at padding.
+    fit : ndarray, shape (B,)
+        ``c^T A^T y`` at the solution (``||y||^2 - fit`` is the squared residual).
+    """
+    B, s = S.shape
+    size = s * g
+    coef = np.zeros((B, size))
+    fit = np.zeros(B)
+    A = np.empty(size * size)
+    A2 = np.empty(size * size)
+    rhs = np.empty(size)
+    rhs2 = np.empty(size)
+    cols = np.empty(size, np.int64)
+    where = np.empty(size, np.int64)
+    ipiv = np.empty(size, np.int32)
+    uplo = np.array([ord("L")], np.uint8)
+    n_ = np.empty(1, np.int32)
+    one = np.ones(1, np.int32)
+    info = np.zeros(1, np.int32)
+    for b in range(B):
+        m = 0
+        for j in range(s):
+            if valid[b, j]:
+                for t in range(g):
+                    cols[m] = g * S[b, j] + t
+                    where[m] = j * g + t
+                    m += 1
+        if m == 0:
+            continue
+        G = gram[rows[b]]
+        _gather(G, cols, m, ridge, A, rhs, Aty[b])
+        for i in range(m):
+            rhs2[i] = rhs[i]
+        n_[0] = m
+        _dposv(uplo.ctypes.data, n_.ctypes.data, one.ctypes.data, A.ctypes.data, n_.ctypes.data, rhs.ctypes.data, n_.ctypes.data, info.ctypes.data)
+        if info[0] != 0:
+            # not numerically positive definite (a padded or collinear support): LU, as numpy would
+            _gather(G, cols, m, ridge, A2, rhs, Aty[b])
+            _dgesv(n_.ctypes.data, one.ctypes.data, A2.ctypes.data, n_.ctypes.data, ipiv.ctypes.data, rhs.ctypes.data, n_.ctypes.data, info.ctypes.data)
+        f = 0.0
+        for i in range(m):
+            coef[b, where[i]] = rhs[i]
+            f += rhs[i] * rhs2[i]
+        fit[b] = f
+    return coef, fit
+
+
+@njit(nogil=True, cache=True)
+def residual_energy(gram, rows, Aty, X, g):
+    """Energy of every group of ``A^T (y - A X)``, from ``A^T y`` and the Gram rows of each pixel's non-zeros.
+
+    Parameters
+    ----------
+    gram, rows : ndarray
+        As for :func:`support_normal_solve`.
+    Aty : ndarray, shape (B, g K)
+    X : ndarray, shape (B, K)
+        Complex (``g = 2``, interleaved real and imaginary parts in the real layout) or real (``g = 1``);
+        sparse in the greedy solvers, so a pixel costs ``nnz x g K``, not a dense forward and adjoint product.
+
+    Returns
+    -------
+    ndarray, shape (B, K)
+        ``sum`` over each group's reals of the correlation squared (``|c_f|^2`` for a complex frequency).
+    """
+    B, K = X.shape
+    R = Aty.shape[1]
+    E = np.empty((B, K))
+    c = np.empty(R)
+    for b in range(B):
+        G = gram[rows[b]]
+        for j in range(R):
+            c[j] = Aty[b, j]
+        for f in range(K):
+            x = X[b, f]
+            if x != 0:
+                if g == 2:
+                    xr, xi = x.real, x.imag
+                    for j in range(R):
+                        c[j] -= xr * G[2 * f, j] + xi * G[2 * f + 1, j]
+                else:
+                    xr = x.real
+                    for j in range(R):
+                        c[j] -= xr * G[f, j]
+        for f in range(K):
+            e = 0.0
+            for t in range(g):
+                e += c[g * f + t] ** 2
+            E[b, f] = e
+    return E
