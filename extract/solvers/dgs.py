@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
-from .common import SolverResult, lstsq_support, noise_target
+from .common import RIDGE, SolverResult, _one_blas_thread, lstsq_support, noise_target
 
 
 def group_scores(energy: np.ndarray, weight: float = 0.5, radius: int = 1, grid: tuple | None = None) -> np.ndarray:
@@ -102,6 +102,36 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
     y = np.asarray(y, dtype=float)
     B = y.shape[0]
     tol = noise_target(noise, B, tol)
+    if hasattr(op, "gram_rows") and (op.grid is None or len(op.grid) == 1):
+        return _dgs_compiled(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors,
+                             allowed)
+    return _dgs_batched(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed)
+
+
+def _dgs_compiled(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed):
+    """:func:`dgs` by :func:`extract.solvers.kernels.dgs_pixels`: each pixel to the end in compiled code."""
+    B, g = len(y), op.group_size
+    gram, rows = op.gram_rows(B)
+    Aty = np.ascontiguousarray(op.real_adjoint(y), dtype=float)
+    X0r = np.zeros_like(Aty)
+    if X0 is not None:
+        X0r[:, 0::g] = X0.real
+        if g == 2:
+            X0r[:, 1::2] = X0.imag
+    allowed = np.zeros((0, 0), bool) if allowed is None else np.ascontiguousarray(allowed, dtype=bool)
+    prune_w2 = neighbor_weight**2 if prune_neighbors else 0.0
+    with _one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
+        best, res, iters = kernels.dgs_pixels(gram, rows, Aty, np.einsum("bm,bm->b", y, y), X0r, int(K),
+                                              float(neighbor_weight**2), int(radius), int(max_iter),
+                                              np.ascontiguousarray(tol, dtype=float), int(patience), allowed,
+                                              float(prune_w2), g, RIDGE * y.shape[1])
+    X = best[:, 0::2] + 1j * best[:, 1::2] if g == 2 else best
+    return SolverResult.of(X, res, iters)
+
+
+def _dgs_batched(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed):
+    """:func:`dgs` in numpy over the whole batch (any group grid, any operator with ``residual_correlation``)."""
+    B = y.shape[0]
     X = np.zeros((B, op.shape[1]), dtype=op.dtype) if X0 is None else X0.copy()
     best = np.zeros_like(X)
     res = np.where(np.linalg.norm(y, axis=1) > 0, 1.0, 0.0)
