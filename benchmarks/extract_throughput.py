@@ -94,7 +94,7 @@ def throughput(args) -> None:
 def memory(args) -> None:
     code = (
         "import resource, time, sys\n"
-        "from extract.pipeline import extract\n"
+        "from envmatte.extract.pipeline import extract\n"
         "t = time.perf_counter(); m = extract(sys.argv[1], progress=False)\n"
         "print(f'{m.pixels.size} px in {time.perf_counter() - t:.1f} s; peak RSS '\n"
         "      f'{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB')\n"

@@ -64,7 +64,7 @@ def _top(z: np.ndarray, k: int) -> np.ndarray:
 def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1,
         max_iter: int = 30, tol: float = 1e-9, patience: int = 2, X0: np.ndarray | None = None,
         prune_neighbors: bool = False, noise: np.ndarray | None = None,
-        allowed: np.ndarray | None = None) -> SolverResult:
+        allowed: np.ndarray | None = None, Aty: np.ndarray | None = None) -> SolverResult:
     """Recover ``K``-group-sparse ``X`` from ``y = Re(E X)`` for a batch of pixels.
 
     Parameters
@@ -92,6 +92,8 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
         then needs ``K`` above the true sparsity; by default the group prior
         steers only the candidate selection and pruning keeps the ``K``
         strongest least-squares coefficients (CoSaMP's rule).
+    Aty : ndarray, shape (B, g K_band), optional
+        ``op.real_adjoint(y)`` if already computed (AdaDGS computes it once for every ``K``).
 
     Returns
     -------
@@ -102,17 +104,28 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
     y = np.asarray(y, dtype=float)
     B = y.shape[0]
     tol = noise_target(noise, B, tol)
-    if hasattr(op, "gram_rows") and (op.grid is None or len(op.grid) == 1):
-        return _dgs_compiled(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors,
-                             allowed)
-    return _dgs_batched(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed)
+    # CoSaMP's 2K new candidates per iteration. Capping them so the merged least squares stays determined
+    # (3K g <= M) was measured 15% faster on the goblet's pixels and left a larger residual (mean 0.063
+    # against 0.048): not worth it
+    new = 2 * K
+    if _compiled(op):
+        return _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors,
+                             allowed, Aty)
+    return _dgs_batched(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors,
+                        allowed, Aty)
 
 
-def _dgs_compiled(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed):
+def _compiled(op) -> bool:
+    """Whether :func:`extract.solvers.kernels.dgs_pixels` serves ``op`` (its Gram matrices, groups on a line)."""
+    return hasattr(op, "gram_rows") and (op.grid is None or len(op.grid) == 1)
+
+
+def _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
     """:func:`dgs` by :func:`extract.solvers.kernels.dgs_pixels`: each pixel to the end in compiled code."""
     B, g = len(y), op.group_size
     gram, rows = op.gram_rows(B)
-    Aty = np.ascontiguousarray(op.real_adjoint(y), dtype=float)
+    Aty = np.ascontiguousarray(op.real_adjoint(y) if Aty is None else Aty, dtype=float)
+    yy = np.einsum("bm,bm->b", y, y)
     X0r = np.zeros_like(Aty)
     if X0 is not None:
         X0r[:, 0::g] = X0.real
@@ -121,7 +134,7 @@ def _dgs_compiled(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0
     allowed = np.zeros((0, 0), bool) if allowed is None else np.ascontiguousarray(allowed, dtype=bool)
     prune_w2 = neighbor_weight**2 if prune_neighbors else 0.0
     with _one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
-        best, res, iters = kernels.dgs_pixels(gram, rows, Aty, np.einsum("bm,bm->b", y, y), X0r, int(K),
+        best, res, iters = kernels.dgs_pixels(gram, rows, Aty, yy, X0r, int(K), int(new),
                                               float(neighbor_weight**2), int(radius), int(max_iter),
                                               np.ascontiguousarray(tol, dtype=float), int(patience), allowed,
                                               float(prune_w2), g, RIDGE * y.shape[1])
@@ -129,7 +142,7 @@ def _dgs_compiled(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0
     return SolverResult.of(X, res, iters)
 
 
-def _dgs_batched(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed):
+def _dgs_batched(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
     """:func:`dgs` in numpy over the whole batch (any group grid, any operator with ``residual_correlation``)."""
     B = y.shape[0]
     X = np.zeros((B, op.shape[1]), dtype=op.dtype) if X0 is None else X0.copy()
@@ -138,7 +151,8 @@ def _dgs_batched(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0,
     iters = np.zeros(B, dtype=int)
     stale = np.zeros(B, dtype=int)
     active = res > tol
-    Aty, yy = op.real_adjoint(y), np.einsum("bm,bm->b", y, y)
+    Aty = op.real_adjoint(y) if Aty is None else Aty
+    yy = np.einsum("bm,bm->b", y, y)
     for _ in range(max_iter):
         if not active.any():
             break
@@ -147,7 +161,7 @@ def _dgs_batched(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0,
         proxy = group_scores(residual_energy(opa, Aty[idx], Xa), neighbor_weight, radius, op.grid)
         if allowed is not None:
             proxy = np.where(allowed[idx], proxy, 0.0)
-        merged = _top(proxy, 2 * K) | (Xa != 0)
+        merged = _top(proxy, new) | (Xa != 0)
         b = lstsq_support(opa, ya, merged, Aty=Aty[idx], yy=yy[idx])
         keep = _top(group_scores(np.abs(b) ** 2, neighbor_weight if prune_neighbors else 0.0, radius, op.grid), K)
         Xn, rn = lstsq_support(opa, ya, keep, with_residual=True, Aty=Aty[idx], yy=yy[idx])
@@ -208,13 +222,14 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     stale = np.zeros(B, dtype=int)
     tol = noise_target(noise, B, tol)
     active = res > tol
+    Aty = op.real_adjoint(y)  # once for every K: it does not depend on K
     for k in k_schedule(K_max, growth):
         if not active.any():
             break
         idx = np.nonzero(active)[0]
         # cold start: a wrong smaller-K support can trap a warm one
         sub = {**kw, "allowed": allowed[idx]} if allowed is not None else kw
-        r = dgs(op.take(idx), y[idx], k, patience=inner_patience, **sub)
+        r = dgs(op.take(idx), y[idx], k, patience=inner_patience, Aty=Aty[idx], **sub)
         Xk, rk = r.X, r.residual
         iters[idx] += r.iterations
         gain = rk < stall * res[idx]

@@ -204,12 +204,13 @@ def _columns(sel, g, cols):
 
 
 @njit(nogil=True, cache=True)
-def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, max_iter, tol, patience, allowed, prune_w2, g, ridge):
+def dgs_pixels(gram, rows, Aty, yy, X0, K, new, w2, radius, max_iter, tol, patience, allowed, prune_w2, g,
+               ridge):
     """DGS (CoSaMP with the group prior) for every pixel to the end, in the real layout.
 
     The compiled form of :func:`extract.solvers.dgs.dgs` on a line of groups: same selection, pruning and
     stopping rules, each pixel iterating until it stops (no batch bookkeeping). ``X0`` ``(B, R)`` is the
-    warm start (zeros: cold), ``allowed`` ``(B, K_band)`` or ``(0, 0)`` for every group, ``w2`` and
+    warm start (zeros: cold), ``new`` the candidates merged per iteration (CoSaMP's ``2K``), ``allowed`` ``(B, K_band)`` or ``(0, 0)`` for every group, ``w2`` and
     ``prune_w2`` the squared neighbour weights of selection and pruning, ``tol`` per pixel.
 
     Returns
@@ -233,7 +234,7 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, max_iter, tol, patience, 
                     nz += 1
                     break
         start = max(start, nz)
-    cap = (2 * K + max(K, start)) * g
+    cap = (new + max(K, start)) * g
     work = _workspace(cap)
     cols = np.empty(cap, np.int64)
     c = np.empty(R)
@@ -269,9 +270,9 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, max_iter, tol, patience, 
                 for f in range(band):
                     if not allowed[b, f]:
                         z[f] = 0.0
-            # merge the 2K best candidates with the current support, least squares on the union
+            # merge the `new` best candidates with the current support, least squares on the union
             sel[:] = False
-            _select(z, 2 * K, sel)
+            _select(z, new, sel)
             for f in range(band):
                 for t in range(g):
                     if x[g * f + t] != 0:

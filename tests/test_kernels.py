@@ -1,0 +1,128 @@
+"""The compiled solver kernels (extract/solvers/kernels.py) against their numpy forms and LAPACK through numpy."""
+
+import importlib
+
+import numpy as np
+import pytest
+from envmatte.extract.operators import BlockOperator, FrequencyOperator, band
+from envmatte.extract.solvers import kernels
+from envmatte.extract.solvers.common import RIDGE, lstsq_support
+from envmatte.simulate.backdrops import period
+
+dgs_mod = importlib.import_module("envmatte.extract.solvers.dgs")
+
+
+def _op(n=256, k=2, M=60, seed=0):
+    rng = np.random.default_rng(seed)
+    N = period(n, k, 11)
+    return FrequencyOperator(np.sort(rng.choice(N, M, replace=False)), band(n, k, 10), N)
+
+
+def _planted(op, B, s, seed=1):
+    rng = np.random.default_rng(seed)
+    X = np.zeros((B, op.shape[1]), complex)
+    for b in range(B):
+        idx = rng.integers(0, op.shape[1] - s) + np.arange(s)
+        X[b, idx] = rng.uniform(0.2, 1.0, s) * np.exp(1j * rng.uniform(0, 2 * np.pi, s))
+    return X
+
+
+def test_normal_solve_matches_numpy_and_falls_back_to_lu():
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((30, 16))
+    G = A.T @ A
+    S = np.array([[0, 3, 5, 9], [2, 4, 6, 0]])
+    valid = np.array([[True, True, True, True], [True, True, True, False]])  # the second pixel padded
+    Aty = rng.standard_normal((2, 16))
+    coef, fit = kernels.support_normal_solve(G[None], np.zeros(2, np.int64), Aty, S, valid, 1, 0.0)
+    for b in range(2):
+        cols = S[b][valid[b]]
+        x = np.linalg.solve(G[np.ix_(cols, cols)], Aty[b, cols])
+        np.testing.assert_allclose(coef[b][valid[b]], x, rtol=1e-10)
+        assert fit[b] == pytest.approx(x @ Aty[b, cols], rel=1e-10)
+        assert np.all(coef[b][~valid[b]] == 0)
+    # an indefinite matrix: Cholesky fails, the LU fallback still solves it (as numpy's solve would)
+    H = np.diag([2.0, -1.0, 3.0])
+    coef, _ = kernels.support_normal_solve(H[None], np.zeros(1, np.int64), np.ones((1, 3)), np.array([[0, 1, 2]]),
+                                           np.ones((1, 3), bool), 1, 0.0)
+    np.testing.assert_allclose(coef[0], [0.5, -1.0, 1 / 3], rtol=1e-12)
+
+
+def test_residual_energy_matches_the_gram_formula():
+    op = _op(M=50)
+    rng = np.random.default_rng(2)
+    X = _planted(op, 7, 3)
+    y = rng.standard_normal((7, 50))
+    Aty = op.real_adjoint(y)
+    want = np.abs(op.adjoint(y - op.forward(X))) ** 2  # A^T (y - A X) from the dense operator
+    got = kernels.residual_energy(op.gram[None], np.zeros(7, np.int64), Aty, X, 2)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * want.max())
+    # real block weights, one matrix per pixel (Duan et al.'s fine level)
+    Ab = rng.standard_normal((3, 20, 6))
+    opb = BlockOperator(Ab, (1, 2, 3))
+    w = np.where(rng.random((3, 6)) < 0.4, rng.random((3, 6)), 0.0)
+    yb = rng.standard_normal((3, 20))
+    g, rows = opb.gram_rows(3)
+    got = kernels.residual_energy(g, rows, opb.real_adjoint(yb), w, 1)
+    np.testing.assert_allclose(got, opb.adjoint(yb - opb.forward(w)) ** 2, rtol=1e-9)
+
+
+def test_compiled_dgs_equals_the_numpy_form():
+    # well-determined supports (K = 3, M = 60): the two forms take the same steps, not only the same answer
+    op = _op(M=60)
+    X = _planted(op, 300, 3)
+    rng = np.random.default_rng(4)
+    y = op.forward(X) + 0.01 * rng.standard_normal((300, 60))
+    tol = np.full(300, 1e-9)
+    args = (op, y, 3, 6, 0.5, 1, 30, tol, 2, None, False, None, None)
+    a, c = dgs_mod._dgs_batched(*args), dgs_mod._dgs_compiled(*args)
+    assert np.array_equal(a.X != 0, c.X != 0)
+    np.testing.assert_array_equal(a.iterations, c.iterations)
+    np.testing.assert_allclose(c.residual, a.residual, rtol=1e-8)
+    np.testing.assert_allclose(c.X, a.X, atol=1e-9)
+    # noise-free: both recover the planted signal
+    clean = dgs_mod._dgs_compiled(op, op.forward(X), *args[2:])
+    assert np.mean(np.linalg.norm(clean.X - X, axis=1) / np.linalg.norm(X, axis=1) < 1e-6) >= 0.99
+
+
+def test_compiled_dgs_honours_allowed_groups_and_warm_starts():
+    op = _op(M=60)
+    X = _planted(op, 50, 2)
+    y = op.forward(X)
+    allowed = np.ones((50, op.shape[1]), bool)
+    allowed[:, :64] = False
+    r = dgs_mod.dgs(op, y, 2, allowed=allowed)
+    assert not np.any(r.X[:, :64])
+    # a warm start off the truth (one wrong group added): both forms take the same steps from it
+    X0 = X.copy()
+    X0[:, -1] = 0.3
+    args = (op, y, 2, 4, 0.5, 1, 30, np.full(50, 1e-9), 2, X0, False, allowed, None)
+    a, c = dgs_mod._dgs_batched(*args), dgs_mod._dgs_compiled(*args)
+    np.testing.assert_array_equal(a.iterations, c.iterations)
+    np.testing.assert_allclose(c.X, a.X, atol=1e-9)
+    np.testing.assert_allclose(c.X, X, atol=1e-6)
+
+
+def test_lstsq_support_without_gram_rows_uses_numpy():
+    class Plain:  # a user's operator that only gathers Gram blocks
+        group_size, dtype = 2, complex
+
+        def __init__(self, op):
+            self.op = op
+
+        def real_adjoint(self, y):
+            return self.op.real_adjoint(y)
+
+        def gram_block(self, cols):
+            return self.op.gram_block(cols)
+
+    op = _op(M=40)
+    rng = np.random.default_rng(5)
+    y = rng.standard_normal((4, 40))
+    mask = np.zeros((4, op.shape[1]), bool)
+    mask[:, [3, 4, 50]] = True
+    a, ra = lstsq_support(op, y, mask, with_residual=True)
+    b, rb = lstsq_support(Plain(op), y, mask, with_residual=True)
+    np.testing.assert_allclose(a, b, rtol=1e-9)
+    np.testing.assert_allclose(ra, rb, rtol=1e-9)
+    assert RIDGE < 1e-10  # the ridge both forms add is negligible against diag(G) ~ M / 2
