@@ -260,8 +260,9 @@ def extract_gaussians(acq, fg: np.ndarray, *, second: float, max_boxes: int, pro
         return out
 
     extra = {} if batch is None else {"batch": batch}
+    # per-pixel SciPy fits hold the GIL: forked processes, not threads, use every core
     F, rho, px, parts = stream_pixels(acq, fg, solve, desc="extracting (chuang)", progress=progress, workers=workers,
-                                      **extra)
+                                      processes=True, **extra)
     c = acq.shape[2]
     counts = parts.pop("gaussians", np.zeros((0, c), np.int8))
     if not parts:

@@ -210,15 +210,17 @@ def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progres
     ambient = ambient_frames(acq.entries)
     extra = {} if batch is None else {"batch": batch}
     F, rho, px, lines = stream_pixels(
+        # per-pixel SciPy NNLS holds the GIL: forked processes, not threads, use every core
         acq, fg, lambda sig: first_batch(sig, patterns, ambient, max_lines, noise),
-        desc="extracting (qian-coherent, pass 1)", progress=progress, workers=workers, **extra)
+        desc="extracting (qian-coherent, pass 1)", progress=progress, workers=workers, processes=True, **extra)
     lines = lines or empty_lines(0, c, max_lines)
     lookup = np.full((h, w), -1, np.int64)
     lookup.ravel()[px] = np.arange(len(px))
     first = {**lines, "lookup": lookup}
     _, _, px2, lines2 = stream_pixels(
         acq, fg, lambda sig, p: second_batch(sig, p, first, patterns, ambient, w, n, max_lines, noise),
-        desc="extracting (qian-coherent, pass 2)", progress=progress, workers=workers, with_pixels=True, **extra)
+        desc="extracting (qian-coherent, pass 2)", progress=progress, workers=workers, with_pixels=True,
+        processes=True, **extra)
     resolved = lines2.pop("resolved") if lines2 else np.zeros((0, c, 2), bool)
     lines = lines2 or lines
     meta = {"k": k, "N": fams["row"][0].N, "M": [f.M for f in fams["row"]],

@@ -9,8 +9,9 @@ measurement matrix per family, so a batch costs little more than one pixel.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -87,8 +88,31 @@ def compute_mask(acq, threshold: float = mask_mod.MASK_THRESHOLD) -> np.ndarray:
     return mask_mod.object_mask(diff, threshold)
 
 
+#: The batch solver a forked worker process runs (set in the parent before the fork: never pickled).
+_FORKED_SOLVE = None
+
+
+def _forked_init(solve) -> None:
+    global _FORKED_SOLVE  # noqa: PLW0603 - one solver per worker process, inherited through fork
+    _FORKED_SOLVE = solve
+
+
+def _forked_call(sig, px, with_pixels: bool):
+    return _FORKED_SOLVE(sig, px) if with_pixels else _FORKED_SOLVE(sig)
+
+
+def _executor(workers: int, processes: bool, solve):
+    """Threads, or forked processes for a solver that holds the GIL (where the platform can fork)."""
+    if processes and workers > 1 and "fork" in multiprocessing.get_all_start_methods():
+        # fork: the workers inherit `solve` and everything it closes over (tables, a first pass's results)
+        return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                                   initializer=_forked_init, initargs=(solve,)), True
+    return ThreadPoolExecutor(workers), False
+
+
 def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progress: bool = True,
-                  workers: int | None = None, batch: int = BATCH, with_pixels: bool = False):
+                  workers: int | None = None, batch: int = BATCH, with_pixels: bool = False,
+                  processes: bool = False):
     """``F``, ``rho`` of every pixel, and ``solve`` over the foreground pixels in batches.
 
     Parameters
@@ -108,6 +132,10 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
     with_pixels : bool
         Call ``solve(signals, pixels)`` with the batch's flat pixel indices (for methods that look at a
         pixel's neighbours).
+    processes : bool
+        Solve in forked worker processes instead of threads: for solvers that hold the GIL (per-pixel
+        SciPy calls), which threads cannot run on two cores at once. Batches and results are pickled;
+        ``solve`` is inherited through the fork. Threads where the platform cannot fork.
 
     Returns
     -------
@@ -129,8 +157,8 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
     batch = int(min(batch, max(256, -(-total // (2 * workers)))))
     # one BLAS thread per worker: the batched small solves scale across workers far better than BLAS threads
     limits = threadpool_limits(1)
-    with ThreadPoolExecutor(workers) as pool, tqdm(total=total, desc=desc, unit="px", disable=not progress,
-                                                   leave=False) as bar:
+    pool, forked = _executor(workers, processes, solve)
+    with pool, tqdm(total=total, desc=desc, unit="px", disable=not progress, leave=False) as bar:
 
         def run(sig, px):
             out = solve(sig, px) if with_pixels else solve(sig)
@@ -139,7 +167,12 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
 
         def flush():
             pixels.append(np.concatenate(pending_px))
-            futures.append(pool.submit(run, np.concatenate(pending), pixels[-1]))
+            sig = np.concatenate(pending)
+            if forked:
+                futures.append(pool.submit(_forked_call, sig, pixels[-1], with_pixels))
+                futures[-1].add_done_callback(lambda _, n=len(sig): bar.update(n))
+            else:
+                futures.append(pool.submit(run, sig, pixels[-1]))
             pending.clear()
             pending_px.clear()
             # bound the batches read ahead of the solvers (memory)

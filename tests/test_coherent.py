@@ -88,3 +88,25 @@ def test_float32_frames_give_the_float64_supports(tmp_path, rng):
         sa = [set(i[w > 1e-3]) for i, w in zip(a[f"{axis}_index"][:, 0], a[f"{axis}_weight"][:, 0], strict=True)]
         sb = [set(i[w > 1e-3]) for i, w in zip(b[f"{axis}_index"][:, 0], b[f"{axis}_weight"][:, 0], strict=True)]
         assert sa == sb
+
+
+def test_forked_workers_give_what_one_thread_gives(tmp_path, rng, monkeypatch):
+    # 729 pixels: three batches of 256, solved by two forked processes (the solver holds the GIL) against one
+    # thread in this process; both passes (the second reads the first's results through the fork)
+    from envmatte.extract import stream
+
+    path, Wr, _ = spread_acquisition(tmp_path / "a", rng, h=27, w=27)
+    one = extract(path, method="qian-coherent", mask="all", progress=False, workers=1)
+    kinds, executor = [], stream._executor
+
+    def spy(*args):
+        pool, forked = executor(*args)
+        kinds.append(forked)
+        return pool, forked
+
+    monkeypatch.setattr(stream, "_executor", spy)
+    two = extract(path, method="qian-coherent", mask="all", progress=False, workers=2)
+    assert kinds == [True, True]  # both passes forked
+    for key in ("pixels", "row_index", "row_weight", "col_index", "col_weight", "residual"):
+        np.testing.assert_array_equal(getattr(two, key), getattr(one, key))
+    assert (_row_w1(two, Wr) < 1e-3).mean() == 1.0
