@@ -93,7 +93,7 @@ _FORKED_SOLVE = None
 
 
 def _forked_init(solve) -> None:
-    global _FORKED_SOLVE  # noqa: PLW0603 - one solver per worker process, inherited through fork
+    global _FORKED_SOLVE  # one solver per worker process, inherited through the fork
     _FORKED_SOLVE = solve
 
 
@@ -170,7 +170,8 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
             sig = np.concatenate(pending)
             if forked:
                 futures.append(pool.submit(_forked_call, sig, pixels[-1], with_pixels))
-                futures[-1].add_done_callback(lambda _, n=len(sig): bar.update(n))
+                count = len(sig)
+                futures[-1].add_done_callback(lambda _: bar.update(count))
             else:
                 futures.append(pool.submit(run, sig, pixels[-1]))
             pending.clear()
