@@ -126,3 +126,28 @@ def test_lstsq_support_without_gram_rows_uses_numpy():
     np.testing.assert_allclose(a, b, rtol=1e-9)
     np.testing.assert_allclose(ra, rb, rtol=1e-9)
     assert RIDGE < 1e-10  # the ridge both forms add is negligible against diag(G) ~ M / 2
+
+
+def test_compiled_dgs_on_a_block_grid_equals_the_numpy_form():
+    # Duan et al.'s levels: real block weights on a 2-D grid (the prior scores a block with its 4 neighbours),
+    # one shared matrix (coarse) and one per pixel (fine)
+    rng = np.random.default_rng(7)
+    G = 6
+    A = rng.random((40, G * G)) - 0.5
+    w = np.zeros((80, G * G))
+    for b in range(80):
+        r, c = rng.integers(0, G - 1, 2)
+        for dr, dc in ((0, 0), (0, 1), (1, 0)):
+            w[b, (r + dr) * G + c + dc] = rng.uniform(0.2, 1.0)
+    for op in (BlockOperator(A, (1, G, G)), BlockOperator(A + 0.1 * rng.random((80, 40, G * G)), (1, G, G))):
+        y = op.forward(w) + 1e-3 * rng.standard_normal((80, 40))
+        args = (op, y, 3, 6, 0.5, 1, 30, np.full(80, 1e-9), 2, None, False, None, None)
+        a, c = dgs_mod._dgs_batched(*args), dgs_mod._dgs_compiled(*args)
+        assert np.array_equal(a.X != 0, c.X != 0)
+        np.testing.assert_array_equal(a.iterations, c.iterations)
+        np.testing.assert_allclose(c.X, a.X, atol=1e-9)
+    # the 2-D scores themselves against group_scores
+    e = rng.random((1, 2 * G * G))
+    z = np.empty(2 * G * G)
+    kernels._scores(e[0], 0.25, 1, G, G, z)
+    np.testing.assert_array_equal(z, dgs_mod.group_scores(e, 0.5, 1, (2, G, G))[0])

@@ -116,8 +116,8 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
 
 
 def _compiled(op) -> bool:
-    """Whether :func:`extract.solvers.kernels.dgs_pixels` serves ``op`` (its Gram matrices, groups on a line)."""
-    return hasattr(op, "gram_rows") and (op.grid is None or len(op.grid) == 1)
+    """Whether :func:`extract.solvers.kernels.dgs_pixels` serves ``op`` (it offers its Gram matrices)."""
+    return hasattr(op, "gram_rows")
 
 
 def _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
@@ -133,9 +133,12 @@ def _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patienc
             X0r[:, 1::2] = X0.imag
     allowed = np.zeros((0, 0), bool) if allowed is None else np.ascontiguousarray(allowed, dtype=bool)
     prune_w2 = neighbor_weight**2 if prune_neighbors else 0.0
+    # the group prior's layout: a line, or planes whose last two axes are the backdrop's block rows and columns
+    grid = (1, op.shape[1]) if op.grid is None or len(op.grid) == 1 else tuple(op.grid[-2:])
     with _one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
         best, res, iters = kernels.dgs_pixels(gram, rows, Aty, yy, X0r, int(K), int(new),
-                                              float(neighbor_weight**2), int(radius), int(max_iter),
+                                              float(neighbor_weight**2), int(radius), int(grid[0]), int(grid[1]),
+                                              int(max_iter),
                                               np.ascontiguousarray(tol, dtype=float), int(patience), allowed,
                                               float(prune_w2), g, RIDGE * y.shape[1])
     X = best[:, 0::2] + 1j * best[:, 1::2] if g == 2 else best

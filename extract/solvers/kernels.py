@@ -156,16 +156,25 @@ def residual_energy(gram, rows, Aty, X, g):
 
 
 @njit(nogil=True, cache=True)
-def _scores(e, w2, radius, z):
-    """DGS's scores on a line of groups, as :func:`extract.solvers.dgs.group_scores` (same summation order)."""
+def _scores(e, w2, radius, rows, cols, z):
+    """DGS's scores, as :func:`extract.solvers.dgs.group_scores` (same summation order): the groups laid out
+    as planes of ``rows x cols`` (``rows = 1``: a line), neighbours along a row, then along a column."""
     n = len(e)
     for f in range(n):
         v = e[f]
+        c = f % cols
         for t in range(1, radius + 1):
-            if f - t >= 0:
+            if c - t >= 0:
                 v += w2 * e[f - t]
-            if f + t < n:
+            if c + t < cols:
                 v += w2 * e[f + t]
+        if rows > 1:
+            r = (f // cols) % rows
+            for t in range(1, radius + 1):
+                if r - t >= 0:
+                    v += w2 * e[f - t * cols]
+                if r + t < rows:
+                    v += w2 * e[f + t * cols]
         z[f] = v
 
 
@@ -204,11 +213,12 @@ def _columns(sel, g, cols):
 
 
 @njit(nogil=True, cache=True)
-def dgs_pixels(gram, rows, Aty, yy, X0, K, new, w2, radius, max_iter, tol, patience, allowed, prune_w2, g,
-               ridge):
+def dgs_pixels(gram, rows, Aty, yy, X0, K, new, w2, radius, grid_rows, grid_cols, max_iter, tol, patience,
+               allowed, prune_w2, g, ridge):
     """DGS (CoSaMP with the group prior) for every pixel to the end, in the real layout.
 
-    The compiled form of :func:`extract.solvers.dgs.dgs` on a line of groups: same selection, pruning and
+    The compiled form of :func:`extract.solvers.dgs.dgs` (groups on a line, or on planes of ``grid_rows x
+    grid_cols`` blocks: the operator's ``grid``'s last two axes): same selection, pruning and
     stopping rules, each pixel iterating until it stops (no batch bookkeeping). ``X0`` ``(B, R)`` is the
     warm start (zeros: cold), ``new`` the candidates merged per iteration (CoSaMP's ``2K``), ``allowed`` ``(B, K_band)`` or ``(0, 0)`` for every group, ``w2`` and
     ``prune_w2`` the squared neighbour weights of selection and pruning, ``tol`` per pixel.
@@ -265,7 +275,7 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, new, w2, radius, max_iter, tol, patie
                 for t in range(g):
                     v += c[g * f + t] ** 2
                 e[f] = v
-            _scores(e, w2, radius, z)
+            _scores(e, w2, radius, grid_rows, grid_cols, z)
             if use_allowed:
                 for f in range(band):
                     if not allowed[b, f]:
@@ -287,7 +297,7 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, new, w2, radius, max_iter, tol, patie
                 for t in range(g):
                     v += work[2][i + t] ** 2
                 e[cols[i] // g] = v
-            _scores(e, prune_w2, radius, z)
+            _scores(e, prune_w2, radius, grid_rows, grid_cols, z)
             sel[:] = False
             _select(z, K, sel)
             m = _columns(sel, g, cols)
