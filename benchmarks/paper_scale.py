@@ -4,12 +4,13 @@ Simulates ``goblet`` (512 x 512 camera, n = 1024, k = 2, sigma = 0.1, 64 spp, tr
 then the DFT method's full-sampling acquisition from the same traced transport (``simulate(reuse=...)``:
 only its frames are new), and extracts each method in its own child process (so each one's peak memory is
 its own), alternating the methods ``--repeats`` times so a slow spell of the machine falls on all of them.
-Prints, per method: mask, solve and write seconds, pixels per second, peak memory (RSS), the checkerboard
+Prints the simulation's stages (trace, frames, references, ground truth) and, per method: mask, solve and
+write seconds, pixels per second, peak memory (RSS), the checkerboard
 MSE (so no speed-up hides a change of result), and each round's ratio of every method's solve to the DFT
 method's. The number issue 12 quotes; ``extract_throughput.py`` keeps the per-pixel solver comparison.
 
     .venv/bin/python benchmarks/paper_scale.py [--scene goblet] [--resolution 512] [--repeats 1] [METHOD ...]
-    .venv/bin/python benchmarks/paper_scale.py --keep DIR     # keep the acquisitions (rerun with --reuse DIR)
+    .venv/bin/python benchmarks/paper_scale.py --keep DIR     # keep the acquisitions (a rerun with it reuses them)
 """
 
 from __future__ import annotations
@@ -63,8 +64,10 @@ def simulate_all(args, root: Path, methods) -> dict:
             plan = get_method(name).make_plan(scene.n, scene.render["seed"], **_capture(name, args))
             t0 = time.perf_counter()
             simulate(scene, paths[name], plan=plan, method=name, progress=False, reuse=first)
-            what = "from the same transport" if first else "simulated (trace, frames, references, ground truth)"
-            print(f"{name}: {plan.m} images {what} in {time.perf_counter() - t0:.1f} s", flush=True)
+            stages = json.loads((paths[name] / "manifest.json").read_text())["provenance"].get("seconds", {})
+            what = "from the same transport" if first else "simulated"
+            print(f"{name}: {plan.m} images {what} in {time.perf_counter() - t0:.1f} s ("
+                  + ", ".join(f"{k} {v:.1f} s" for k, v in stages.items()) + ")", flush=True)
         first = first or paths[name]
     return paths
 

@@ -16,6 +16,7 @@ import os
 import platform
 import shutil
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -135,6 +136,7 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
     ref_seed = seed
     ref_entries = [e for e in plan.frames if e["family"] in acq.REFERENCE_FAMILIES]
     donor = _donor(scene, mode_cls.name, reuse) if reuse is not None else None
+    clock = _Clock()
     # the reference frames pass through the display and camera: reusable only when those,
     # and the backdrops they show (another method's plan may differ), match
     same_devices = donor is not None and all(donor.manifest.get(key) == json.loads(json.dumps(getattr(scene, key)))
@@ -147,12 +149,14 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
             shutil.copytree(donor.path / part, tmp / part)
     else:
         truth_T = _trace(scene, True, seed, "tracing transport", progress)
+    clock.lap("trace")
 
     if mode_cls is modes.TransportMode:
         mode = modes.TransportMode(scene, transports=truth_T)
     else:
         mode = modes.DirectMode(scene, True)
     frames = _render_into(tmp / "frames.zarr", mode, plan.frames, scene, f"rendering frames ({mode.name})", progress)
+    clock.lap("frames")
     if not same_devices:
         if mode_cls is modes.TransportMode:
             ref_mode = modes.TransportMode(scene, transports=_trace(scene, False, ref_seed,
@@ -161,10 +165,12 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
             ref_mode = modes.DirectMode(scene, False, seed=ref_seed)
         _render_into(tmp / "reference.zarr", ref_mode, ref_entries, scene, "rendering reference frames", progress,
                      stream="reference")
+    clock.lap("reference")
     if donor is None:
         truth, truth_info = _write_truth(scene, truth_T, tmp / "truth.zarr", progress)
     else:
         truth, truth_info = zarr.open_group(str(tmp / "truth.zarr"), mode="r"), donor.manifest["truth"]
+    clock.lap("truth")
     preview.write(tmp / "preview.png", truth["checker"][..., 0], frames, plan.frames)
 
     import drjit
@@ -191,8 +197,21 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
                          "numpy": np.__version__, "zarr": zarr.__version__, "python": sys.version.split()[0]},
             "machine": platform.platform(), "created": datetime.datetime.now(datetime.UTC).isoformat(),
             "command": sys.argv,
+            "seconds": clock.laps,
         },
     }
+
+
+class _Clock:
+    """Wall-clock seconds of each stage, for the manifest (``provenance.seconds``)."""
+
+    def __init__(self):
+        self.laps, self._t = {}, time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = round(now - self._t, 3)
+        self._t = now
 
 
 def _write_truth(scene, transports, path: Path, progress: bool):

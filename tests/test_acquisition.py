@@ -36,6 +36,8 @@ def test_acquisition_layout_and_manifest(acquired):
     assert (out / "preview.png").stat().st_size > 1000
     prov = m["provenance"]
     assert prov["scene"] == "sphere" and "mitsuba" in prov["versions"] and prov["scene_file"]
+    assert list(prov["seconds"]) == ["trace", "frames", "reference", "truth"]
+    assert all(v >= 0 for v in prov["seconds"].values())
     frames = a.frames[:]
     assert np.all(np.isfinite(frames)) and frames.min() >= 0
 
