@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import scipy.fft
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,21 @@ class FrequencyOperator:
     omega: np.ndarray
     freqs: np.ndarray
     N: int
+    fft: bool | None = None
+
+    @cached_property
+    def use_fft(self) -> bool:
+        """Apply :meth:`forward` and the adjoints by FFT (``fft`` None: where :data:`FFT_FACTOR` says it is cheaper)."""
+        if self.fft is not None:
+            return bool(self.fft)
+        M, K = len(self.omega), len(self.freqs)
+        return M * K > FFT_FACTOR * self.N * np.log2(self.N)
+
+    def _spectrum(self, y: np.ndarray) -> np.ndarray:
+        """``sum_t y_t exp(-2 pi i f t / N)`` at the band's frequencies: the zero-filled frames' FFT."""
+        full = np.zeros((len(y), self.N))
+        full[:, np.asarray(self.omega)] = y
+        return scipy.fft.rfft(full, axis=1)[:, np.asarray(self.freqs)]
 
     @cached_property
     def E(self) -> np.ndarray:
@@ -62,7 +78,12 @@ class FrequencyOperator:
 
     def real_adjoint(self, y: np.ndarray) -> np.ndarray:
         """``(B, M)`` -> ``(B, 2K)``: ``A^T y`` in the interleaved real layout."""
-        return y @ self.real
+        if not self.use_fft:
+            return y @ self.real
+        F = self._spectrum(y)
+        out = np.empty((len(y), 2 * F.shape[1]))
+        out[:, 0::2], out[:, 1::2] = F.real, F.imag  # the columns are cos and -sin: Re and Im of the spectrum
+        return out
 
     def residual_correlation(self, Aty: np.ndarray, X: np.ndarray) -> np.ndarray:
         """``A^T (y - A X)`` as ``(B, K)`` complex, from ``A^T y`` and the Gram matrix.
@@ -108,11 +129,22 @@ class FrequencyOperator:
 
     def forward(self, X: np.ndarray) -> np.ndarray:
         """``(B, K)`` complex -> ``(B, M)`` real."""
-        return (X @ self.E.T).real
+        if not self.use_fft:
+            return (X @ self.E.T).real
+        # Re sum_f X_f e^{+i theta} = (N / 2) irfft(Z) for a spectrum Z holding X on the band (no DC, no Nyquist)
+        Z = np.zeros((len(X), self.N // 2 + 1), complex)
+        Z[:, np.asarray(self.freqs)] = X
+        return (self.N / 2) * scipy.fft.irfft(Z, n=self.N, axis=1)[:, np.asarray(self.omega)]
 
     def adjoint(self, y: np.ndarray) -> np.ndarray:
         """``(B, M)`` real -> ``(B, K)`` complex, the adjoint for the real inner product."""
-        return y @ self.E.conj()
+        return self._spectrum(y) if self.use_fft else y @ self.E.conj()
+
+
+#: FFT instead of the dense products where ``M K > FFT_FACTOR N log2 N``: measured (``benchmarks/fft_operator.py``,
+#: one core) the FFT wins only near full sampling, since the periods have large prime factors (1055 = 5 x 211,
+#: 543 = 3 x 181) and a length-N transform costs several times a power of two's.
+FFT_FACTOR = 30.0
 
 
 def band(n: int, k: int, f_offset: int) -> np.ndarray:

@@ -47,6 +47,27 @@ def test_frequency_operator_both_layouts(n, M, dtype):
     np.testing.assert_allclose(np.stack([X.real, X.imag], -1).reshape(3, -1) @ op.real.T, op.forward(X), atol=1e-10)
 
 
+@pytest.mark.parametrize("o", [11, 12])
+@pytest.mark.parametrize("M", [7, 40])
+def test_frequency_operator_by_fft_equals_the_dense_products(M, o):
+    # the zero-filled frames' FFT (odd and even periods) against E and its real layout; the dot test too
+    rng = np.random.default_rng(3)
+    N = period(64, 2, o)
+    omega, freqs = np.sort(rng.choice(N, M, replace=False)), band(64, 2, 10)
+    dense, fft = FrequencyOperator(omega, freqs, N, fft=False), FrequencyOperator(omega, freqs, N, fft=True)
+    assert fft.use_fft and not dense.use_fft
+    x = rng.standard_normal((3, len(freqs))) + 1j * rng.standard_normal((3, len(freqs)))
+    y = rng.standard_normal((3, M))
+    np.testing.assert_allclose(fft.forward(x), dense.forward(x), atol=1e-10)
+    np.testing.assert_allclose(fft.adjoint(y), dense.adjoint(y), atol=1e-10)
+    np.testing.assert_allclose(fft.real_adjoint(y), dense.real_adjoint(y), atol=1e-10)
+    assert dottest(fft.forward, fft.adjoint, x, y)
+    # the default picks by the measured cost model: dense at few frames, FFT at every frame of a long period
+    N = period(2048, 2, 11)
+    assert not FrequencyOperator(np.arange(200), band(2048, 2, 10), N).use_fft
+    assert FrequencyOperator(np.arange(N), band(2048, 2, 10), N).use_fft
+
+
 @pytest.mark.parametrize("n", [4, 5, 8])
 def test_marginal_operators(n):
     # a transport row -> [rho, row marginal, column marginal]
