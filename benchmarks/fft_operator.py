@@ -15,10 +15,9 @@ import argparse
 import time
 
 import numpy as np
-from threadpoolctl import threadpool_limits
-
 from envmatte.extract import operators
 from envmatte.simulate.backdrops import period
+from threadpoolctl import threadpool_limits
 
 
 def _time(fn, repeats=3):
@@ -48,8 +47,8 @@ def main() -> None:
                 dense = operators.FrequencyOperator(omega, freqs, N, fft=False)
                 fft = operators.FrequencyOperator(omega, freqs, N, fft=True)
                 dense.E  # noqa: B018 - build the matrix outside the timing
-                td = _time(lambda op=dense: (op.adjoint(op.forward(X) - y), op.real_adjoint(y)))
-                tf = _time(lambda op=fft: (op.adjoint(op.forward(X) - y), op.real_adjoint(y)))
+                td = _time(lambda op=dense, X=X, y=y: (op.adjoint(op.forward(X) - y), op.real_adjoint(y)))
+                tf = _time(lambda op=fft, X=X, y=y: (op.adjoint(op.forward(X) - y), op.real_adjoint(y)))
                 auto = operators.FrequencyOperator(omega, freqs, N)
                 work = M * len(freqs) / (N * np.log2(N))
                 print(f"{n:>5} {N:>5} {M:>5} {work:15.2f} {td:8.3f} {tf:8.3f} {td / tf:11.2f}  "
