@@ -239,6 +239,12 @@ def test_cli_extract_and_composite(tmp_path, capsys):
     out = tmp_path / "m.zarr"
     assert cli.main(["extract", str(path), "-o", str(out), "--mask", "all", "-q"]) == 0
     assert "foreground px" in capsys.readouterr().out
+    one = tmp_path / "one.zarr"  # one worker: the same matte
+    assert cli.main(["extract", str(path), "-o", str(one), "--mask", "all", "-q", "--workers", "1"]) == 0
+    capsys.readouterr()
+    from envmatte.extract.matte import load_matte
+
+    np.testing.assert_array_equal(load_matte(one).row_weight, load_matte(out).row_weight)
     bg = tmp_path / "bg.png"
     Image.fromarray((backdrops.checkerboard(32, 4) * 255).astype(np.uint8)).save(bg)
     assert cli.main(["composite", str(out), str(bg), "-o", str(tmp_path / "c.png")]) == 0

@@ -45,7 +45,7 @@ def _extract(args) -> int:
 
     method = get_method(args.method)
     matte = extract(args.acquisition, method=args.method, mask=args.mask, mask_threshold=args.mask_threshold,
-                    progress=not args.quiet, **method_params(args))
+                    progress=not args.quiet, workers=args.workers, **method_params(args))
     matte.save(args.output, overwrite=args.overwrite)
     s = matte.meta["seconds"]
     low = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
@@ -94,6 +94,8 @@ def register(sub) -> None:
                        help="the camera's noise standard deviation (frame units), if you know it")
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="any other parameter of the method (envmatte methods --long); repeatable")
+    p.add_argument("--workers", type=int, help="cores to solve on (threads, or processes for solvers that hold "
+                                              "the GIL; default: all)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_extract)
