@@ -5,7 +5,7 @@ import importlib
 import numpy as np
 import pytest
 from envmatte.extract.operators import BlockOperator, FrequencyOperator, band
-from envmatte.extract.solvers import kernels
+from envmatte.extract.solvers import dgs_compiled, kernels
 from envmatte.extract.solvers.common import RIDGE, lstsq_support
 from envmatte.simulate.backdrops import period
 
@@ -149,5 +149,5 @@ def test_compiled_dgs_on_a_block_grid_equals_the_numpy_form():
     # the 2-D scores themselves against group_scores
     e = rng.random((1, 2 * G * G))
     z = np.empty(2 * G * G)
-    kernels._scores(e[0], 0.25, 1, G, G, z)
+    dgs_compiled._scores(e[0], 0.25, 1, G, G, z)
     np.testing.assert_array_equal(z, dgs_mod.group_scores(e, 0.5, 1, (2, G, G))[0])

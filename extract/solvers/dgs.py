@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kernels
+from . import dgs_compiled, kernels
 from .common import RIDGE, SolverResult, _one_blas_thread, lstsq_support, noise_target
 
 
@@ -116,12 +116,12 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
 
 
 def _compiled(op) -> bool:
-    """Whether :func:`extract.solvers.kernels.dgs_pixels` serves ``op`` (it offers its Gram matrices)."""
+    """Whether :func:`extract.solvers.dgs_compiled.dgs_pixels` serves ``op`` (it offers its Gram matrices)."""
     return hasattr(op, "gram_rows")
 
 
 def _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
-    """:func:`dgs` by :func:`extract.solvers.kernels.dgs_pixels`: each pixel to the end in compiled code."""
+    """:func:`dgs` by :func:`extract.solvers.dgs_compiled.dgs_pixels`: each pixel to the end in compiled code."""
     B, g = len(y), op.group_size
     gram, rows = op.gram_rows(B)
     Aty = np.ascontiguousarray(op.real_adjoint(y) if Aty is None else Aty, dtype=float)
@@ -136,7 +136,7 @@ def _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patienc
     # the group prior's layout: a line, or planes whose last two axes are the backdrop's block rows and columns
     grid = (1, op.shape[1]) if op.grid is None or len(op.grid) == 1 else tuple(op.grid[-2:])
     with _one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
-        best, res, iters = kernels.dgs_pixels(gram, rows, Aty, yy, X0r, int(K), int(new),
+        best, res, iters = dgs_compiled.dgs_pixels(gram, rows, Aty, yy, X0r, int(K), int(new),
                                               float(neighbor_weight**2), int(radius), int(grid[0]), int(grid[1]),
                                               int(max_iter),
                                               np.ascontiguousarray(tol, dtype=float), int(patience), allowed,
