@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernels import normal_solve, workspace
+from .kernels import group_energy, normal_solve, workspace
 
 
 @njit(nogil=True, cache=True)
@@ -128,11 +128,7 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, new, w2, radius, grid_rows, grid_cols
                     xi = x[i]
                     for j in range(R):
                         c[j] -= xi * G[i, j]
-            for f in range(band):
-                v = 0.0
-                for t in range(g):
-                    v += c[g * f + t] ** 2
-                e[f] = v
+            group_energy(c, g, e)
             _scores(e, w2, radius, grid_rows, grid_cols, z)
             if use_allowed:
                 for f in range(band):

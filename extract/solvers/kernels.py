@@ -149,9 +149,15 @@ def residual_energy(gram, rows, Aty, X, g):
                     xr = x.real
                     for j in range(R):
                         c[j] -= xr * G[f, j]
-        for f in range(K):
-            e = 0.0
-            for t in range(g):
-                e += c[g * f + t] ** 2
-            E[b, f] = e
+        group_energy(c, g, E[b])
     return E
+
+
+@njit(nogil=True, cache=True)
+def group_energy(c, g, out):
+    """``out[f] = sum_t c[g f + t]^2``: each group's energy from its ``g`` reals."""
+    for f in range(len(out)):
+        e = 0.0
+        for t in range(g):
+            e += c[g * f + t] ** 2
+        out[f] = e
