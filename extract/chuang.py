@@ -41,6 +41,10 @@ DIRECTIONS = {0: (1.0, 0.0), 90: (0.0, 1.0), 45: (2**-0.5, 2**-0.5), 135: (2**-0
 MIN_STD = 0.3
 #: Starts of the two-Gaussian fit: the one-Gaussian fit split along its major or minor axis by these stds.
 SPLITS = ((-1, 0.7), (-1, 1.2), (-1, 1.8), (0, 1.2))
+#: Most cells a Gaussian's boxes are evaluated on: a fit that ran off to a huge, thin Gaussian (std far
+#: beyond the monitor along one axis, texel-thin along the other) gets coarser cells instead of exhausting
+#: memory (a 256 x 256 sphere was killed for it at 19.7 GB).
+MAX_CELLS = 2**18
 
 
 def sweep_frames(entries: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -216,6 +220,8 @@ def gaussian_boxes(params: np.ndarray, n: int, R: int):
         lam = np.linalg.eigvalsh(S)
         f = int(2 ** np.floor(np.log2(max(1.0, np.sqrt(lam[0])))))
         hr, hc = 3 * np.sqrt(srr), 3 * np.sqrt(scc)
+        while (2 * hr / f + 2) * (2 * hc / f + 2) > MAX_CELLS:
+            f *= 2
         r0s = np.arange(np.floor((mr - hr) / f), np.floor((mr + hr) / f) + 1) * f
         c0s = np.arange(np.floor((mc - hc) / f), np.floor((mc + hc) / f) + 1) * f
         R0, C0 = np.meshgrid(r0s, c0s, indexing="ij")

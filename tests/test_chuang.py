@@ -111,3 +111,19 @@ def test_the_jacobian_is_the_derivative():
         num = np.stack([(response(_unpack(x + h * e, G), u, s, 4.0) - response(_unpack(x - h * e, G), u, s, 4.0))
                         / (2 * h) for e in np.eye(len(x))], axis=1)
         np.testing.assert_allclose(jacobian(x, G, u, s, 4.0), num, atol=1e-7)
+
+
+def test_a_runaway_gaussian_gets_coarse_cells_not_all_the_memory():
+    # a fit that diverged to a std of 1e6 texels along rows and 0.5 along columns: before the cell cap its
+    # boxes asked for ~10^12 cells (a 256 x 256 sphere's extraction was killed at 19.7 GB for such a pixel)
+    import resource
+
+    from envmatte.extract.chuang import MAX_CELLS
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    idx, wts = gaussian_boxes(np.array([[1.0, 500.0, 300.0, 1e12, 0.0, 0.25]]), 1024, 16)
+    assert (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024 < 50 * MAX_CELLS * 8 + 2**28
+    assert wts.sum() == pytest.approx(1.0) and np.all(idx[wts > 0] >= 0)
+    # an ordinary Gaussian keeps its texel cells (the cap does not touch it)
+    idx, wts = gaussian_boxes(np.array([[1.0, 500.0, 300.0, 4.0, 0.0, 4.0]]), 1024, 64)
+    assert np.all((idx[wts > 0, 1] - idx[wts > 0, 0]) == 2)
