@@ -209,8 +209,8 @@ def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progres
     patterns = {axis: line_patterns(fams[axis], acq.entries) for axis in AXES}
     ambient = ambient_frames(acq.entries)
     extra = {} if batch is None else {"batch": batch}
+    # per-pixel SciPy NNLS holds the GIL: forked processes, not threads, use every core (both passes)
     F, rho, px, lines = stream_pixels(
-        # per-pixel SciPy NNLS holds the GIL: forked processes, not threads, use every core
         acq, fg, lambda sig: first_batch(sig, patterns, ambient, max_lines, noise),
         desc="extracting (qian-coherent, pass 1)", progress=progress, workers=workers, processes=True, **extra)
     lines = lines or empty_lines(0, c, max_lines)

@@ -114,16 +114,13 @@ def test_the_jacobian_is_the_derivative():
 
 
 def test_a_runaway_gaussian_gets_coarse_cells_not_all_the_memory():
-    # a fit that diverged to a std of 1e6 texels along rows and 0.5 along columns: before the cell cap its
-    # boxes asked for ~10^12 cells (a 256 x 256 sphere's extraction was killed at 19.7 GB for such a pixel)
-    import resource
-
-    from envmatte.extract.chuang import MAX_CELLS
-
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    # a fit that diverged to a std of 1e6 texels along rows and 0.5 along columns: texel cells would be ~10^13
+    # (a 256 x 256 sphere's extraction was killed at 19.7 GB for such a pixel); capped at MAX_CELLS they are
+    # 64 texels tall (the first power of two with (6e6 / f + 2)(3 / f + 2) <= 2^18)
     idx, wts = gaussian_boxes(np.array([[1.0, 500.0, 300.0, 1e12, 0.0, 0.25]]), 1024, 16)
-    assert (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024 < 50 * MAX_CELLS * 8 + 2**28
-    assert wts.sum() == pytest.approx(1.0) and np.all(idx[wts > 0] >= 0)
+    kept = idx[wts > 0]
+    assert wts.sum() == pytest.approx(1.0) and np.all(kept >= 0)
+    assert np.all((kept[:, 1] - kept[:, 0]) == 64)
     # an ordinary Gaussian keeps its texel cells (the cap does not touch it)
     idx, wts = gaussian_boxes(np.array([[1.0, 500.0, 300.0, 4.0, 0.0, 4.0]]), 1024, 64)
     assert np.all((idx[wts > 0, 1] - idx[wts > 0, 0]) == 2)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from envmatte.extract.operators import BlockOperator, FrequencyOperator, band
 from envmatte.extract.solvers import dgs_compiled, kernels
-from envmatte.extract.solvers.common import RIDGE, lstsq_support
+from envmatte.extract.solvers.common import lstsq_support
 from envmatte.simulate.backdrops import period
 
 dgs_mod = importlib.import_module("envmatte.extract.solvers.dgs")
@@ -48,25 +48,6 @@ def test_normal_solve_matches_numpy_and_falls_back_to_lu():
     np.testing.assert_allclose(coef[0], [0.5, -1.0, 1 / 3], rtol=1e-12)
 
 
-def test_residual_energy_matches_the_gram_formula():
-    op = _op(M=50)
-    rng = np.random.default_rng(2)
-    X = _planted(op, 7, 3)
-    y = rng.standard_normal((7, 50))
-    Aty = op.real_adjoint(y)
-    want = np.abs(op.adjoint(y - op.forward(X))) ** 2  # A^T (y - A X) from the dense operator
-    got = kernels.residual_energy(op.gram[None], np.zeros(7, np.int64), Aty, X, 2)
-    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * want.max())
-    # real block weights, one matrix per pixel (Duan et al.'s fine level)
-    Ab = rng.standard_normal((3, 20, 6))
-    opb = BlockOperator(Ab, (1, 2, 3))
-    w = np.where(rng.random((3, 6)) < 0.4, rng.random((3, 6)), 0.0)
-    yb = rng.standard_normal((3, 20))
-    g, rows = opb.gram_rows(3)
-    got = kernels.residual_energy(g, rows, opb.real_adjoint(yb), w, 1)
-    np.testing.assert_allclose(got, opb.adjoint(yb - opb.forward(w)) ** 2, rtol=1e-9)
-
-
 def test_compiled_dgs_equals_the_numpy_form():
     # well-determined supports (K = 3, M = 60): the two forms take the same steps, not only the same answer
     op = _op(M=60)
@@ -74,7 +55,7 @@ def test_compiled_dgs_equals_the_numpy_form():
     rng = np.random.default_rng(4)
     y = op.forward(X) + 0.01 * rng.standard_normal((300, 60))
     tol = np.full(300, 1e-9)
-    args = (op, y, 3, 6, 0.5, 1, 30, tol, 2, None, False, None, None)
+    args = (op, y, 3, 0.5, 1, 30, tol, 2, None, False, None, None)
     a, c = dgs_mod._dgs_batched(*args), dgs_mod._dgs_compiled(*args)
     assert np.array_equal(a.X != 0, c.X != 0)
     np.testing.assert_array_equal(a.iterations, c.iterations)
@@ -96,7 +77,7 @@ def test_compiled_dgs_honours_allowed_groups_and_warm_starts():
     # a warm start off the truth (one wrong group added): both forms take the same steps from it
     X0 = X.copy()
     X0[:, -1] = 0.3
-    args = (op, y, 2, 4, 0.5, 1, 30, np.full(50, 1e-9), 2, X0, False, allowed, None)
+    args = (op, y, 2, 0.5, 1, 30, np.full(50, 1e-9), 2, X0, False, allowed, None)
     a, c = dgs_mod._dgs_batched(*args), dgs_mod._dgs_compiled(*args)
     np.testing.assert_array_equal(a.iterations, c.iterations)
     np.testing.assert_allclose(c.X, a.X, atol=1e-9)
@@ -125,7 +106,6 @@ def test_lstsq_support_without_gram_rows_uses_numpy():
     b, rb = lstsq_support(Plain(op), y, mask, with_residual=True)
     np.testing.assert_allclose(a, b, rtol=1e-9)
     np.testing.assert_allclose(ra, rb, rtol=1e-9)
-    assert RIDGE < 1e-10  # the ridge both forms add is negligible against diag(G) ~ M / 2
 
 
 def test_compiled_dgs_on_a_block_grid_equals_the_numpy_form():
@@ -141,7 +121,7 @@ def test_compiled_dgs_on_a_block_grid_equals_the_numpy_form():
             w[b, (r + dr) * G + c + dc] = rng.uniform(0.2, 1.0)
     for op in (BlockOperator(A, (1, G, G)), BlockOperator(A + 0.1 * rng.random((80, 40, G * G)), (1, G, G))):
         y = op.forward(w) + 1e-3 * rng.standard_normal((80, 40))
-        args = (op, y, 3, 6, 0.5, 1, 30, np.full(80, 1e-9), 2, None, False, None, None)
+        args = (op, y, 3, 0.5, 1, 30, np.full(80, 1e-9), 2, None, False, None, None)
         a, c = dgs_mod._dgs_batched(*args), dgs_mod._dgs_compiled(*args)
         assert np.array_equal(a.X != 0, c.X != 0)
         np.testing.assert_array_equal(a.iterations, c.iterations)

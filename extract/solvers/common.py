@@ -91,7 +91,9 @@ def _blas_controller():
     return ThreadpoolController()
 
 
-def _one_blas_thread():
+def one_blas_thread():
+    """A context holding BLAS and LAPACK to one thread: the compiled solves' small factorisations only contend
+    with their own threads (an extraction's workers already use every core)."""
     return _blas_controller().limit(limits=1, user_api="blas")
 
 
@@ -132,7 +134,7 @@ def lstsq_support(op, y: np.ndarray, mask: np.ndarray, with_residual: bool = Fal
         ridge = RIDGE * y.shape[1]  # relative to diag(G) ~ M / 2
         if hasattr(op, "gram_rows"):
             gram, rows = op.gram_rows(B)
-            with _one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
+            with one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
                 coef, fit = support_normal_solve(gram, rows, np.ascontiguousarray(Aty, dtype=float), S, valid, g,
                                                  ridge)
         else:  # an operator that only gathers its Gram blocks (a user's own): numpy's batched LU

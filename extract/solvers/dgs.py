@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import dgs_compiled, kernels
-from .common import RIDGE, SolverResult, _one_blas_thread, lstsq_support, noise_target
+from . import dgs_compiled
+from .common import RIDGE, SolverResult, one_blas_thread, lstsq_support, noise_target
 
 
 def group_scores(energy: np.ndarray, weight: float = 0.5, radius: int = 1, grid: tuple | None = None) -> np.ndarray:
@@ -41,15 +41,6 @@ def group_scores(energy: np.ndarray, weight: float = 0.5, radius: int = 1, grid:
             z[tuple(head)] += weight**2 * e[tuple(tail)]
             z[tuple(tail)] += weight**2 * e[tuple(head)]
     return z.reshape(len(energy), -1)
-
-
-def residual_energy(op, Aty: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """``|A^T (y - A X)|^2`` per group (the proxy CoSaMP selects from); compiled where the operator offers its
-    Gram matrices (:meth:`gram_rows`), else from its ``residual_correlation``."""
-    if hasattr(op, "gram_rows"):
-        gram, rows = op.gram_rows(len(X))
-        return kernels.residual_energy(gram, rows, np.ascontiguousarray(Aty, dtype=float), X, op.group_size)
-    return np.abs(op.residual_correlation(Aty, X)) ** 2
 
 
 def _top(z: np.ndarray, k: int) -> np.ndarray:
@@ -104,23 +95,12 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
     y = np.asarray(y, dtype=float)
     B = y.shape[0]
     tol = noise_target(noise, B, tol)
-    # CoSaMP's 2K new candidates per iteration. Capping them so the merged least squares stays determined
-    # (3K g <= M) was measured 15% faster on the goblet's pixels and left a larger residual (mean 0.063
-    # against 0.048): not worth it
-    new = 2 * K
-    if _compiled(op):
-        return _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors,
-                             allowed, Aty)
-    return _dgs_batched(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors,
-                        allowed, Aty)
+    # compiled where the operator offers its Gram matrices (every built-in one); numpy for a user's operator
+    solve = _dgs_compiled if hasattr(op, "gram_rows") else _dgs_batched
+    return solve(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty)
 
 
-def _compiled(op) -> bool:
-    """Whether :func:`extract.solvers.dgs_compiled.dgs_pixels` serves ``op`` (it offers its Gram matrices)."""
-    return hasattr(op, "gram_rows")
-
-
-def _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
+def _dgs_compiled(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
     """:func:`dgs` by :func:`extract.solvers.dgs_compiled.dgs_pixels`: each pixel to the end in compiled code."""
     B, g = len(y), op.group_size
     gram, rows = op.gram_rows(B)
@@ -135,8 +115,8 @@ def _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patienc
     prune_w2 = neighbor_weight**2 if prune_neighbors else 0.0
     # the group prior's layout: a line, or planes whose last two axes are the backdrop's block rows and columns
     grid = (1, op.shape[1]) if op.grid is None or len(op.grid) == 1 else tuple(op.grid[-2:])
-    with _one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
-        best, res, iters = dgs_compiled.dgs_pixels(gram, rows, Aty, yy, X0r, int(K), int(new),
+    with one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
+        best, res, iters = dgs_compiled.dgs_pixels(gram, rows, Aty, yy, X0r, int(K),
                                               float(neighbor_weight**2), int(radius), int(grid[0]), int(grid[1]),
                                               int(max_iter),
                                               np.ascontiguousarray(tol, dtype=float), int(patience), allowed,
@@ -145,7 +125,7 @@ def _dgs_compiled(op, y, K, new, neighbor_weight, radius, max_iter, tol, patienc
     return SolverResult.of(X, res, iters)
 
 
-def _dgs_batched(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
+def _dgs_batched(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
     """:func:`dgs` in numpy over the whole batch (any group grid, any operator with ``residual_correlation``)."""
     B = y.shape[0]
     X = np.zeros((B, op.shape[1]), dtype=op.dtype) if X0 is None else X0.copy()
@@ -161,10 +141,12 @@ def _dgs_batched(op, y, K, new, neighbor_weight, radius, max_iter, tol, patience
             break
         idx = np.nonzero(active)[0]
         ya, Xa, opa = y[idx], X[idx], op.take(idx)
-        proxy = group_scores(residual_energy(opa, Aty[idx], Xa), neighbor_weight, radius, op.grid)
+        proxy = group_scores(np.abs(opa.residual_correlation(Aty[idx], Xa)) ** 2, neighbor_weight, radius, op.grid)
         if allowed is not None:
             proxy = np.where(allowed[idx], proxy, 0.0)
-        merged = _top(proxy, new) | (Xa != 0)
+        # CoSaMP's 2K new candidates. Capping them so the merged least squares stays determined (3K g <= M)
+        # was measured 15% faster on the goblet's pixels and left a larger residual (mean 0.063 against 0.048)
+        merged = _top(proxy, 2 * K) | (Xa != 0)
         b = lstsq_support(opa, ya, merged, Aty=Aty[idx], yy=yy[idx])
         keep = _top(group_scores(np.abs(b) ** 2, neighbor_weight if prune_neighbors else 0.0, radius, op.grid), K)
         Xn, rn = lstsq_support(opa, ya, keep, with_residual=True, Aty=Aty[idx], yy=yy[idx])

@@ -71,14 +71,14 @@ def _columns(sel, g, cols):
 
 
 @njit(nogil=True, cache=True)
-def dgs_pixels(gram, rows, Aty, yy, X0, K, new, w2, radius, grid_rows, grid_cols, max_iter, tol, patience,
+def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max_iter, tol, patience,
                allowed, prune_w2, g, ridge):
     """DGS (CoSaMP with the group prior) for every pixel to the end, in the real layout.
 
     The compiled form of :func:`extract.solvers.dgs.dgs` (groups on a line, or on planes of ``grid_rows x
     grid_cols`` blocks: the operator's ``grid``'s last two axes): same selection, pruning and
     stopping rules, each pixel iterating until it stops (no batch bookkeeping). ``X0`` ``(B, R)`` is the
-    warm start (zeros: cold), ``new`` the candidates merged per iteration (CoSaMP's ``2K``), ``allowed`` ``(B, K_band)`` or ``(0, 0)`` for every group, ``w2`` and
+    warm start (zeros: cold), ``allowed`` ``(B, K_band)`` or ``(0, 0)`` for every group, ``w2`` and
     ``prune_w2`` the squared neighbour weights of selection and pruning, ``tol`` per pixel.
 
     Returns
@@ -102,7 +102,7 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, new, w2, radius, grid_rows, grid_cols
                     nz += 1
                     break
         start = max(start, nz)
-    cap = (new + max(K, start)) * g
+    cap = (2 * K + max(K, start)) * g  # CoSaMP merges 2K candidates with the current support
     work = workspace(cap)
     cols = np.empty(cap, np.int64)
     c = np.empty(R)
@@ -134,9 +134,9 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, new, w2, radius, grid_rows, grid_cols
                 for f in range(band):
                     if not allowed[b, f]:
                         z[f] = 0.0
-            # merge the `new` best candidates with the current support, least squares on the union
+            # merge the 2K best candidates with the current support, least squares on the union
             sel[:] = False
-            _select(z, new, sel)
+            _select(z, 2 * K, sel)
             for f in range(band):
                 for t in range(g):
                     if x[g * f + t] != 0:

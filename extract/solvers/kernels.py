@@ -113,47 +113,6 @@ def support_normal_solve(gram, rows, Aty, S, valid, g, ridge):
 
 
 @njit(nogil=True, cache=True)
-def residual_energy(gram, rows, Aty, X, g):
-    """Energy of every group of ``A^T (y - A X)``, from ``A^T y`` and the Gram rows of each pixel's non-zeros.
-
-    Parameters
-    ----------
-    gram, rows : ndarray
-        As for :func:`support_normal_solve`.
-    Aty : ndarray, shape (B, g K)
-    X : ndarray, shape (B, K)
-        Complex (``g = 2``, interleaved real and imaginary parts in the real layout) or real (``g = 1``);
-        sparse in the greedy solvers, so a pixel costs ``nnz x g K``, not a dense forward and adjoint product.
-
-    Returns
-    -------
-    ndarray, shape (B, K)
-        ``sum`` over each group's reals of the correlation squared (``|c_f|^2`` for a complex frequency).
-    """
-    B, K = X.shape
-    R = Aty.shape[1]
-    E = np.empty((B, K))
-    c = np.empty(R)
-    for b in range(B):
-        G = gram[rows[b]]
-        for j in range(R):
-            c[j] = Aty[b, j]
-        for f in range(K):
-            x = X[b, f]
-            if x != 0:
-                if g == 2:
-                    xr, xi = x.real, x.imag
-                    for j in range(R):
-                        c[j] -= xr * G[2 * f, j] + xi * G[2 * f + 1, j]
-                else:
-                    xr = x.real
-                    for j in range(R):
-                        c[j] -= xr * G[f, j]
-        group_energy(c, g, E[b])
-    return E
-
-
-@njit(nogil=True, cache=True)
 def group_energy(c, g, out):
     """``out[f] = sum_t c[g f + t]^2``: each group's energy from its ``g`` reals."""
     for f in range(len(out)):
