@@ -45,6 +45,10 @@ SPLITS = ((-1, 0.7), (-1, 1.2), (-1, 1.8), (0, 1.2))
 #: beyond the monitor along one axis, texel-thin along the other) gets coarser cells instead of exhausting
 #: memory (a 256 x 256 sphere was killed for it at 19.7 GB).
 MAX_CELLS = 2**18
+#: Evaluations per parameter a fit may take (SciPy's default: 100). A fit still moving by then wanders over a
+#: flat misfit (a Gaussian drifting off the monitor, a second one collapsing onto the first): on 100 sphere
+#: pixels such fits took 85% of the time, and a cap of 20 left 99 of them unchanged (docs/methods.md).
+MAX_EVALS = 20
 
 
 def sweep_frames(entries: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -187,9 +191,10 @@ def fit_pixel(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float, two: float 
 
     def fit(start):
         G = len(start)
+        x0 = _pack(start)
         with np.errstate(all="ignore"):  # trial steps far out overflow harmlessly; the fit rejects them
-            r = least_squares(lambda x: response(_unpack(x, G), u, s, w) - z, _pack(start), method="trf",
-                              jac=lambda x: jacobian(x, G, u, s, w))
+            r = least_squares(lambda x: response(_unpack(x, G), u, s, w) - z, x0, method="trf",
+                              jac=lambda x: jacobian(x, G, u, s, w), max_nfev=MAX_EVALS * len(x0))
         return _unpack(r.x, G), np.linalg.norm(r.fun) / norm
 
     one, res1 = fit(moments(z, u, s, w)[None])
