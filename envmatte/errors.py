@@ -25,3 +25,7 @@ class RegistryError(EnvmatteError):
 
 class AssumptionError(EnvmatteError):
     """Data that contradict what a method assumes of the object (the message says what and how much)."""
+
+
+class CaptureError(EnvmatteError):
+    """Photographs or a video that do not match the capture they claim to be (count, order, exposure, format)."""

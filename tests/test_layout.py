@@ -12,10 +12,10 @@ import pytest
 ROOT = Path(__file__).parents[1]
 #: Repository folder -> installed package (pyproject's package-dir).
 PACKAGES = {"envmatte": "envmatte", "simulate": "envmatte.simulate", "extract": "envmatte.extract",
-            "evaluate": "envmatte.evaluate", "scenes": "envmatte.scenes"}
+            "evaluate": "envmatte.evaluate", "scenes": "envmatte.scenes", "capture": "envmatte.capture"}
 #: Upstream to downstream: a module may import its own layer and those before it, never one after.
 LAYERS = [("envmatte", "envmatte.errors", "envmatte.registry", "envmatte.scenes"), ("envmatte.simulate",),
-          ("envmatte.extract",), ("envmatte.evaluate",), ("envmatte.cli", "envmatte.__main__")]
+          ("envmatte.capture",), ("envmatte.extract",), ("envmatte.evaluate",), ("envmatte.cli", "envmatte.__main__")]
 MAX_LINES = 350
 
 

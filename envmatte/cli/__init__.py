@@ -3,7 +3,7 @@
 It sits on the roof: it imports every arrow (simulate, extract, evaluate),
 and nothing imports it. Each module here registers its subcommands:
 :mod:`.acquire` (``scenes``, ``methods``, ``simulate``), :mod:`.matte`
-(``extract``, ``composite``), :mod:`.score` (``evaluate``, ``sweep``,
+(``extract``, ``composite``), :mod:`.capture` (``backdrops``, ``import``), :mod:`.score` (``evaluate``, ``sweep``,
 ``report``). Bad input is one line on stderr naming the problem, exit code 2.
 """
 
@@ -14,13 +14,13 @@ import sys
 
 from envmatte.errors import EnvmatteError
 
-from . import acquire, matte, score
+from . import acquire, capture, matte, score
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="envmatte", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (acquire, matte, score):
+    for module in (acquire, capture, matte, score):
         module.register(sub)
     return parser
 

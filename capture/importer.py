@@ -1,0 +1,200 @@
+"""``import_capture``: photographs of both passes -> a checked acquisition (see :mod:`capture.photos`)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from envmatte.errors import CaptureError
+from envmatte.simulate import acquisition as acq_mod
+
+from . import order, photos, response
+from .slides import ramp_levels, read_capture_manifest
+
+#: A ramp-fitted power law this far from 1 is worth a warning (the gamma experiment: 2.2 triples the CS MSE).
+GAMMA_WARN = 0.1
+
+
+def _pass(manifest: dict, name: str, src, video, stride: int):
+    slides = manifest["passes"][name]
+    if video is not None:
+        codes, bits, info = photos.video_frames(video, len(slides), stride)
+        names = [f"{Path(video).name} slide {j}" for j in range(len(slides))]
+        return codes, bits, names, {"video": str(video), **info}
+    files = photos.list_photos(src)
+    if len(files) != len(slides):
+        # read them anyway: the order check can say which slides are missing or extra
+        warnings.warn(f"{src}: {len(files)} photographs for the {name} pass's {len(slides)} slides", stacklevel=3)
+    codes, bits = photos.read_photos(files)
+    return codes, bits, [f.name for f in files], {"photos": str(src)}
+
+
+def _check_order(lin, slides, n, names, what, gamma=1.0):
+    """Raise CaptureError if the photos are not the slides in order; returns the pixels the check used."""
+    flat = lin.mean(axis=2).reshape(-1, lin.shape[-1])
+    lo, hi = flat.min(axis=1), flat.max(axis=1)
+    span = hi - lo
+    cand = np.argsort(-span)[:20 * order.PIXELS]
+    cand = cand[span[cand] > photos.DARK]
+    z = (flat[cand] - lo[cand, None]) / span[cand, None]
+    found = order.check(z, slides, n, names, gamma)
+    if found["problems"] or len(names) != len(slides):
+        head = f"the {what} photographs do not match the capture manifest's {len(slides)} slides ({len(names)} given)"
+        detail = found["problems"][:8] or ["(their order could not be checked: the stripe photos do not decode)"]
+        raise CaptureError(head + ":\n  " + "\n  ".join(detail))
+    if not found["pixels"]:
+        warnings.warn(f"the {what} photographs' order could not be checked (too few pixels decode the stripes)",
+                      stacklevel=3)
+    return found["pixels"]
+
+
+def _exposure(codes, bits, lin, what) -> dict:
+    top = (1 << bits) - 1
+    clipped = (codes >= np.ceil(photos.CLIP * top)).any(axis=(2, 3))
+    dark = (lin.max(axis=(2, 3)) - lin.min(axis=(2, 3))) < photos.DARK
+    P = clipped.size
+    if clipped.any():
+        warnings.warn(f"{what}: {int(clipped.sum())} pixels ({clipped.mean():.1%}) are clipped in at least one photo "
+                      "(shorten the exposure)", stacklevel=3)
+    if dark.mean() > 0.5:
+        warnings.warn(f"{what}: {int(dark.sum())} of {P} pixels ({dark.mean():.1%}) change by less than "
+                      f"{photos.DARK:.0%} of full scale from black to white (underexposed, or outside the monitor)",
+                      stacklevel=3)
+    return {"clipped_pixels": int(clipped.sum()), "dark_pixels": int(dark.sum())}
+
+
+def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, reference=None, video=None,
+                   reference_video=None, stride: int | None = None, camera_gamma=None, black=None,
+                   channels: str = "auto", overwrite: bool = False) -> Path:
+    """Build an acquisition from the photographs (or video) of a capture made with ``envmatte backdrops``.
+
+    Parameters
+    ----------
+    src : path or None
+        Folder of the object pass's photographs (None with ``video``).
+    manifest : path
+        The capture's ``manifest.json``.
+    reference, reference_video : path, optional
+        The reference pass (object removed): a folder of photographs or a video. Without it, extract with
+        ``--mask all``.
+    stride : int, optional
+        Camera frames per slide in a video (default: the manifest's, 3).
+    camera_gamma : float or 'srgb', optional
+        The camera's transfer function. Default: from the grey ramp when the backdrops were pre-compensated
+        for the display, else linear (:mod:`capture.response`).
+    black : path, optional
+        A dark frame (lens capped, same exposure), subtracted from every linearised photo.
+    channels : {'auto', 'mono', 'rgb'}
+        ``auto``: one channel for grey photos, three (``r``, ``g``, ``b``) for colour ones; ``mono``: their mean.
+
+    Raises
+    ------
+    CaptureError
+        Unreadable files, a count or order that does not match the manifest (naming the photos), images that
+        disagree in size or depth.
+    """
+    m = read_capture_manifest(manifest)
+    n, stride = int(m["n"]), int(stride or m.get("stride", 3))
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out} already exists; pass --overwrite to replace it")
+    if (src is None) == (video is None):
+        raise CaptureError("give the object pass as a folder of photographs or as --video, not both or neither")
+    codes, bits, names, origin = _pass(m, "object", src, video, stride)
+    ref = None
+    if reference is not None or reference_video is not None:
+        ref = _pass(m, "reference", reference, reference_video, stride)
+
+    slides = m["passes"]["object"]
+    ramp_idx = [j for j, s in enumerate(slides) if s["role"] == "response"]
+    camera, display = {}, dict(m["display"])
+    if camera_gamma is None and m["display"]["precompensated"] and len(ramp_idx) >= 3:
+        # the display emits the pattern values: what bends the ramp is the camera
+        curve, used = response.ramp_curve(codes[..., ramp_idx] / ((1 << bits) - 1), ramp_levels(len(ramp_idx)))
+        g, misfit = response.ramp_gamma(curve, ramp_levels(len(ramp_idx)))
+        if not np.isfinite(g) or g <= 0:
+            raise CaptureError("the grey ramp's photos do not rise from black to white; pass --camera-gamma")
+        camera_gamma = 1.0 / g
+        camera = {"gamma": camera_gamma, "source": "ramp", "ramp_pixels": used, "ramp_misfit": misfit}
+    elif camera_gamma is None:
+        camera_gamma = 1.0
+        camera = {"gamma": 1.0, "source": "assumed linear"}
+    else:
+        camera = {"gamma": camera_gamma, "source": "given"}
+
+    def lin_of(c, b):
+        x = response.linearise(c, b, camera_gamma)
+        if black is not None:
+            dark, db = photos.read_image(Path(black))
+            if dark.shape != c.shape[:3]:
+                raise CaptureError(f"{black}: dark frame of shape {dark.shape}, photos are {c.shape[:3]}")
+            x -= response.linearise(dark, db, camera_gamma)[..., None]
+        return x
+
+    lin = lin_of(codes, bits)
+    if len(ramp_idx) >= 3 and camera["source"] != "ramp":
+        curve, used = response.ramp_curve(lin[..., ramp_idx], ramp_levels(len(ramp_idx)))
+        g, misfit = response.ramp_gamma(curve, ramp_levels(len(ramp_idx)))
+        display["measured_gamma"] = g
+        if np.isfinite(g) and abs(g - 1) > GAMMA_WARN:
+            warnings.warn(f"the grey ramp says the display's response is v^{g:.2f}"
+                          + (" although the backdrops were pre-compensated (wrong --display-gamma, or a camera "
+                             "that is not linear: pass --camera-gamma)" if m["display"]["precompensated"] else
+                             f": the backdrops were not pre-compensated; write them with `envmatte backdrops "
+                             f"--display-gamma {g:.2f}` and capture again (an uncompensated gamma of 2.2 triples "
+                             "the CS method's MSE)"), stacklevel=2)
+    g_display = display.get("measured_gamma", 1.0)
+    g_display = g_display if np.isfinite(g_display) and g_display > 0 else 1.0
+    _check_order(lin, slides, n, names, "object pass", g_display)
+    exposure = _exposure(codes, bits, lin, "object pass")
+    mix = _channel_map(lin.shape[2], channels)
+    frame_idx = [j for j, s in enumerate(slides) if s["role"] == "frame"]
+    check_idx = [j for j, s in enumerate(slides) if s["role"] == "check"]
+    ref_lin = None
+    if ref is not None:
+        rcodes, rbits, rnames, rorigin = ref
+        ref_lin = lin_of(rcodes, rbits)
+        _check_order(ref_lin, m["passes"]["reference"], n, rnames, "reference pass", g_display)
+        if ref_lin.shape[:3] != lin.shape[:3]:
+            raise CaptureError(f"reference photos are {ref_lin.shape[:3]}, object photos {lin.shape[:3]}")
+        origin["reference"] = rorigin
+    meta = {"camera": camera, "display": display, "capture": {"method": m["method"], "exposure": exposure,
+                                                              "bits": bits, **origin},
+            "plan": m.get("capture_params", {}), "method": m["method"]}
+    return _write(out, mix[1](lin[..., frame_idx]), m["frames"], n, mix[0],
+                  None if ref_lin is None else mix[1](ref_lin), m["reference"],
+                  mix[1](lin[..., check_idx]), [slides[j]["entry"] for j in check_idx], meta, overwrite)
+
+
+def _channel_map(c: int, channels: str):
+    if channels not in ("auto", "mono", "rgb"):
+        raise CaptureError(f"--channels must be auto, mono or rgb, got {channels!r}")
+    if channels == "rgb" and c == 1:
+        raise CaptureError("--channels rgb needs colour photographs; these are grey")
+    if c == 1:
+        return ["mono"], lambda x: x
+    if channels == "mono":
+        return ["mono"], lambda x: x.mean(axis=2, keepdims=True)
+    return ["r", "g", "b"], lambda x: x
+
+
+def _write(out: Path, frames, entries, n, channels, reference, ref_entries, checks, check_entries, meta, overwrite):
+    """Write the acquisition (through :func:`write_acquisition`'s checks), then add the checkerboard photos."""
+    tmp = out.with_name(f".{out.name}.import-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        acq_mod.write_acquisition(tmp, frames, entries, n, channels=tuple(channels), reference=reference,
+                                  reference_entries=ref_entries if reference is not None else None,
+                                  checks=[dict(e, index=i) for i, e in enumerate(check_entries)], **meta)
+        if len(check_entries):
+            h, w, c, _ = frames.shape
+            acq_mod.create_frames(tmp / "checks.zarr", h, w, c, len(check_entries))[:] = checks
+        acq_mod.commit(tmp, out, overwrite)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
