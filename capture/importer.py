@@ -164,7 +164,8 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
         origin["reference"] = rorigin
     meta = {"camera": camera, "display": display, "capture": {"method": m["method"], "exposure": exposure,
                                                               "bits": bits, **origin},
-            "plan": m.get("capture_params", {}), "method": m["method"]}
+            "plan": {"method": m["method"], **m.get("capture_params", {})},
+            "provenance": {"source": "photographed", "capture_manifest": str(manifest)}}
     return _write(out, mix[1](lin[..., frame_idx]), m["frames"], n, mix[0],
                   None if ref_lin is None else mix[1](ref_lin), m["reference"],
                   mix[1](lin[..., check_idx]), [slides[j]["entry"] for j in check_idx], meta, overwrite)
