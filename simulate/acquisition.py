@@ -26,12 +26,12 @@ import scipy.sparse as sp
 import zarr
 
 from envmatte.errors import AcquisitionError
-from envmatte.registry import check_format
 
-FORMAT = "envmatte-acquisition"
-VERSION = 1
+# the format's names and its checks live in .manifest; they are part of this module's interface too
+from .manifest import FAMILIES, FORMAT, VERSION, validate_manifest  # noqa: F401
+from .storage import StoredArray
+
 CHUNK = 32
-FAMILIES = {"black", "solid", "stripes", "frequency", "blocks", "sweep", "haar", "ramp", "checkerboard", "image"}
 #: Families captured again without the object (reference.zarr): what the mask, F and rho need.
 REFERENCE_FAMILIES = {"black", "solid", "stripes"}
 
@@ -104,7 +104,13 @@ class Acquisition:
     @property
     def reference(self) -> zarr.Array | None:
         p = self.path / "reference.zarr"
-        return zarr.open_array(str(p), mode="r") if p.exists() else None
+        if not p.exists():
+            return None
+        try:
+            return StoredArray(zarr.open_array(str(p), mode="r"), p)
+        except Exception as err:  # noqa: BLE001 - zarr raises several types for a broken store
+            msg = f"{p} is unreadable: {type(err).__name__}: {err}"
+            raise AcquisitionError(msg) from err
 
     @property
     def truth(self):
@@ -134,28 +140,6 @@ def transports(a: Acquisition) -> list:
     return [Transport(a.transport(c).astype(np.float64), F[..., c].ravel().astype(float), cov,
                       cut_f[..., c].ravel().astype(float), cut_e[..., c].ravel().astype(float), w, h,
                       int(a.manifest["n"])) for c in range(a.shape[2])]
-
-
-def validate_manifest(m: dict, where: str) -> None:
-    """Raise AcquisitionError naming the first problem in a manifest."""
-    check_format(m, FORMAT, VERSION, where, "acquisition", AcquisitionError)
-    for key in ("width", "height", "channels", "n", "frames"):
-        if key not in m:
-            msg = f"{where}: manifest lacks {key!r}"
-            raise AcquisitionError(msg)
-    for i, e in enumerate(m["frames"]):
-        fam = e.get("family")
-        if fam not in FAMILIES:
-            msg = f"{where}: frame {i} has unknown family {fam!r}; known: {sorted(FAMILIES)}"
-            raise AcquisitionError(msg)
-        need = {"stripes": ("axis", "level"), "frequency": ("axis", "k", "phase_setting", "phases_deg", "t", "N"),
-                "blocks": ("blocks", "seed", "t"), "sweep": ("angle", "position", "width"),
-                "haar": ("level", "row", "col", "kind"),
-                "checkerboard": ("size",)}.get(fam, ())
-        missing = [k for k in need if k not in e]
-        if missing:
-            msg = f"{where}: frame {i} ({fam}) lacks {missing}"
-            raise AcquisitionError(msg)
 
 
 def open_acquisition(path: str | os.PathLike) -> Acquisition:
@@ -189,7 +173,7 @@ def open_acquisition(path: str | os.PathLike) -> Acquisition:
         msg = (f"{path}: frames.zarr has shape {tuple(frames.shape)} but the manifest describes "
                f"(height, width, channels, frames) = {expect}")
         raise AcquisitionError(msg)
-    return Acquisition(path, manifest, frames)
+    return Acquisition(path, manifest, StoredArray(frames, fpath))
 
 
 def write_acquisition(directory: str | os.PathLike, frames, entries: list[dict], n: int,

@@ -254,3 +254,48 @@ def test_reusing_the_truth_gives_the_same_acquisition(acquired, tmp_path):
     assert reused.entries == fresh.entries
     with pytest.raises(ValueError, match="differs in"):
         simulate(other.override(spp=3), tmp_path / "bad", progress=False, reuse=out)
+
+
+def _frequency_change(m, i, **change):
+    frames = [dict(e) for e in m["frames"]]
+    frames[i].update(change)
+    return {**m, "frames": frames}
+
+
+def test_frequency_frames_are_checked_on_open(acquired, tmp_path):
+    """Each rule of Eq. (5) and of a family's phases, named with the frame (issue 13)."""
+    out, _ = acquired
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad)
+    m = json.loads((out / "manifest.json").read_text())
+    idx = [i for i, e in enumerate(m["frames"]) if e["family"] == "frequency"]
+    i, j = idx[0], idx[3]
+    e = m["frames"][i]
+    top = e["f_offset"] + m["n"] // e["k"]  # n = 32, k = 2: 26
+    for change, match in [
+        (_frequency_change(m, j, k=3), f"frame {j} \\(frequency\\): k must be 1 or even"),
+        (_frequency_change(m, j, k=64), f"frame {j} \\(frequency\\): k=64 must divide"),
+        (_frequency_change(m, j, N=2 * top), f"frame {j} \\(frequency\\): period N={2 * top} aliases"),
+        (_frequency_change(m, j, t=e["N"]), f"frame {j} \\(frequency\\): frame id t={e['N']} outside the period"),
+        (_frequency_change(m, j, phases_deg=[0.0]), f"frame {j} \\(frequency\\): 1 phases for k=2"),
+        # a family's phases from its first frame only would silently use 0/90 for a frame that showed 0/45
+        (_frequency_change(m, j, phases_deg=[0.0, 45.0]),
+         f"frame {j} \\(row family, phase setting 0\\) has phases_deg=\\[0.0, 45.0\\] but the family's first frame {i}"),
+    ]:
+        (bad / "manifest.json").write_text(json.dumps(change))
+        with pytest.raises(acq.AcquisitionError, match=match):
+            acq.open_acquisition(bad)
+
+
+def test_truncated_chunks_are_named_not_raw_codec_errors(acquired, tmp_path):
+    out, _ = acquired
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad)
+    chunk = sorted(p for p in (bad / "frames.zarr").rglob("*") if p.is_file() and p.name != "zarr.json")[0]
+    chunk.write_bytes(chunk.read_bytes()[: chunk.stat().st_size // 2])
+    a = acq.open_acquisition(bad)  # opening reads no chunk
+    with pytest.raises(acq.AcquisitionError, match=r"frames\.zarr: cannot read .*truncated or corrupt"):
+        np.asarray(a.frames)
+    from envmatte.extract.pipeline import extract
+    with pytest.raises(acq.AcquisitionError, match=r"frames\.zarr: cannot read"):
+        extract(a, progress=False)
