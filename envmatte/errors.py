@@ -29,3 +29,14 @@ class AssumptionError(EnvmatteError):
 
 class CaptureError(EnvmatteError):
     """Photographs or a video that do not match the capture they claim to be (count, order, exposure, format)."""
+
+
+def unknown(names, known) -> str:
+    """``"'sppp' (did you mean 'spp'?), 'x'"``: unknown names, each with the nearest known one (difflib) if any."""
+    import difflib
+
+    parts = []
+    for name in sorted(map(str, names)):
+        near = difflib.get_close_matches(name, [str(k) for k in known], n=1, cutoff=0.6)
+        parts.append(f"{name!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
+    return ", ".join(parts)

@@ -4,11 +4,15 @@ A stage (an acquisition, a matte, its metrics, its pictures) is an entry plus
 a timing record beside it (``ENTRY.json``). A rerun finds both and does no
 work; an interrupted or corrupt entry fails its check and is redone. Writes
 are atomic (a temporary name, then a rename), so a killed run never leaves
-a half-written entry that looks finished.
+a half-written entry that looks finished. A stage holds a lock on its entry
+(``ENTRY.lock``, POSIX ``lockf``) while it checks and makes it, so two sweeps
+sharing one cache never make the same entry twice: the second waits and finds
+it done. The operating system drops the lock of a killed process.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import json
@@ -42,12 +46,35 @@ def read_json(path: Path):
         return None
 
 
+@contextlib.contextmanager
+def locked(entry: Path):
+    """Hold an exclusive lock on ``entry`` (another process waits here until it is released)."""
+    try:
+        import fcntl
+    except ImportError:  # no POSIX locks (Windows): one sweep per cache
+        yield
+        return
+    entry.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(entry.with_name(entry.name + ".lock"), os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        fcntl.lockf(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
 def stage(entry: Path, make, check) -> tuple[float, bool]:
     """Run ``make(entry)`` unless ``entry`` holds a valid result; return (seconds, computed).
 
     A result is valid when ``check(entry)`` succeeds and its timing record
     exists; anything else (missing, interrupted, corrupt) is removed and redone.
+    Another process making the same entry is waited for (:func:`locked`).
     """
+    with locked(entry):
+        return _stage(entry, make, check)
+
+
+def _stage(entry: Path, make, check) -> tuple[float, bool]:
     record = entry.with_name(entry.name + ".json")
     info = read_json(record)
     if info is not None and entry.exists():

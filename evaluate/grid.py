@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from envmatte.errors import EnvmatteError
+from envmatte.errors import unknown as unknown_names
 from envmatte.extract.methods import get_method
 
 GRID_KEYS = {"scene": ["sphere"], "method": ["qian"], "k": [2], "sigma": [0.1], "solver": ["dgs"],
@@ -55,6 +56,8 @@ VARIANT_KEYS = {
 }
 #: Every run has these; the other grid keys are method parameters.
 RUN_KEYS = ("scene", "method", "seed", *VARIANT_KEYS)
+#: A sweep file's top-level keys.
+TOP = {"grid", "settings", "test", "description", "zip"}
 SETTING_KEYS = {"resolution", "backdrop_res", "spp", "truth_spp", "max_depth", "mode", "display", "sensor"}
 
 
@@ -95,9 +98,9 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
     except tomllib.TOMLDecodeError as err:
         msg = f"sweep {path} is not valid TOML: {err}"
         raise SweepError(msg) from err
-    unknown = set(data) - {"grid", "settings", "test", "description", "zip"}
+    unknown = set(data) - TOP
     if unknown:
-        msg = f"sweep {path}: unknown tables {sorted(unknown)}; known: description, grid, settings, test, zip"
+        msg = f"sweep {path}: unknown tables {unknown_names(unknown, TOP)}; known: {', '.join(sorted(TOP))}"
         raise SweepError(msg)
     grid = {**GRID_KEYS, **data.get("grid", {})}
     settings = dict(data.get("settings", {}))
@@ -108,11 +111,11 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
     known = set(GRID_KEYS) | _method_keys(grid["method"] if isinstance(grid.get("method"), list) else [])
     bad = set(grid) - known
     if bad:
-        msg = f"sweep {path}: unknown grid keys {sorted(bad)}; known: {sorted(known)}"
+        msg = f"sweep {path}: unknown grid keys {unknown_names(bad, known)}; known: {sorted(known)}"
         raise SweepError(msg)
     bad = set(settings) - SETTING_KEYS
     if bad:
-        msg = f"sweep {path}: unknown settings {sorted(bad)}; known: {sorted(SETTING_KEYS)}"
+        msg = f"sweep {path}: unknown settings {unknown_names(bad, SETTING_KEYS)}; known: {sorted(SETTING_KEYS)}"
         raise SweepError(msg)
     for key, values in grid.items():
         if not isinstance(values, list) or not values:

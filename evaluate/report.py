@@ -12,6 +12,8 @@ from pathlib import Path
 
 import jinja2
 
+from envmatte.errors import EnvmatteError
+
 from . import figures
 
 COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "image_mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
@@ -198,6 +200,11 @@ def write_report(out: str | os.PathLike, rows: list[dict], provenance: dict | No
     for name in sorted({r["scene"] for r in rows if r.get("status") == "ok"}):
         files[f"scene-{name}.html"] = render_scene(rows, name).encode()
     files["methods.html"] = render_methods(rows, provenance, title=out.name).encode()
+    for name in files:
+        # file names come from scene names in a results table, which may come from anyone: never outside OUT
+        if Path(name).name != name or name.startswith(".") or "\\" in name:
+            msg = f"report file name {name!r} (from a scene name in the results) would not be a file inside {out}"
+            raise EnvmatteError(msg)
     for name, data in files.items():
         (out / name).write_bytes(data)
     tmp = out / f"index.html.tmp-{os.getpid()}"

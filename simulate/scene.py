@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from envmatte.errors import EnvmatteError
+from envmatte.errors import unknown as unknown_names
 
 DEFAULTS = {
     "description": "",
@@ -101,7 +102,7 @@ class Scene:
             if kw.get(table) is not None:
                 extra = set(kw[table]) - set(DEFAULTS[table])
                 if extra:
-                    raise SceneError(f"unknown {table} keys {sorted(extra)}; known: {sorted(DEFAULTS[table])}")
+                    raise SceneError(f"unknown {table} keys {unknown_names(extra, DEFAULTS[table])}; known: {sorted(DEFAULTS[table])}")
                 getattr(s, table).update(kw[table])
         if kw.get("gamma") is not None:
             s.display["gamma"] = kw["gamma"]
@@ -182,9 +183,9 @@ def load_scene(name_or_path: str | Path) -> Scene:
 
 def from_dict(data: dict, name: str = "scene", path: Path | None = None, source: str = "") -> Scene:
     """Fill defaults into a scene table and validate it."""
-    unknown = set(data) - set(DEFAULTS)
-    if unknown:
-        msg = f"scene {name!r}: unknown top-level keys {sorted(unknown)}; known: {sorted(DEFAULTS)}"
+    extra_top = set(data) - set(DEFAULTS)
+    if extra_top:
+        msg = f"scene {name!r}: unknown top-level keys {unknown_names(extra_top, DEFAULTS)}; known: {sorted(DEFAULTS)}"
         raise SceneError(msg)
     merged = {}
     for key, default in DEFAULTS.items():
@@ -195,7 +196,7 @@ def from_dict(data: dict, name: str = "scene", path: Path | None = None, source:
                 raise SceneError(msg)
             extra = set(value) - set(default)
             if extra:
-                msg = f"scene {name!r}: unknown keys {sorted(extra)} in [{key}]; known: {sorted(default)}"
+                msg = f"scene {name!r}: unknown keys {unknown_names(extra, default)} in [{key}]; known: {sorted(default)}"
                 raise SceneError(msg)
             value = {**copy.deepcopy(default), **value}
         merged[key] = value
@@ -305,7 +306,7 @@ def _validate_objects(s: Scene) -> None:
         label = o.get("name", f"objects[{i}]")
         extra = set(o) - OBJECT_KEYS
         if extra:
-            raise SceneError(f"scene {s.name!r}: object {label!r} has unknown keys {sorted(extra)}; known: {sorted(OBJECT_KEYS)}")
+            raise SceneError(f"scene {s.name!r}: object {label!r} has unknown keys {unknown_names(extra, OBJECT_KEYS)}; known: {sorted(OBJECT_KEYS)}")
         for key in ("mesh", "material"):
             if not isinstance(o.get(key), dict):
                 raise SceneError(f"scene {s.name!r}: object {label!r} needs a [{key}] table")

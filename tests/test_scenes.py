@@ -56,8 +56,8 @@ def test_malformed_toml(tmp_path):
 
 
 @pytest.mark.parametrize("table,match", [
-    ({"camara": {}}, "unknown top-level keys"),
-    ({"camera": {"fvo": 20}}, "unknown keys"),
+    ({"camara": {}}, "unknown top-level keys 'camara' \\(did you mean 'camera'\\?\\)"),
+    ({"camera": {"fvo": 20}}, "unknown keys 'fvo' \\(did you mean 'fov'\\?\\)"),
     ({"camera": {"fov": -1}}, "fov"),
     ({"camera": {"fov": 200}}, "below 180"),
     ({"camera": {"resolution": [64]}}, "resolution"),

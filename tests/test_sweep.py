@@ -98,9 +98,9 @@ def test_errors_are_recorded_not_raised(tmp_path, monkeypatch):
     assert rows[0]["status"] == "error" and "solver exploded" in rows[0]["reason"]
 
 
-@pytest.mark.parametrize("text,match", [("[grd]\n", "unknown tables"), ("[grid]\nkk = [1]\n", "unknown grid keys"),
-                                        ("[grid]\nk = 2\n", "non-empty list"), ("[settings]\nspp_ = 3\n", "unknown settings"),
-                                        ("[grid\n", "not valid TOML")])
+@pytest.mark.parametrize("text,match", [("[grd]\n", "unknown tables 'grd' \\(did you mean 'grid'"), ("[grid]\nkk = [1]\n", "unknown grid keys"),
+                                        ("[grid]\nk = 2\n", "non-empty list"), ("[settings]\nspp_ = 3\n", "unknown settings 'spp_' \\(did you mean 'spp'"),
+                                        ("[grid\n", "not valid TOML: .*line 1, column")])
 def test_malformed_sweeps(tmp_path, text, match):
     p = tmp_path / "bad.toml"
     p.write_text(text)
@@ -262,5 +262,5 @@ def test_any_declared_method_parameter_is_a_grid_key(tmp_path):
     assert len(todo) == 4 and all(r is None for r in rows)
     assert sw.method_args(runs[1], sw.get_method("qian"))[1]["max_lines"] == 16
     p.write_text('[grid]\nmethod = ["dft"]\nmax_linez = [8]\n')
-    with pytest.raises(sw.SweepError, match="unknown grid keys \\['max_linez'\\]"):
+    with pytest.raises(sw.SweepError, match="unknown grid keys 'max_linez' \\(did you mean 'max_lines'\\?\\)"):
         sw.load_sweep(p)
