@@ -40,7 +40,7 @@ def lookup(registry: Mapping, name: str, what: str):
     """``registry[name]``; an unknown name is a :class:`RegistryError` listing the known ones."""
     try:
         return registry[name]
-    except KeyError:
+    except (KeyError, TypeError):  # TypeError: not even a name (a list from a file, say)
         msg = f"unknown {what} {name!r}; known: {sorted(registry)}"
         raise RegistryError(msg) from None
 

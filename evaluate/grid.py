@@ -102,10 +102,16 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
     if unknown:
         msg = f"sweep {path}: unknown tables {unknown_names(unknown, TOP)}; known: {', '.join(sorted(TOP))}"
         raise SweepError(msg)
+    for table in ("grid", "settings", "test"):
+        if not isinstance(data.get(table, {}), dict):
+            raise SweepError(f"sweep {path}: [{table}] must be a table, got {data[table]!r}")
+    t = data.get("test", {})
+    for table in ("grid", "settings"):
+        if not isinstance(t.get(table, {}), dict):
+            raise SweepError(f"sweep {path}: test.{table} must be a table, got {t[table]!r}")
     grid = {**GRID_KEYS, **data.get("grid", {})}
     settings = dict(data.get("settings", {}))
     if test:
-        t = data.get("test", {})
         grid.update(t.get("grid", {}))
         settings.update(t.get("settings", {}))
     known = set(GRID_KEYS) | _method_keys(grid["method"] if isinstance(grid.get("method"), list) else [])
@@ -122,7 +128,7 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
             msg = f"sweep {path}: grid.{key} must be a non-empty list, got {values!r}"
             raise SweepError(msg)
     zipped = data.get("zip", [])
-    if not isinstance(zipped, list) or set(zipped) - set(grid):
+    if not isinstance(zipped, list) or not all(isinstance(z, str) for z in zipped) or set(zipped) - set(grid):
         msg = f"sweep {path}: zip must list grid keys to vary together, got {zipped!r}"
         raise SweepError(msg)
     if len({len(grid[k]) for k in zipped}) > 1:

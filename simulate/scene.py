@@ -268,7 +268,8 @@ def _validate_channels(s: Scene) -> None:
     _positive(s, "spectra.bins", sp["bins"], integer=True)
     names = set()
     for i, c in enumerate(s.channels):
-        if not isinstance(c, dict) or set(c) - CHANNEL_KEYS or "name" not in c or not ({"wavelengths", "primary"} & set(c)):
+        if not isinstance(c, dict) or set(c) - CHANNEL_KEYS or not isinstance(c.get("name"), str) \
+                or not ({"wavelengths", "primary"} & set(c)):
             raise SceneError(f"scene {s.name!r}: a channel needs a name and either wavelengths (with optional "
                              f"weights) or a display primary (with optional sensor_channel, bins), got {c!r}")
         try:
@@ -279,13 +280,16 @@ def _validate_channels(s: Scene) -> None:
             raise SceneError(f"scene {s.name!r}: duplicate channel name {c['name']!r}")
         names.add(c["name"])
         wl = c["wavelengths"]
+        if not isinstance(wl, list) or not wl:
+            raise SceneError(f"scene {s.name!r}: channel {c['name']!r} wavelengths must be a non-empty list, got {wl!r}")
         c.setdefault("weights", [1.0 / len(wl)] * len(wl))
-        if len(c["weights"]) != len(wl) or not wl:
+        if not isinstance(c["weights"], list) or len(c["weights"]) != len(wl):
             raise SceneError(f"scene {s.name!r}: channel {c['name']!r} needs one weight per wavelength")
         for w in wl:
-            if not isinstance(w, int | float) or not 300 <= w <= 1000:
+            if isinstance(w, bool) or not isinstance(w, int | float) or not 300 <= w <= 1000:
                 raise SceneError(f"scene {s.name!r}: channel {c['name']!r} wavelength {w!r} is not in 300..1000 nm")
-        if any(not isinstance(w, int | float) or w < 0 for w in c["weights"]) or sum(c["weights"]) <= 0:
+        if any(isinstance(w, bool) or not isinstance(w, int | float) or not w >= 0 or w == float("inf")
+               for w in c["weights"]) or sum(c["weights"]) <= 0:
             raise SceneError(f"scene {s.name!r}: channel {c['name']!r} weights must be >= 0 and not all zero")
 
 
@@ -303,6 +307,8 @@ def _validate_objects(s: Scene) -> None:
     if not isinstance(s.objects, list):
         raise SceneError(f"scene {s.name!r}: [[objects]] must be an array of tables")
     for i, o in enumerate(s.objects):
+        if not isinstance(o, dict):
+            raise SceneError(f"scene {s.name!r}: objects[{i}] must be a table, got {o!r}")
         label = o.get("name", f"objects[{i}]")
         extra = set(o) - OBJECT_KEYS
         if extra:
