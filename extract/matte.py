@@ -247,16 +247,21 @@ class EnvironmentMatte:
         if path.exists() and not overwrite:
             msg = f"{path} already exists; pass --overwrite to replace it"
             raise FileExistsError(msg)
+        from envmatte.simulate.acquisition import commit
+
         tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
         shutil.rmtree(tmp, ignore_errors=True)
-        g = zarr.open_group(str(tmp), mode="w")
-        for name in _ARRAYS:
-            g.create_array(name, data=np.asarray(getattr(self, name)))
-        g.attrs.update({"format": FORMAT, "version": VERSION, "n": int(self.n), "channels": list(self.channels),
-                        "meta": json.loads(json.dumps(self.meta, default=_plain))})
-        if path.exists():
-            shutil.rmtree(path)
-        os.replace(tmp, path)
+        try:
+            g = zarr.open_group(str(tmp), mode="w")
+            for name in _ARRAYS:
+                g.create_array(name, data=np.asarray(getattr(self, name)))
+            g.attrs.update({"format": FORMAT, "version": VERSION, "n": int(self.n), "channels": list(self.channels),
+                            "meta": json.loads(json.dumps(self.meta, default=_plain))})
+            # the old matte is moved aside, not deleted, until the new one is in place
+            commit(tmp, path, overwrite=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)  # a full disk leaves nothing behind, and the old matte
+            raise
         return path
 
 

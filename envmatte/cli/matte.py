@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -68,7 +70,14 @@ def _composite(args) -> int:
     bg = background(args.background, matte.n)
     out = matte.composite(bg)
     rgb = out if out.shape[2] == 3 else np.repeat(out.mean(axis=2, keepdims=True), 3, axis=2)
-    Image.fromarray(to_srgb8(rgb)).save(args.output)
+    # a temporary name, then a rename: a full disk never leaves a truncated PNG under the user's name
+    path = Path(args.output)
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    try:
+        Image.fromarray(to_srgb8(rgb)).save(tmp, format="PNG")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     print(f"wrote {args.output} ({out.shape[1]}x{out.shape[0]})")
     return 0
 
