@@ -318,8 +318,27 @@ def _validate_objects(s: Scene) -> None:
                 raise SceneError(f"scene {s.name!r}: object {label!r} needs a [{key}] table")
         o.setdefault("name", f"object{i}")
         t = o.setdefault("transform", {})
-        if set(t) - TRANSFORM_KEYS:
+        if not isinstance(t, dict) or set(t) - TRANSFORM_KEYS:
             raise SceneError(f"scene {s.name!r}: object {label!r} transform keys must be in {sorted(TRANSFORM_KEYS)}")
+        _check_transform(s, label, t)
+
+
+def _check_transform(s: Scene, label, t: dict) -> None:
+    """translate: 3 numbers; rotate: a list of [axis x, y, z, degrees]; scale: a number or 3 (all finite)."""
+    def numbers(v, size):
+        return isinstance(v, list) and len(v) == size and all(
+            isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x) for x in v)
+
+    where = f"scene {s.name!r}: object {label!r} transform"
+    if "translate" in t and not numbers(t["translate"], 3):
+        raise SceneError(f"{where}.translate must be [x, y, z], got {t['translate']!r}")
+    rot = t.get("rotate", [])
+    if not (isinstance(rot, list) and all(numbers(r, 4) and any(r[:3]) for r in rot)):
+        raise SceneError(f"{where}.rotate must be a list of [axis x, axis y, axis z, degrees] (a non-zero axis), "
+                         f"e.g. [[0, 1, 0, 30]]; got {rot!r}")
+    sc = t.get("scale", 1.0)
+    if not (numbers([sc], 1) and sc > 0) and not (numbers(sc, 3) and min(sc) > 0):
+        raise SceneError(f"{where}.scale must be a positive number or three, got {sc!r}")
 
 
 def _validate_materials(s: Scene) -> None:

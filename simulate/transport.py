@@ -164,6 +164,9 @@ def _trace_pass(mi, dr, mi_scene, sensor, width, height, n, s, max_depth, ambien
         bs, bsdf_weight = si.bsdf(ray).sample(ctx, si, sampler.next_1d(), sampler.next_2d(), on_object)
         throughput = throughput * bsdf_weight[0]
         alive = on_object & (throughput > 0)
+        if not dr.any(alive):  # every path was absorbed here: tracing an empty wavefront crashes Dr.Jit
+            alive = None
+            break
         ray = si.spawn_ray(si.to_world(bs.wo))
         keep = dr.compress(alive)
         ray = dr.gather(type(ray), ray, keep)

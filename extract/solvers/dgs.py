@@ -221,6 +221,7 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
         X[idx[gain]], res[idx[gain]], used[idx[gain]] = Xk[gain], rk[gain], k
         stale[idx] = np.where(gain, 0, stale[idx] + 1)
         active[idx[(res[idx] <= tol[idx]) | (stale[idx] >= patience)]] = False
-    # still improving at K_max: the signal wants more groups than M frames can determine
-    capped = (used >= K_max) & (res > tol) & (stale < patience)
+    # still improving at K_max: the signal wants more groups than M frames can determine; or as many unknowns
+    # as frames (M below any sparsity worth the name): every signal fits exactly, so the fit proves nothing
+    capped = ((used >= K_max) & (res > tol) & (stale < patience)) | ((used * op.group_size >= M) & (used > 0))
     return SolverResult.of(X, res, iters, capped, K=used)
