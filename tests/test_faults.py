@@ -2,6 +2,7 @@
 the finished one it was replacing: mattes, acquisitions, composites, sweep stages (issue 13)."""
 
 import errno
+import re
 
 import numpy as np
 import pytest
@@ -98,3 +99,23 @@ def test_a_failed_stage_is_not_recorded_as_done(tmp_path):
     seconds, computed = stage(entry, lambda p: (p.mkdir(), (p / "whole").write_text("ok")),
                               lambda p: (p / "whole").read_text())
     assert computed and (entry / "whole").read_text() == "ok" and not (entry / "part").exists()
+
+
+@pytest.mark.parametrize("text,mesh,match", [
+    ('[[objects]]\nmesh = { file = "nope.ply" }\nmaterial = { type = "dielectric", ior = 1.5 }\n', None,
+     "mesh file not found: .*nope.ply"),
+    ('[[objects]]\nmesh = { file = "bad.ply" }\nmaterial = { type = "dielectric", ior = 1.5 }\n', b"garbage",
+     "cannot read mesh file .*bad.ply"),
+    ("[camera]\nfov = 30\n[camera\n", None, r"bad.toml\) is not valid TOML: .*\(at line 3, column 8\)"),
+    ('[render]\nsppp = 3\n', None, "unknown keys 'sppp' \\(did you mean 'spp'\\?\\) in \\[render\\]"),
+])
+def test_bad_scene_files_name_file_line_and_key(tmp_path, capsys, text, mesh, match):
+    if mesh is not None:
+        (tmp_path / "bad.ply").write_bytes(mesh)
+    (tmp_path / "bad.toml").write_text(text)
+    out = tmp_path / "out"
+    assert main(["simulate", str(tmp_path / "bad.toml"), "-o", str(out), "-q", "--resolution", "8",
+                 "--backdrop-res", "16", "--spp", "1", "--truth-spp", "1", "--sigma", "0.5"]) == 2
+    err = capsys.readouterr().err
+    assert re.search(match, err), err
+    assert "Traceback" not in err and not out.exists()
