@@ -13,6 +13,7 @@ from envmatte.errors import CaptureError
 from envmatte.simulate import acquisition as acq_mod
 
 from . import order, photos, response
+from .linear import Linear
 from .slides import ramp_levels, read_capture_manifest
 
 #: A ramp-fitted power law this far from 1 is worth a warning (the gamma experiment: 2.2 triples the CS MSE).
@@ -35,12 +36,11 @@ def _pass(manifest: dict, name: str, src, video, stride: int):
 
 def _check_order(lin, slides, n, names, what, gamma=1.0):
     """Raise CaptureError if the photos are not the slides in order; returns the pixels the check used."""
-    flat = lin.mean(axis=2).reshape(-1, lin.shape[-1])
-    lo, hi = flat.min(axis=1), flat.max(axis=1)
+    lo, hi = lin.span()
     span = hi - lo
     cand = np.argsort(-span)[:20 * order.PIXELS]
-    cand = cand[span[cand] > photos.DARK]
-    z = (flat[cand] - lo[cand, None]) / span[cand, None]
+    cand = np.sort(cand[span[cand] > photos.DARK])
+    z = (lin.pixels(cand).mean(axis=1) - lo[cand, None]) / span[cand, None]
     found = order.check(z, slides, n, names, gamma)
     if found["problems"] or len(names) != len(slides):
         head = f"the {what} photographs do not match the capture manifest's {len(slides)} slides ({len(names)} given)"
@@ -49,13 +49,15 @@ def _check_order(lin, slides, n, names, what, gamma=1.0):
     if not found["pixels"]:
         warnings.warn(f"the {what} photographs' order could not be checked (too few pixels decode the stripes)",
                       stacklevel=3)
-    return found["pixels"]
+    return found["pixels"], span
 
 
-def _exposure(codes, bits, lin, what) -> dict:
+def _exposure(codes, bits, span, what) -> dict:
     top = (1 << bits) - 1
-    clipped = (codes >= np.ceil(photos.CLIP * top)).any(axis=(2, 3))
-    dark = (lin.max(axis=(2, 3)) - lin.min(axis=(2, 3))) < photos.DARK
+    clipped = np.zeros(codes.shape[:2], bool)
+    for y0 in range(0, codes.shape[0], 32):
+        clipped[y0:y0 + 32] = (codes[y0:y0 + 32] >= np.ceil(photos.CLIP * top)).any(axis=(2, 3))
+    dark = span < photos.DARK
     P = clipped.size
     if clipped.any():
         warnings.warn(f"{what}: {int(clipped.sum())} pixels ({clipped.mean():.1%}) are clipped in at least one photo "
@@ -126,18 +128,15 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
     else:
         camera = {"gamma": camera_gamma, "source": "given"}
 
-    def lin_of(c, b):
-        x = response.linearise(c, b, camera_gamma)
-        if black is not None:
-            dark, db = photos.read_image(Path(black))
-            if dark.shape != c.shape[:3]:
-                raise CaptureError(f"{black}: dark frame of shape {dark.shape}, photos are {c.shape[:3]}")
-            x -= response.linearise(dark, db, camera_gamma)[..., None]
-        return x
-
-    lin = lin_of(codes, bits)
+    dark = None
+    if black is not None:
+        dcodes, db = photos.read_image(Path(black))
+        if dcodes.shape != codes.shape[:3]:
+            raise CaptureError(f"{black}: dark frame of shape {dcodes.shape}, photos are {codes.shape[:3]}")
+        dark = response.linearise(dcodes, db, camera_gamma)
+    lin = Linear(codes, bits, camera_gamma, dark)
     if len(ramp_idx) >= 3 and camera["source"] != "ramp":
-        curve, used = response.ramp_curve(lin[..., ramp_idx], ramp_levels(len(ramp_idx)))
+        curve, used = response.ramp_curve(lin.rows(0, codes.shape[0], ramp_idx), ramp_levels(len(ramp_idx)))
         g, misfit = response.ramp_gamma(curve, ramp_levels(len(ramp_idx)))
         display["measured_gamma"] = g
         if np.isfinite(g) and abs(g - 1) > GAMMA_WARN:
@@ -149,26 +148,27 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
                              "the CS method's MSE)"), stacklevel=2)
     g_display = display.get("measured_gamma", 1.0)
     g_display = g_display if np.isfinite(g_display) and g_display > 0 else 1.0
-    _check_order(lin, slides, n, names, "object pass", g_display)
-    exposure = _exposure(codes, bits, lin, "object pass")
-    mix = _channel_map(lin.shape[2], channels)
-    frame_idx = [j for j, s in enumerate(slides) if s["role"] == "frame"]
-    check_idx = [j for j, s in enumerate(slides) if s["role"] == "check"]
+    _, span = _check_order(lin, slides, n, names, "object pass", g_display)
+    exposure = _exposure(codes, bits, span.reshape(codes.shape[:2]), "object pass")
+    channel_names, mix = _channel_map(codes.shape[2], channels)
     ref_lin = None
     if ref is not None:
         rcodes, rbits, rnames, rorigin = ref
-        ref_lin = lin_of(rcodes, rbits)
+        if rcodes.shape[:3] != codes.shape[:3]:
+            raise CaptureError(f"reference photos are {rcodes.shape[:3]}, object photos {codes.shape[:3]}")
+        ref_lin = Linear(rcodes, rbits, camera_gamma, dark)
         _check_order(ref_lin, m["passes"]["reference"], n, rnames, "reference pass", g_display)
-        if ref_lin.shape[:3] != lin.shape[:3]:
-            raise CaptureError(f"reference photos are {ref_lin.shape[:3]}, object photos {lin.shape[:3]}")
         origin["reference"] = rorigin
     meta = {"camera": camera, "display": display, "capture": {"method": m["method"], "exposure": exposure,
                                                               "bits": bits, **origin},
             "plan": {"method": m["method"], **m.get("capture_params", {})},
             "provenance": {"source": "photographed", "capture_manifest": str(manifest)}}
-    return _write(out, mix[1](lin[..., frame_idx]), m["frames"], n, mix[0],
-                  None if ref_lin is None else mix[1](ref_lin), m["reference"],
-                  mix[1](lin[..., check_idx]), [slides[j]["entry"] for j in check_idx], meta, overwrite)
+    parts = {"frames": (lin, [j for j, s in enumerate(slides) if s["role"] == "frame"], m["frames"]),
+             "checks": (lin, [j for j, s in enumerate(slides) if s["role"] == "check"],
+                        [s["entry"] for s in slides if s["role"] == "check"])}
+    if ref_lin is not None:
+        parts["reference"] = (ref_lin, list(range(len(m["passes"]["reference"]))), m["reference"])
+    return _write(out, parts, n, channel_names, mix, meta, overwrite)
 
 
 def _channel_map(c: int, channels: str):
@@ -183,17 +183,30 @@ def _channel_map(c: int, channels: str):
     return ["r", "g", "b"], lambda x: x
 
 
-def _write(out: Path, frames, entries, n, channels, reference, ref_entries, checks, check_entries, meta, overwrite):
-    """Write the acquisition (through :func:`write_acquisition`'s checks), then add the checkerboard photos."""
+def _write(out: Path, parts: dict, n, channels, mix, meta, overwrite):
+    """Write the acquisition tile by tile into a temporary folder, check it as ``open_acquisition`` does, rename
+    it into place. ``parts``: ``{name: (Linear, slide indices, entries)}`` for frames, reference, checks."""
+    frames_lin, frame_idx, entries = parts["frames"]
+    h, w = frames_lin.shape[:2]
+    manifest = {"format": acq_mod.FORMAT, "version": acq_mod.VERSION, "width": w, "height": h,
+                "channels": list(channels), "n": int(n), "frames": [dict(e, index=i) for i, e in enumerate(entries)],
+                **meta}
+    if "reference" in parts:
+        manifest["reference"] = [dict(e, index=i) for i, e in enumerate(parts["reference"][2])]
+    if parts["checks"][2]:
+        manifest["checks"] = [dict(e, index=i) for i, e in enumerate(parts["checks"][2])]
+    acq_mod.validate_manifest(manifest, str(out))
     tmp = out.with_name(f".{out.name}.import-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     try:
-        acq_mod.write_acquisition(tmp, frames, entries, n, channels=tuple(channels), reference=reference,
-                                  reference_entries=ref_entries if reference is not None else None,
-                                  checks=[dict(e, index=i) for i, e in enumerate(check_entries)], **meta)
-        if len(check_entries):
-            h, w, c, _ = frames.shape
-            acq_mod.create_frames(tmp / "checks.zarr", h, w, c, len(check_entries))[:] = checks
+        tmp.mkdir(parents=True)
+        for name, (lin, idx, ents) in parts.items():
+            if not ents:
+                continue
+            arr = acq_mod.create_frames(tmp / f"{name}.zarr", h, w, len(channels), len(idx))
+            for y0, y1, x in lin.tiles(idx):
+                arr[y0:y1] = mix(x)
+        acq_mod.write_manifest(tmp, manifest)
         acq_mod.commit(tmp, out, overwrite)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -1,0 +1,53 @@
+"""Photographs held as their codes, linearised a tile or a few pixels at a time (memory: the codes, not floats).
+
+A capture of a few thousand photographs of a megapixel camera is gigabytes as 8-bit codes and four times that
+as float32; nothing in ``import`` needs all of it as floats at once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import response
+
+#: Rows of pixels linearised at a time.
+TILE = 32
+
+
+class Linear:
+    """``codes`` ``(h, w, c, S)`` of ``bits`` bits, read through the camera's ``gamma`` less a dark frame."""
+
+    def __init__(self, codes: np.ndarray, bits: int, gamma, dark: np.ndarray | None = None):
+        self.codes, self.bits, self.gamma = codes, bits, gamma
+        self.dark = None if dark is None else np.asarray(dark, np.float32)  # (h, w, c), already linear
+        self.shape = codes.shape
+
+    def rows(self, y0: int, y1: int, slides=slice(None)) -> np.ndarray:
+        """Linear intensities of rows ``y0:y1`` (float32, ``(y1 - y0, w, c, S')``)."""
+        x = response.linearise(self.codes[y0:y1][..., slides], self.bits, self.gamma)
+        if self.dark is not None:
+            x -= self.dark[y0:y1, :, :, None]
+        return x
+
+    def pixels(self, flat: np.ndarray) -> np.ndarray:
+        """Linear intensities of pixels ``flat`` (``y * w + x``), ``(P, c, S)``."""
+        h, w = self.shape[:2]
+        c = self.codes.reshape(h * w, *self.shape[2:])[flat]
+        x = response.linearise(c, self.bits, self.gamma)
+        if self.dark is not None:
+            x -= self.dark.reshape(h * w, -1)[flat][..., None]
+        return x
+
+    def tiles(self, slides=slice(None)):
+        for y0 in range(0, self.shape[0], TILE):
+            y1 = min(self.shape[0], y0 + TILE)
+            yield y0, y1, self.rows(y0, y1, slides)
+
+    def span(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per pixel, the channels' mean at its darkest and brightest photo (``(h w,)`` each)."""
+        lo, hi = [], []
+        for _, _, x in self.tiles():
+            m = x.mean(axis=2)
+            lo.append(m.min(axis=-1).ravel())
+            hi.append(m.max(axis=-1).ravel())
+        return np.concatenate(lo), np.concatenate(hi)
