@@ -168,7 +168,9 @@ def source_errors(matte, acq: Acquisition, channel: int = 0, per_pixel: bool = F
 
 
 def evaluate(matte, acquisition, oracle: bool = True) -> dict:
-    """All metrics of a matte against the ground truth of its (simulated) acquisition.
+    """All metrics of a matte against the ground truth of its (simulated) acquisition; for an imported real
+    capture (no ground truth), its composites against the photographed checkerboards
+    (:func:`evaluate.photo_checks.photo_errors`).
 
     Returns
     -------
@@ -187,13 +189,21 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
         display primary), ``images`` (m x captures), ``acquisition_minutes``
         (images / 120), ``extract_seconds``.
     """
+    from .photo_checks import has_checks, photo_errors
+
     acq = acquisition if isinstance(acquisition, Acquisition) else open_acquisition(acquisition)
-    if acq.truth is None:
-        msg = f"{acq.path} has no ground truth (truth.zarr): metrics need a simulated acquisition"
-        raise AcquisitionError(msg)
     if matte.shape != acq.shape or matte.n != int(acq.manifest["n"]):
         msg = f"matte {matte.shape} (n={matte.n}) does not belong to acquisition {acq.shape} (n={acq.manifest['n']})"
         raise ValueError(msg)
+    if acq.truth is None:
+        if has_checks(acq):  # a real capture: its photographed checkerboards are the reference
+            return {**photo_errors(matte, acq),
+                    "low_confidence": float(matte.low_confidence.mean()) if matte.pixels.size else 0.0,
+                    "mask_pixels": int(matte.mask.sum()),
+                    "extract_seconds": float(matte.meta.get("seconds", {}).get("total", float("nan")))}
+        msg = (f"{acq.path} has no ground truth (truth.zarr) and no photographed checkerboards (checks.zarr): "
+               "metrics need a simulated acquisition or one imported with `envmatte import`")
+        raise AcquisitionError(msg)
     truth = acq.truth
     mask = truth["mask"][:]
     per = np.array(composite_errors(matte, acq, mask, per_channel=True))  # (checkerboards, channels)

@@ -196,3 +196,28 @@ def test_cli_backdrops_then_import(world, tmp_path, capsys):
     assert main(["import", str(tmp_path / "ph"), "-o", str(tmp_path / "acq"), "--manifest",
                  str(tmp_path / "bd" / "manifest.json")]) == 2  # exists: refused, nothing lost
     assert open_acquisition(tmp_path / "acq").shape[:2] == (32, 32)
+
+
+def test_a_real_captures_matte_is_scored_against_its_photographed_checkerboards(world):
+    from envmatte.evaluate.metrics import evaluate
+
+    bd, obj, ref = shoot(world, 16, "scored")
+    a = open_acquisition(import_capture(obj, world["root"] / "imp-scored", bd / "manifest.json", reference=ref))
+    m = extract(a, progress=False)
+    r = evaluate(m, a)
+    assert r["photo_checks"] == [8, 16, 32]
+    # the photographs are the simulator's composites through the same transport (times GAIN): the matte's
+    # composites match them as well as the simulator's own matte matches its own checkerboards
+    sim = world["acq"]
+    ms = extract(sim, progress=False)
+    own, sims = [], []
+    T = world["T"][0]
+    for size in r["photo_checks"]:
+        B = checkerboard(world["scene"].n, size)
+        truth = (T.F + T.T @ B.ravel()).reshape(ms.mask.shape) * GAIN  # what the camera saw, before its codes
+        own.append(float(((m.composite(B)[..., 0] - truth) ** 2)[m.mask].mean()))
+        sims.append(float(((GAIN * ms.composite(B)[..., 0] - truth) ** 2)[m.mask].mean()))
+    # against the photographs = against what they show, to their 16-bit codes
+    assert r["photo_mse"] == pytest.approx(np.mean(own), rel=0.01, abs=1e-7)
+    # and the imported matte scores as the simulator's own matte does on the same truth
+    assert r["photo_mse"] == pytest.approx(np.mean(sims), rel=0.05) and np.isfinite(r["photo_psnr"])

@@ -66,7 +66,8 @@ def _report(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("evaluate", help="score a matte against its simulated acquisition's ground truth")
+    p = sub.add_parser("evaluate", help="score a matte against its simulated acquisition's ground truth, or a real "
+                                         "capture's photographed checkerboards")
     p.add_argument("matte")
     p.add_argument("acquisition")
     p.add_argument("--json", action="store_true", help="one JSON object")
