@@ -38,8 +38,10 @@ def _check_order(lin, slides, n, names, what, gamma=1.0):
     """Raise CaptureError if the photos are not the slides in order; returns the pixels the check used."""
     lo, hi = lin.span()
     span = hi - lo
-    cand = np.argsort(-span)[:20 * order.PIXELS]
-    cand = np.sort(cand[span[cand] > photos.DARK])
+    # a clipped pixel says nothing of which slide it saw (a grey and the white are both full scale)
+    usable = np.where(lin.clipped(photos.CLIP).ravel(), -1.0, span)
+    cand = np.argsort(-usable)[:20 * order.PIXELS]
+    cand = np.sort(cand[usable[cand] > photos.DARK])
     z = (lin.pixels(cand).mean(axis=1) - lo[cand, None]) / span[cand, None]
     found = order.check(z, slides, n, names, gamma)
     if found["problems"] or len(names) != len(slides):
@@ -52,11 +54,8 @@ def _check_order(lin, slides, n, names, what, gamma=1.0):
     return found["pixels"], span
 
 
-def _exposure(codes, bits, span, what) -> dict:
-    top = (1 << bits) - 1
-    clipped = np.zeros(codes.shape[:2], bool)
-    for y0 in range(0, codes.shape[0], 32):
-        clipped[y0:y0 + 32] = (codes[y0:y0 + 32] >= np.ceil(photos.CLIP * top)).any(axis=(2, 3))
+def _exposure(lin, span, what) -> dict:
+    clipped = lin.clipped(photos.CLIP)
     dark = span < photos.DARK
     P = clipped.size
     if clipped.any():
@@ -116,7 +115,8 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
     camera, display = {}, dict(m["display"])
     if camera_gamma is None and m["display"]["precompensated"] and len(ramp_idx) >= 3:
         # the display emits the pattern values: what bends the ramp is the camera
-        curve, used = response.ramp_curve(codes[..., ramp_idx] / ((1 << bits) - 1), ramp_levels(len(ramp_idx)))
+        curve, used = response.ramp_curve(codes[..., ramp_idx] / ((1 << bits) - 1), ramp_levels(len(ramp_idx)),
+                                          exclude=Linear(codes, bits, 1.0).clipped(photos.CLIP))
         g, misfit = response.ramp_gamma(curve, ramp_levels(len(ramp_idx)))
         if not np.isfinite(g) or g <= 0:
             raise CaptureError("the grey ramp's photos do not rise from black to white; pass --camera-gamma")
@@ -136,7 +136,8 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
         dark = response.linearise(dcodes, db, camera_gamma)
     lin = Linear(codes, bits, camera_gamma, dark)
     if len(ramp_idx) >= 3 and camera["source"] != "ramp":
-        curve, used = response.ramp_curve(lin.rows(0, codes.shape[0], ramp_idx), ramp_levels(len(ramp_idx)))
+        curve, used = response.ramp_curve(lin.rows(0, codes.shape[0], ramp_idx), ramp_levels(len(ramp_idx)),
+                                          exclude=lin.clipped(photos.CLIP))
         g, misfit = response.ramp_gamma(curve, ramp_levels(len(ramp_idx)))
         display["measured_gamma"] = g
         if np.isfinite(g) and abs(g - 1) > GAMMA_WARN:
@@ -149,7 +150,7 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
     g_display = display.get("measured_gamma", 1.0)
     g_display = g_display if np.isfinite(g_display) and g_display > 0 else 1.0
     _, span = _check_order(lin, slides, n, names, "object pass", g_display)
-    exposure = _exposure(codes, bits, span.reshape(codes.shape[:2]), "object pass")
+    exposure = _exposure(lin, span.reshape(codes.shape[:2]), "object pass")
     channel_names, mix = _channel_map(codes.shape[2], channels)
     ref_lin = None
     if ref is not None:

@@ -43,6 +43,14 @@ class Linear:
             y1 = min(self.shape[0], y0 + TILE)
             yield y0, y1, self.rows(y0, y1, slides)
 
+    def clipped(self, level: float) -> np.ndarray:
+        """Per pixel ``(h, w)``: a code at ``level`` of full scale or above in any channel and photo."""
+        top = np.ceil(level * ((1 << self.bits) - 1))
+        out = np.zeros(self.shape[:2], bool)
+        for y0 in range(0, self.shape[0], TILE):
+            out[y0:y0 + TILE] = (self.codes[y0:y0 + TILE] >= top).any(axis=(2, 3))
+        return out
+
     def span(self) -> tuple[np.ndarray, np.ndarray]:
         """Per pixel, the channels' mean at its darkest and brightest photo (``(h w,)`` each)."""
         lo, hi = [], []

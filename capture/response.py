@@ -39,16 +39,19 @@ def linearise(codes: np.ndarray, bits: int, gamma=1.0) -> np.ndarray:
     return x
 
 
-def ramp_curve(ramp: np.ndarray, levels, top: float = 1.0) -> tuple[np.ndarray, int]:
+def ramp_curve(ramp: np.ndarray, levels, top: float = 1.0, exclude=None) -> tuple[np.ndarray, int]:
     """The ramp's normalised response per level, ``(C(v) - C(0)) / (C(1) - C(0))``, and the pixels it used.
 
     ``ramp`` ``(h, w, c, L)`` holds the ramp's photos in level order (black first, white last), in any units
     up to ``top``. Uses the pixels whose span is at least :data:`MIN_SPAN` of ``top`` and the brightest
-    tenth of them (where ambient light matters least), the median over them per level.
+    tenth of them (where ambient light matters least), the median over them per level; ``exclude`` ``(h, w)``:
+    pixels to leave out (clipped ones, whose top levels all read full scale).
     """
     ramp = np.asarray(ramp, dtype=np.float64)
     span = ramp[..., -1] - ramp[..., 0]
     ok = span > MIN_SPAN * top
+    if exclude is not None:
+        ok &= ~np.asarray(exclude)[..., None]
     if not ok.any():
         return np.full(len(levels), np.nan), 0
     cut = np.quantile(span[ok], 0.9)

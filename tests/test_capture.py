@@ -221,3 +221,33 @@ def test_a_real_captures_matte_is_scored_against_its_photographed_checkerboards(
     assert r["photo_mse"] == pytest.approx(np.mean(own), rel=0.01, abs=1e-7)
     # and the imported matte scores as the simulator's own matte does on the same truth
     assert r["photo_mse"] == pytest.approx(np.mean(sims), rel=0.05) and np.isfinite(r["photo_psnr"])
+
+
+def test_tiff_and_jpeg_photographs_and_exposure_warnings(world, tmp_path):
+    bd, obj16, _ = shoot(world, 16, "tiff")
+    _, obj8, _ = shoot(world, 8, "jpeg")
+    tif, jpg = tmp_path / "tif", tmp_path / "jpg"
+    tif.mkdir()
+    jpg.mkdir()
+    for p in sorted(obj16.glob("*.png")):
+        iio.imwrite(tif / (p.stem + ".tif"), iio.imread(p))
+    for p in sorted(obj8.glob("*.png")):
+        iio.imwrite(jpg / (p.stem + ".jpg"), iio.imread(p), quality=95)
+    a16 = open_acquisition(import_capture(obj16, tmp_path / "a16", bd / "manifest.json"))
+    at = open_acquisition(import_capture(tif, tmp_path / "at", bd / "manifest.json"))
+    assert np.array_equal(np.asarray(at.frames), np.asarray(a16.frames))  # 16-bit TIFF: the same codes
+    aj = open_acquisition(import_capture(jpg, tmp_path / "aj", bd / "manifest.json", camera_gamma=GAMMA))
+    # JPEG's loss on these sharp patterns: a few codes; the order check still places every photo
+    err = np.abs(np.asarray(aj.frames) - np.asarray(a16.frames))
+    assert np.median(err) < 0.01 and err.max() < 0.3
+    # overexposed: the monitor's white seen directly clips, and the warning says how many pixels
+    over = world["root"] / "over"
+    m = read_capture_manifest(bd / "manifest.json")
+    photograph(world["T"], bd, [s["file"] for s in m["passes"]["object"]], over, display=DISPLAY,
+               camera_gamma=GAMMA, bits=16, gain=1.5)
+    with pytest.warns(UserWarning, match=r"\d+ pixels \(\d+\.\d%\) are clipped in at least one photo"):
+        out = import_capture(over, tmp_path / "over", bd / "manifest.json", camera_gamma=GAMMA)
+    man = open_acquisition(out).manifest
+    assert man["capture"]["exposure"]["clipped_pixels"] > 0
+    # the clipped pixels left out, the ramp still finds the pre-compensated display linear
+    assert man["display"]["measured_gamma"] == pytest.approx(1.0, abs=0.05)
