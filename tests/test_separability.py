@@ -1,0 +1,74 @@
+"""Separability from the truth and the flag from row and column weights alone (issue 14, its frame-free part).
+
+Planted pixels on a 64 x 64 backdrop, weights exact: a compact spot (separable), two spots apart on both axes
+(the product adds two ghosts: it misplaces 4/9 of the weight for spots of weight 1 and 1/2, derived below),
+two spots on one row (two regions, yet an exact product), two spots two texels apart (one region).
+"""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from envmatte.evaluate.separability import non_separable, product_error, separability_errors
+from envmatte.extract.pipeline import extract
+from envmatte.extract.separability import ambiguous, groups
+from envmatte.simulate.plan import make_plan
+from tests.conftest import composed_acquisition
+
+N = 64
+SPOTS = [
+    [((10, 10), 1.0), ((10, 11), 1.0), ((11, 10), 1.0), ((11, 11), 1.0)],  # compact
+    [((5, 5), 1.0), ((40, 40), 0.5)],  # apart on both axes: ghosts at (5, 40) and (40, 5)
+    [((5, 5), 1.0), ((5, 40), 0.5)],  # one row: r (c1 + c2), exact
+    [((20, 20), 1.0), ((22, 22), 0.5)],  # two texels apart: one region
+    [((30, 8), 1.0), ((50, 60), 0.3)],  # apart, the second weaker
+    [((3, 60), 0.6)],  # a single texel
+]
+
+
+def transport(rho=0.8):
+    rows, cols, vals = [], [], []
+    for p, spots in enumerate(SPOTS):
+        total = sum(w for _, w in spots)
+        for (r, c), w in spots:
+            rows.append(p), cols.append(r * N + c), vals.append(rho * w / total)
+    return sp.csr_matrix((vals, (rows, cols)), shape=(len(SPOTS), N * N))
+
+
+def test_truth_regions_and_product_error():
+    T = transport()
+    px = np.arange(len(SPOTS))
+    assert non_separable(T, px, N).tolist() == [False, True, True, False, True, False]
+    err = product_error(T, px, N, block=1)  # texel by texel: the planted weights are exact
+    # spots a = 2/3 at (5, 5), b = 1/3 at (40, 40): the product puts a^2, ab, ab, b^2 on the four corners, so
+    # |T - P| = (a - a^2) + 2ab + (b - b^2) = 4ab = 8/9 of the weight, half of which is misplaced: 4/9
+    assert err[1] == pytest.approx(4 / 9)
+    assert err[0] == pytest.approx(0) and err[2] == pytest.approx(0) and err[5] == pytest.approx(0)
+    a, b = 1 / 1.3, 0.3 / 1.3
+    assert err[4] == pytest.approx(2 * a * b)
+
+
+def test_groups_count_separate_runs():
+    idx = np.array([[3, 4, 5, -1], [3, 9, 10, -1], [3, 5, 40, 41], [-1, -1, -1, -1]])
+    w = np.array([[1, 1, 1, 0], [1, 1, 1, 0], [1, 0.05, 1, 1], [0, 0, 0, 0]], float)
+    # a gap of 4 lines (> 3) splits; a weight under 10% of the largest is ignored; nothing is 0 groups
+    assert groups(idx, w).tolist() == [1, 2, 2, 0]
+
+
+def test_flag_finds_the_ghost_pixels_from_extracted_weights(tmp_path):
+    N_period = make_plan(N, 2, 0.5).N
+    p = make_plan(N, 2, N_period / N, seed=0)  # every frame: the DFT method gives the weights exactly
+    T = transport()
+    path = composed_acquisition(tmp_path / "a", p.frames, N, T, np.full(len(SPOTS), 0.02), width=len(SPOTS))
+    m = extract(path, method="dft", mask="all", threshold=0.0, progress=False)
+    flag = ambiguous(m)[:, 0]
+    assert flag.tolist() == [False, True, False, False, True, False]
+    acq = SimpleNamespace(manifest={"n": N}, transport=lambda ch: T)
+    r = separability_errors(m, acq)
+    # ghosts (product error > 0.1 on 8-texel cells): pixels 1 and 4; pixel 3's spots share a cell (a smear,
+    # not a ghost far away), and the flag leaves it too
+    assert r["ghosts"] == pytest.approx(2 / 6) and r["ambiguous_fraction"] == pytest.approx(2 / 6)
+    assert r["ambiguous_precision"] == 1.0 and r["ambiguous_recall"] == 1.0
+    assert r["non_separable"] == pytest.approx(3 / 6)
