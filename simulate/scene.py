@@ -19,6 +19,9 @@ import numpy as np
 from envmatte.errors import EnvmatteError
 from envmatte.errors import unknown as unknown_names
 
+from .scene_objects import OBJECT_KEYS, TRANSFORM_KEYS  # noqa: F401  (part of this module's interface)
+from .scene_objects import validate_objects as _validate_objects
+
 DEFAULTS = {
     "description": "",
     "camera": {"origin": [0.0, 0.0, 8.0], "target": [0.0, 0.0, 0.0], "up": [0.0, 1.0, 0.0],
@@ -42,8 +45,6 @@ CHANNEL_SETS = {"mono": [{"name": "mono", "primary": "white"}],
 CHANNEL_KEYS = {"name", "wavelengths", "weights", "primary", "sensor_channel", "bins"}
 #: Wavelength bins per channel when ``spectra.bins = "auto"`` and an object is dispersive.
 AUTO_BINS = 3
-OBJECT_KEYS = {"name", "mesh", "material", "transform"}
-TRANSFORM_KEYS = {"translate", "rotate", "scale"}
 
 
 class SceneError(EnvmatteError):
@@ -301,44 +302,6 @@ def _validate_devices(s: Scene) -> None:
         devices.check_sensor(s.sensor)
     except ValueError as err:
         raise SceneError(f"scene {s.name!r}: {err}") from err
-
-
-def _validate_objects(s: Scene) -> None:
-    if not isinstance(s.objects, list):
-        raise SceneError(f"scene {s.name!r}: [[objects]] must be an array of tables")
-    for i, o in enumerate(s.objects):
-        if not isinstance(o, dict):
-            raise SceneError(f"scene {s.name!r}: objects[{i}] must be a table, got {o!r}")
-        label = o.get("name", f"objects[{i}]")
-        extra = set(o) - OBJECT_KEYS
-        if extra:
-            raise SceneError(f"scene {s.name!r}: object {label!r} has unknown keys {unknown_names(extra, OBJECT_KEYS)}; known: {sorted(OBJECT_KEYS)}")
-        for key in ("mesh", "material"):
-            if not isinstance(o.get(key), dict):
-                raise SceneError(f"scene {s.name!r}: object {label!r} needs a [{key}] table")
-        o.setdefault("name", f"object{i}")
-        t = o.setdefault("transform", {})
-        if not isinstance(t, dict) or set(t) - TRANSFORM_KEYS:
-            raise SceneError(f"scene {s.name!r}: object {label!r} transform keys must be in {sorted(TRANSFORM_KEYS)}")
-        _check_transform(s, label, t)
-
-
-def _check_transform(s: Scene, label, t: dict) -> None:
-    """translate: 3 numbers; rotate: a list of [axis x, y, z, degrees]; scale: a number or 3 (all finite)."""
-    def numbers(v, size):
-        return isinstance(v, list) and len(v) == size and all(
-            isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x) for x in v)
-
-    where = f"scene {s.name!r}: object {label!r} transform"
-    if "translate" in t and not numbers(t["translate"], 3):
-        raise SceneError(f"{where}.translate must be [x, y, z], got {t['translate']!r}")
-    rot = t.get("rotate", [])
-    if not (isinstance(rot, list) and all(numbers(r, 4) and any(r[:3]) for r in rot)):
-        raise SceneError(f"{where}.rotate must be a list of [axis x, axis y, axis z, degrees] (a non-zero axis), "
-                         f"e.g. [[0, 1, 0, 30]]; got {rot!r}")
-    sc = t.get("scale", 1.0)
-    if not (numbers([sc], 1) and sc > 0) and not (numbers(sc, 3) and min(sc) > 0):
-        raise SceneError(f"{where}.scale must be a positive number or three, got {sc!r}")
 
 
 def _validate_materials(s: Scene) -> None:
