@@ -46,7 +46,12 @@ def _check_order(lin, slides, n, names, what, gamma=1.0):
     found = order.check(z, slides, n, names, gamma)
     if found["problems"] or len(names) != len(slides):
         head = f"the {what} photographs do not match the capture manifest's {len(slides)} slides ({len(names)} given)"
-        detail = found["problems"][:8] or ["(their order could not be checked: the stripe photos do not decode)"]
+        detail = found["problems"][:8]
+        if not detail and found["pixels"] and len(names) < len(slides):
+            missing = ", ".join(f"{j} ({order.describe(slides[j])})" for j in range(len(names), len(slides))[:5])
+            detail = [f"every photo shows its slide; the last {len(slides) - len(names)} slide(s) were not "
+                      f"photographed: {missing}"]
+        detail = detail or ["(their order could not be checked: the stripe photos do not decode)"]
         raise CaptureError(head + ":\n  " + "\n  ".join(detail))
     if not found["pixels"]:
         warnings.warn(f"the {what} photographs' order could not be checked (too few pixels decode the stripes)",

@@ -155,6 +155,11 @@ def test_dropped_and_swapped_photos_are_named(world):
     assert "photo 45 (0045.png) shows slide 46" in str(err.value)
     assert "photo 46 (0046.png) shows slide 45" in str(err.value)
     assert not (world["root"] / "x").exists()
+    last = world["root"] / "last"
+    shutil.copytree(obj, last)
+    sorted(last.glob("*.png"))[-1].unlink()  # the last slide not photographed: nothing else is wrong
+    with pytest.raises(CaptureError, match=r"every photo shows its slide; the last 1 slide\(s\) were not photographed"):
+        import_capture(last, world["root"] / "x", bd / "manifest.json")
 
 
 def test_uncompensated_display_is_measured_and_warned(world):
