@@ -52,7 +52,8 @@ def families(entries: list[dict]) -> dict[str, list[Family]]:
         If frequency frames disagree on ``k``, ``N``, ``n`` or ``f_offset``, a family
         repeats a frame id, a setting is missing, or an axis is absent.
     """
-    freq = [(i, e) for i, e in enumerate(entries) if e.get("family") == "frequency"]
+    # row and column families only: diagonal ones (other lines, another period) are a separate model's
+    freq = [(i, e) for i, e in enumerate(entries) if e.get("family") == "frequency" and e.get("axis") in ("row", "col")]
     if not freq:
         msg = "the acquisition has no frequency frames (family 'frequency'): nothing to extract a matte from"
         raise AcquisitionError(msg)

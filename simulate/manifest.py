@@ -21,7 +21,8 @@ def _number(v) -> bool:
 #: Per family: each key an entry needs, and the rule its value must meet (a predicate, its description).
 NEEDS = {
     "stripes": {"axis": (lambda v: v in ("row", "col"), "'row' or 'col'"), "level": (_int, "an integer")},
-    "frequency": {"axis": (lambda v: v in ("row", "col"), "'row' or 'col'"), "k": (_int, "an integer"),
+    "frequency": {"axis": (lambda v: v in ("row", "col", "diag", "anti"), "'row', 'col', 'diag' or 'anti'"),
+                  "k": (_int, "an integer"),
                   "phase_setting": (_int, "an integer"),
                   "phases_deg": (lambda v: isinstance(v, list) and all(map(_number, v)), "a list of numbers"),
                   "t": (_int, "an integer"), "N": (_int, "an integer")},
@@ -87,11 +88,14 @@ def _check_frequencies(m: dict, where: str) -> None:
             continue
         k, N, t = e["k"], e["N"], e["t"]
         f_offset = e.get("f_offset", backdrops.F_OFFSET)
+        lines = e.get("n", 2 * n) if e["axis"] in ("diag", "anti") else n  # a diagonal family has 2n lines
+        if not (_int(lines) and lines > 0):
+            raise AcquisitionError(f"{where}: frame {i} (frequency): n={lines!r} lines")
         try:
-            backdrops.check_regions(n, k)
+            backdrops.check_regions(lines, k)
         except ValueError as err:
             raise AcquisitionError(f"{where}: frame {i} (frequency): {err}") from None
-        top = f_offset + n // int(k)
+        top = f_offset + lines // int(k)
         if not (isinstance(N, int) and N > 2 * top):
             msg = (f"{where}: frame {i} (frequency): period N={N!r} aliases its highest frequency f_offset + n/k = {top}"
                    f" (needs N > 2 (f_offset + n/k) = {2 * top})")

@@ -59,7 +59,7 @@ def frames_per_family(n: int, k: int, sigma: float) -> int:
 
 def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
               o: int = backdrops.DEFAULT_O, f_offset: int = backdrops.F_OFFSET,
-              phase_settings=None, phase_candidates: int = phases.CANDIDATES) -> Plan:
+              phase_settings=None, phase_candidates: int = phases.CANDIDATES, diagonals=()) -> Plan:
     """Plan a complete acquisition: black, solid, stripes, then frequency frames.
 
     Parameters
@@ -79,6 +79,10 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
         rejection sampling).
     phase_settings : array_like, optional
         Use these instead of drawing them; checked against Section 4.3.3.
+    diagonals : sequence of {'diag', 'anti'}
+        Also frequency families along the diagonals (line ``r + c``) or anti-diagonals (``r - c + n - 1``):
+        Eq. (5) on ``2n`` lines (the ``2n - 1`` of the monitor and one beyond it, so that ``k`` divides
+        them), their own period and ``M`` frame ids per phase setting (the paper's future work, Section 6).
 
     Raises
     ------
@@ -114,9 +118,24 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
             frames += [{"family": "frequency", "axis": axis, "k": k, "phase_setting": q,
                         "phases_deg": setting.tolist(), "t": int(t), "N": N, "n": n,
                         "f_offset": f_offset} for t in omega]
+    for axis in diagonals:
+        if axis not in DIAGONALS:
+            msg = f"diagonal families are {DIAGONALS}, got {axis!r}"
+            raise ValueError(msg)
+        N_d = backdrops.period(2 * n, k, o, f_offset)
+        t_d = np.sort(np.random.default_rng(seeds.derive(seed, "omega", axis)).choice(N_d, size=min(M, N_d),
+                                                                                          replace=False))
+        for q, setting in enumerate(settings):
+            frames += [{"family": "frequency", "axis": axis, "k": k, "phase_setting": q,
+                        "phases_deg": setting.tolist(), "t": int(t), "N": N_d, "n": 2 * n,
+                        "f_offset": f_offset} for t in t_d]
     return Plan(n=n, k=k, sigma=float(2 * S * M / (2 * n)),
                 N=N, M=M, o=o, f_offset=f_offset, omega=omega, phase_settings=settings,
                 seed=seed, frames=frames)
+
+
+#: Axes of the diagonal frequency families: lines ``r + c`` and ``r - c + n - 1``.
+DIAGONALS = ("diag", "anti")
 
 
 def calibration_frames(n: int) -> list[dict]:
@@ -241,9 +260,10 @@ def profile(entry: dict, n: int):
         v = backdrops.stripe_profile(n, entry["level"], entry.get("levels"))
         return entry["axis"], 1.0 - v if entry.get("inverse") else v
     if fam == "frequency":
-        table = backdrops.frequency_table(n, entry["k"], entry["phases_deg"], [entry["t"]],
+        lines = int(entry.get("n", n)) if entry["axis"] in DIAGONALS else n  # 2n lines, the last off the monitor
+        table = backdrops.frequency_table(lines, entry["k"], entry["phases_deg"], [entry["t"]],
                                           entry["N"], entry.get("f_offset", backdrops.F_OFFSET))
-        return entry["axis"], table[:, 0]
+        return entry["axis"], table[:2 * n - 1, 0] if entry["axis"] in DIAGONALS else table[:, 0]
     if fam == "blocks":
         return "blocks", backdrops.random_blocks(int(entry["blocks"]), int(entry["seed"]), int(entry["t"]))
     if fam == "haar":
