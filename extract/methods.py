@@ -33,6 +33,7 @@ from envmatte.simulate.plan import (make_block_plan, make_haar_plan, make_plan, 
 from .chuang import extract_gaussians, sweep_frames
 from .chuang_single import extract_single, ramp_frame
 from .coherent import extract_coherent
+from .diagonal import check_axes, check_base, diagonal_plan, extract_diagonal, frame_profiles
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
 from .operators import FrequencyOperator
@@ -244,7 +245,38 @@ PEERS = Method(
     assumes="a sparse Haar wavelet transport, piecewise constant on the finest cells measured (adaptive)",
     refine=refine_haar)
 
-METHODS = Registry("method", {"qian": QIAN, "qian-coherent": QIAN_COHERENT, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
+def _diagonal(acq, fg, *, base, max_candidates, max_boxes, progress=True, workers=None, batch=None,
+              **qian_options):
+    run = {"progress": progress, "workers": workers, "batch": batch}
+    if base == "qian-coherent":  # its supports, not qian's solver and threshold
+        base = _coherent(acq, fg, max_lines=qian_options["max_lines"], noise_model=qian_options["noise_model"], **run)
+    else:
+        base = _qian(acq, fg, **run, **qian_options)
+    return extract_diagonal(acq, fg, base, max_candidates=max_candidates, max_boxes=max_boxes, progress=progress,
+                            workers=workers, batch=batch)
+
+
+QIAN_DIAGONAL = Method(
+    name="qian-diagonal", paper="Qian, Gong & Yang's future work (ICCV 2015, Section 6): diagonal patterns (envmatte)",
+    captures="qian's row/column backdrops plus cosine backdrops along the diagonals r + c (and/or r - c)",
+    parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n of the row and column families", "capture"), O,
+                CANDIDATES, Parameter("diagonals", "diag", "diagonal families: diag (r + c), anti (r - c) or both",
+                                      "capture", check_axes),
+                SOLVER, Parameter("threshold", 0.1, "Section 4.3.2's T for the row and column weights (low: a "
+                                  "second region must survive it to be found)", check=check_fraction("threshold")),
+                LINES, SOLVER_OPTIONS, NOISE_MODEL,
+                Parameter("max_candidates", 256, "candidate texels (rows x columns) per ambiguous pixel",
+                          check=check_positive("max_candidates")),
+                Parameter("max_boxes", 64, "texels kept per ambiguous pixel", check=check_positive("max_boxes")),
+                Parameter("base", "qian", "row and column weights from: qian or qian-coherent",
+                          check=check_base)),
+    plan=diagonal_plan,
+    needs=lambda acq: (check_families(acq, method="qian-diagonal"), frame_profiles(acq.entries, int(acq.manifest["n"]))),
+    extract=_diagonal,
+    assumes="qian's, except that a pixel whose rows and columns both split is any non-negative texel set on "
+            "their cross product")
+
+METHODS = Registry("method", {"qian": QIAN, "qian-coherent": QIAN_COHERENT, "qian-diagonal": QIAN_DIAGONAL, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
                               "chuang": CHUANG, "chuang-single": CHUANG_SINGLE, "peers": PEERS},
                    group="envmatte.methods", kind=Method)
 

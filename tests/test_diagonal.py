@@ -2,6 +2,7 @@
 row-and-column methods."""
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
 
 from envmatte.extract.pipeline import extract
@@ -48,3 +49,50 @@ def test_diagonal_frames_compose_exactly_and_rows_and_columns_ignore_them(tmp_pa
     ma, mb = extract(a, mask="all", progress=False), extract(b, mask="all", progress=False)
     for name in ("row_index", "row_weight", "col_index", "col_weight", "F", "rho"):
         np.testing.assert_array_equal(getattr(ma, name), getattr(mb, name))
+
+
+def two_spot_transport(P, n, rng, rho=0.7):
+    """Each pixel: two single texels, apart by more than the flag's gap on both axes, weights 2/3 and 1/3."""
+    rows, cols, vals, spots = [], [], [], []
+    for p in range(P):
+        while True:
+            (r1, c1), (r2, c2) = rng.integers(0, n, (2, 2))
+            if abs(r1 - r2) > 4 and abs(c1 - c2) > 4:
+                break
+        spots.append(((r1, c1), (r2, c2)))
+        rows += [p, p]
+        cols += [r1 * n + c1, r2 * n + c2]
+        vals += [rho * 2 / 3, rho / 3]
+    return sp.csr_matrix((vals, (rows, cols)), shape=(P, n * n)), spots
+
+
+def test_qian_diagonal_recovers_both_spots_where_qian_makes_cross_terms(tmp_path, rng):
+    from envmatte.extract.methods import get_method
+
+    method = get_method("qian-diagonal")
+    p = method.plan(N, 0, **method.capture_args({"sigma": 0.5}))
+    T, _ = two_spot_transport(12, N, rng)
+    path = composed_acquisition(tmp_path / "a", p.frames, N, T, np.full(12, 0.02), width=6)
+    q = extract(path, method="qian", mask="all", threshold=0.1, progress=False)
+    d = extract(path, method="qian-diagonal", mask="all", progress=False)
+    truth = T.toarray()
+    tq, td = q.transport().toarray()[q.pixels], d.transport().toarray()[d.pixels]
+    # qian: the product of the two rows and two columns, 4/9 of the weight on the two ghosts (derived in
+    # tests/test_separability.py); qian-diagonal: the truth, to the float32 matte's precision
+    ghost = np.abs(tq - truth).sum(axis=1) / (2 * truth.sum(axis=1))
+    assert np.median(ghost) == pytest.approx(4 / 9, abs=0.02)
+    np.testing.assert_allclose(td, truth, atol=1e-4)
+    assert d.meta["ambiguous"] == 1.0
+
+
+def test_qian_diagonal_on_coherent_supports(tmp_path, rng):
+    from envmatte.extract.methods import get_method
+
+    method = get_method("qian-diagonal")
+    p = method.plan(N, 0, **method.capture_args({"sigma": 0.5}))
+    T, _ = two_spot_transport(6, N, rng)
+    path = composed_acquisition(tmp_path / "a", p.frames, N, T, np.full(6, 0.02), width=6)
+    d = extract(path, method="qian-diagonal", mask="all", base="qian-coherent", progress=False)
+    np.testing.assert_allclose(d.transport().toarray()[d.pixels], T.toarray(), atol=1e-4)
+    with pytest.raises(ValueError, match="base must be"):
+        extract(path, method="qian-diagonal", mask="all", base="dft", progress=False)

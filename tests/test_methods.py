@@ -26,7 +26,7 @@ REF = f"{PLUGIN}:METHOD"
 def test_methods_command_lists_each_method_with_its_images(capsys):
     assert cli.main(["methods"]) == 0
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
-    assert set(lines) == {"qian", "qian-coherent", "dft", "duan", "zongker", "graycode", "chuang", "chuang-single",
+    assert set(lines) == {"qian", "qian-coherent", "qian-diagonal", "dft", "duan", "zongker", "graycode", "chuang", "chuang-single",
                           "peers"}
     # images at n = 1024: black, solid, 10 stripe levels per axis, then the frequency frames
     # (qian: 2 families x round(0.1 * 1024) ids; dft: 2 families x the whole period N of Section 4.1)
@@ -68,7 +68,7 @@ def test_simulate_captures_what_the_method_needs(tmp_path, capsys):
                      "--solver", "fista"]) == 2
     assert "takes no solver" in capsys.readouterr().err
     assert cli.main(["simulate", *base, "-o", str(tmp_path / "z"), "--method", "zongkr"]) == 2
-    known = "['chuang', 'chuang-single', 'dft', 'duan', 'graycode', 'peers', 'qian', 'qian-coherent', 'zongker']"
+    known = "['chuang', 'chuang-single', 'dft', 'duan', 'graycode', 'peers', 'qian', 'qian-coherent', 'qian-diagonal', 'zongker']"
     assert f"unknown method 'zongkr'; known: {known}" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
 
