@@ -86,16 +86,22 @@ _ORACLE_FLOORS: dict = {}
 
 
 def oracle_floor(acq: Acquisition, threshold: float, mask: np.ndarray) -> float:
-    """Mean composite MSE of the separable oracle, memoised per ground truth and threshold.
+    """Mean composite MSE of the separable oracle, memoised per ground truth and threshold (``None``: against
+    the true transport's own composite instead of the truth renders, :func:`evaluate.separability.separability_mse`).
 
     The oracle depends on the ground truth only, which every ``k`` and ``sigma`` of a
     scene share (a sweep copies it), so it is computed once per truth, not once per run.
     """
     prov = acq.manifest.get("provenance", {})
     key = json.dumps([acq.manifest["truth"], prov.get("scene_file"), prov.get("render"), acq.manifest["n"],
-                      float(threshold)], sort_keys=True, default=str)
+                      None if threshold is None else float(threshold)], sort_keys=True, default=str)
     if key not in _ORACLE_FLOORS:
-        _ORACLE_FLOORS[key] = float(np.mean(composite_errors(oracle_matte(acq, threshold), acq, mask)))
+        if threshold is None:  # against the true transport's own composite (evaluate.separability)
+            from .separability import separability_mse
+
+            _ORACLE_FLOORS[key] = separability_mse(acq, mask)
+        else:
+            _ORACLE_FLOORS[key] = float(np.mean(composite_errors(oracle_matte(acq, threshold), acq, mask)))
     return _ORACLE_FLOORS[key]
 
 
@@ -176,7 +182,8 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
     -------
     dict
         ``mse`` (mean over the ground-truth checkerboards and channels),
-        ``mse_per_checkerboard``, ``mse_per_channel``, ``psnr``; for colour
+        ``mse_per_checkerboard``, ``mse_per_channel``, ``psnr``; ``separability_mse`` (the separable oracle against the true
+        transport's own composite: the row-times-column model's error alone); for colour
         acquisitions ``colour_mse`` (composites in front of the colour
         checkerboard and the test image), ``colour_mse_per_channel``,
         ``colour_mse_per_backdrop``, ``colour_noise_floor_mse``; ``noise_floor_mse``, ``oracle_mse`` (separable oracle, no
@@ -217,6 +224,7 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
         T = matte.meta.get("threshold", 0.5)
         out["oracle_mse"] = oracle_floor(acq, 0.0, mask)
         out["oracle_threshold_mse"] = oracle_floor(acq, T, mask)
+        out["separability_mse"] = oracle_floor(acq, None, mask)  # the model's own error, no render noise
     out["mask_iou"] = mask_iou(matte.mask, mask)
     out["rho_error"] = float(np.abs(matte.rho - truth["rho"][:])[mask].mean()) if mask.any() else 0.0
     out["F_error"] = float(np.abs(matte.F - truth["F"][:])[mask].mean()) if mask.any() else 0.0

@@ -104,3 +104,24 @@ def separability_errors(matte, acq) -> dict:
             "ambiguous_fraction": float(flag.mean()) if flag.size else 0.0,
             "ambiguous_precision": hits / int(flag.sum()) if flag.any() else float("nan"),
             "ambiguous_recall": hits / int(ghosts.sum()) if ghosts.any() else float("nan")}
+
+
+def separability_mse(acq, mask: np.ndarray) -> float:
+    """Mean MSE over ``mask`` and the ground-truth checkerboards between the separable oracle's composite and
+    the true transport's own (``F + T B``): the row-times-column model's error alone, without the truth
+    renders' Monte Carlo noise (the oracle MSE holds both)."""
+    from envmatte.simulate import backdrops
+
+    from .oracle import oracle_matte
+
+    oracle = oracle_matte(acq, 0.0, mask)
+    n = int(acq.manifest["n"])
+    h, w, c = acq.shape
+    T = [acq.transport(ch) for ch in range(c)]
+    F = acq.truth["F"][:].reshape(-1, c)
+    errs = []
+    for entry in acq.manifest["truth"]["checkerboards"]:
+        B = backdrops.checkerboard(n, entry["size"], entry.get("offset", 0))
+        exact = np.stack([F[:, ch] + T[ch] @ B.ravel() for ch in range(c)], axis=-1).reshape(h, w, c)
+        errs.append(float(((oracle.composite(B) - exact) ** 2)[mask].mean()) if mask.any() else 0.0)
+    return float(np.mean(errs))

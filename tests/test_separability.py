@@ -72,3 +72,27 @@ def test_flag_finds_the_ghost_pixels_from_extracted_weights(tmp_path):
     assert r["ghosts"] == pytest.approx(2 / 6) and r["ambiguous_fraction"] == pytest.approx(2 / 6)
     assert r["ambiguous_precision"] == 1.0 and r["ambiguous_recall"] == 1.0
     assert r["non_separable"] == pytest.approx(3 / 6)
+
+
+def test_separability_mse_against_a_dense_reference(tmp_path):
+    """The separable oracle's composite against the true transport's own, recomputed here with dense
+    marginals: each pixel's ``rho r c^T`` from its true row and column sums, against ``T`` itself."""
+    from envmatte.evaluate.separability import separability_mse
+    from envmatte.simulate.acquisition import open_acquisition
+    from envmatte.simulate.backdrops import checkerboard
+    from envmatte.simulate.pipeline import simulate
+    from tests.conftest import tiny
+
+    a = open_acquisition(simulate(tiny("goblet-on-pan", res=24, n=32, spp=8, truth_spp=4, k=2, sigma=0.5),
+                                  tmp_path / "a", progress=False))
+    mask = np.asarray(a.truth["mask"])
+    T = a.transport(0).toarray().reshape(-1, 32, 32)
+    total = T.sum(axis=(1, 2))
+    sep = np.einsum("pr,pc->prc", T.sum(axis=2), T.sum(axis=1)) / np.where(total > 0, total, 1)[:, None, None]
+    errs = []
+    for e in a.manifest["truth"]["checkerboards"]:
+        B = checkerboard(32, e["size"])
+        d = np.einsum("prc,rc->p", sep - T, B).reshape(mask.shape)
+        errs.append(float((d[mask] ** 2).mean()))
+    assert separability_mse(a, mask) == pytest.approx(np.mean(errs), rel=1e-4)
+    assert np.mean(errs) > 0  # goblet-on-pan is not separable
