@@ -15,6 +15,7 @@ import json
 
 import numpy as np
 
+from envmatte.extract.separability import ambiguous
 from envmatte.simulate import backdrops
 from envmatte.simulate.acquisition import (
     Acquisition,
@@ -191,7 +192,7 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
         ``mask_iou``, ``rho_error``, ``F_error`` (mean absolute, over the true
         mask), ``source_error_px``, ``support_coverage``, ``transport_w1_px``,
         ``transport_far``, ``misplaced_weight`` (:mod:`evaluate.transport_metrics`), ``low_confidence``
-        (fraction of pixels), ``m``, ``sigma``, ``k`` (per channel, as the paper
+        and ``ambiguous`` (fractions of pixels; :func:`extract.separability.ambiguous`), ``m``, ``sigma``, ``k`` (per channel, as the paper
         counts), ``captures`` (times the pattern sequence is shown: once per
         display primary), ``images`` (m x captures), ``acquisition_minutes``
         (images / 120), ``extract_seconds``.
@@ -231,6 +232,8 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
     out.update(source_errors(matte, acq))
     out.update({k: v for k, v in transport_errors(matte, acq).items() if not k.endswith("_map")})
     out["low_confidence"] = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
+    # pixels whose rows and columns both split: their product holds ghost sources (extract.separability)
+    out["ambiguous"] = float(ambiguous(matte).mean()) if matte.pixels.size else 0.0
     plan = acq.manifest.get("plan", {})
     m = int(matte.meta.get("m", plan.get("m", 0)))
     n = int(acq.manifest["n"])
