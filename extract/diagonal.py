@@ -12,7 +12,8 @@ pair does not, so the diagonal frames tell them apart. Such pixels' mattes are s
 Choices: supports are the lines of weight at least ``REL`` of the pixel's largest, at most
 ``max_candidates`` texels (the strongest rows and columns first); the fit is in units of ``(C - F) /
 rho`` (``F`` and ``rho`` from the black and solid frames, as ``qian``), its weights renormalised to sum
-to one, the ``max_boxes`` largest kept.
+to one, the ``max_boxes`` largest kept; a refit replaces the product only where the Bayesian information
+criterion prefers it (:func:`fit_texels`).
 """
 
 from __future__ import annotations
@@ -80,15 +81,33 @@ def _support(index, weight, rel, most):
     return index[keep].astype(np.int64)
 
 
+def _bic(rss: float, frames: int, params: int) -> float:
+    return frames * np.log(max(rss, 1e-300) / frames) + params * np.log(frames)
+
+
 def fit_texels(y, ri, rw, ci, cw, axes, profiles, n, max_candidates, rel=REL):
-    """One pixel's texel weights over its candidates: ``(rows, cols, weights)``, weights summing to one."""
+    """One pixel's texel weights over its candidates: ``(rows, cols, weights, refit)``, weights summing to one.
+
+    The refit is kept only where it explains the frames better than the product of the row and column
+    weights by the Bayesian information criterion (its non-zeros against the product's rows plus columns):
+    the product is a point of the same candidate set, so the refit always fits at least as well, and with
+    hundreds of candidates against a few hundred frames it also fits the noise.
+    """
     side = max(1, int(np.sqrt(max_candidates)))
     rows, cols = _support(ri, rw, rel, side), _support(ci, cw, rel, side)
     R, C = np.meshgrid(rows, cols, indexing="ij")
     R, C = R.ravel(), C.ravel()
-    w, _ = nnls(design(R, C, axes, profiles, n), y, maxiter=50 * max(1, len(R)))
+    A = design(R, C, axes, profiles, n)
+    w, rnorm = nnls(A, y, maxiter=50 * max(1, len(R)))
+    wr = dict(zip(ri.tolist(), rw.tolist()))
+    wc = dict(zip(ci.tolist(), cw.tolist()))
+    prod = np.array([wr.get(int(r), 0.0) * wc.get(int(c), 0.0) for r, c in zip(R, C)])
+    prod *= 1.0 / max(prod.sum(), 1e-300)
+    refit = _bic(rnorm**2, len(y), int((w > 0).sum())) < _bic(float(((A @ prod - y) ** 2).sum()), len(y),
+                                                              len(rows) + len(cols))
+    w = w if refit else prod
     s = w.sum()
-    return R, C, (w / s if s > 0 else w)
+    return R, C, (w / s if s > 0 else w), refit
 
 
 def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxes: int, progress: bool = True,
@@ -104,15 +123,20 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
 
     def solve(sig, px):
         P = len(px)
-        out = {"box_index": np.full((P, c, R, 4), -1, np.int32), "box_weight": np.zeros((P, c, R), np.float32)}
+        out = {"box_index": np.full((P, c, R, 4), -1, np.int32), "box_weight": np.zeros((P, c, R), np.float32),
+               "refit": np.zeros((P, c), bool)}
         for b, p in enumerate(px):
             i = where[int(p)]
             for ch in range(c):
                 if not amb[i, ch] or rho[p, ch] <= 0:
                     continue
                 y = (sig[b, ch, idx] - F[p, ch]) / rho[p, ch]
-                r, cc, w = fit_texels(y, base.row_index[i, ch], base.row_weight[i, ch], base.col_index[i, ch],
-                                      base.col_weight[i, ch], axes, profiles, n, max_candidates)
+                r, cc, w, refit = fit_texels(y, base.row_index[i, ch], base.row_weight[i, ch],
+                                             base.col_index[i, ch], base.col_weight[i, ch], axes, profiles, n,
+                                             max_candidates)
+                out["refit"][b, ch] = refit
+                if not refit:
+                    continue  # the product explains the frames: the lines stay
                 top = np.argsort(-w)[:R]
                 top = top[w[top] > 0]
                 out["box_index"][b, ch, :len(top)] = np.stack([r[top], r[top] + 1, cc[top], cc[top] + 1], axis=1)
@@ -129,12 +153,14 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
     box_index = np.full((P, c, R, 4), -1, np.int32)
     box_weight = np.zeros((P, c, R), np.float32)
     rows = np.array([where[int(p)] for p in px], dtype=np.int64)
+    refit = np.zeros_like(amb)
     if len(rows):
-        box_index[rows], box_weight[rows] = parts["box_index"], parts["box_weight"]
-    # an ambiguous pixel's transport is its boxes alone: its lines would add the cross terms back
+        box_index[rows], box_weight[rows], refit[rows] = parts["box_index"], parts["box_weight"], parts["refit"]
+    # a refitted pixel's transport is its boxes alone: its lines would add the cross terms back
     row_weight, col_weight = base.row_weight.copy(), base.col_weight.copy()
-    row_weight[amb], col_weight[amb] = 0.0, 0.0
-    meta = dict(base.meta, ambiguous=float(amb.mean()) if amb.size else 0.0, m=len(idx))
+    row_weight[refit], col_weight[refit] = 0.0, 0.0
+    meta = dict(base.meta, ambiguous=float(amb.mean()) if amb.size else 0.0,
+                refit=float(refit.mean()) if refit.size else 0.0, m=len(idx))
     return type(base)(mask=base.mask, F=base.F, rho=base.rho, pixels=base.pixels, row_index=base.row_index,
                       row_weight=row_weight, col_index=base.col_index, col_weight=col_weight,
                       residual=base.residual, capped=base.capped, box_index=box_index, box_weight=box_weight,
