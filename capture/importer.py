@@ -34,12 +34,13 @@ def _pass(manifest: dict, name: str, src, video, stride: int):
     return codes, bits, [f.name for f in files], {"photos": str(src)}
 
 
-def _check_order(lin, slides, n, names, what, gamma=1.0):
+def _check_order(lin, slides, n, names, what, gamma=1.0, clipped=None):
     """Raise CaptureError if the photos are not the slides in order; returns the pixels the check used."""
     lo, hi = lin.span()
     span = hi - lo
     # a clipped pixel says nothing of which slide it saw (a grey and the white are both full scale)
-    usable = np.where(lin.clipped(photos.CLIP).ravel(), -1.0, span)
+    clipped = lin.clipped(photos.CLIP) if clipped is None else clipped
+    usable = np.where(clipped.ravel(), -1.0, span)
     cand = np.argsort(-usable)[:20 * order.PIXELS]
     cand = np.sort(cand[usable[cand] > photos.DARK])
     z = (lin.pixels(cand).mean(axis=1) - lo[cand, None]) / span[cand, None]
@@ -59,8 +60,7 @@ def _check_order(lin, slides, n, names, what, gamma=1.0):
     return found["pixels"], span
 
 
-def _exposure(lin, span, what) -> dict:
-    clipped = lin.clipped(photos.CLIP)
+def _exposure(clipped, span, what) -> dict:
     dark = span < photos.DARK
     P = clipped.size
     if clipped.any():
@@ -118,10 +118,12 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
     slides = m["passes"]["object"]
     ramp_idx = [j for j, s in enumerate(slides) if s["role"] == "response"]
     camera, display = {}, dict(m["display"])
+    # from the codes alone (gamma and dark frame do not move a code off full scale): once, for every use below
+    clipped = Linear(codes, bits, 1.0).clipped(photos.CLIP)
     if camera_gamma is None and m["display"]["precompensated"] and len(ramp_idx) >= 3:
         # the display emits the pattern values: what bends the ramp is the camera
         curve, used = response.ramp_curve(codes[..., ramp_idx] / ((1 << bits) - 1), ramp_levels(len(ramp_idx)),
-                                          exclude=Linear(codes, bits, 1.0).clipped(photos.CLIP))
+                                          exclude=clipped)
         g, misfit = response.ramp_gamma(curve, ramp_levels(len(ramp_idx)))
         if not np.isfinite(g) or g <= 0:
             raise CaptureError("the grey ramp's photos do not rise from black to white; pass --camera-gamma")
@@ -142,7 +144,7 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
     lin = Linear(codes, bits, camera_gamma, dark)
     if len(ramp_idx) >= 3 and camera["source"] != "ramp":
         curve, used = response.ramp_curve(lin.rows(0, codes.shape[0], ramp_idx), ramp_levels(len(ramp_idx)),
-                                          exclude=lin.clipped(photos.CLIP))
+                                          exclude=clipped)
         g, misfit = response.ramp_gamma(curve, ramp_levels(len(ramp_idx)))
         display["measured_gamma"] = g
         if np.isfinite(g) and abs(g - 1) > GAMMA_WARN:
@@ -154,8 +156,8 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
                              "the CS method's MSE)"), stacklevel=2)
     g_display = display.get("measured_gamma", 1.0)
     g_display = g_display if np.isfinite(g_display) and g_display > 0 else 1.0
-    _, span = _check_order(lin, slides, n, names, "object pass", g_display)
-    exposure = _exposure(lin, span.reshape(codes.shape[:2]), "object pass")
+    _, span = _check_order(lin, slides, n, names, "object pass", g_display, clipped)
+    exposure = _exposure(clipped, span.reshape(codes.shape[:2]), "object pass")
     channel_names, mix = _channel_map(codes.shape[2], channels)
     ref_lin = None
     if ref is not None:

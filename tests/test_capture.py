@@ -5,6 +5,8 @@ The round trip (issue 13): the slides ``envmatte backdrops`` writes, shown on a 
 the simulator's own acquisition back to the quantisation's error, and the same matte.
 """
 
+import json
+import re
 import shutil
 import warnings
 from pathlib import Path
@@ -85,7 +87,11 @@ def test_backdrop_files_hold_the_plan(tmp_path):
     from envmatte.simulate.plan import image
     emitted = (codes / 65535.0) ** GAMMA
     assert np.abs(emitted - image(slides[j]["entry"], n)).max() <= step_error(16)
-    assert "slideshow" in (bd / "slideshow.html").read_text() or "slides" in (bd / "slideshow.html").read_text()
+    # the slideshow plays exactly the manifest's files, in order, each written beside it
+    page = (bd / "slideshow.html").read_text()
+    files = json.loads(re.search(r"const FILES = (\{.*?\});", page).group(1))
+    assert files == {p: [s["file"] for s in m["passes"][p]] for p in ("object", "reference")}
+    assert all((bd / f).is_file() for f in files["object"] + files["reference"])
 
 
 def test_backdrops_refuse_what_a_slideshow_cannot_show(tmp_path):
