@@ -118,7 +118,8 @@ def test_shipped_quick_sweep_test_grid(tmp_path, capsys):
 #: The grid keys each shipped method takes, as the methods' papers have them (not read from the code under test).
 TAKES = {"qian": {"k", "sigma", "solver", "threshold"}, "qian-coherent": {"k", "sigma"}, "dft": {"k", "threshold"},
          "duan": {"threshold"},
-         "zongker": set(), "graycode": set(), "chuang": set(), "chuang-single": set(), "peers": set()}
+         "zongker": set(), "graycode": set(), "chuang": set(), "chuang-single": set(), "peers": set(),
+         "qian-diagonal": {"k", "sigma", "solver", "threshold"}}
 
 
 def _expected_skip(run: dict, seen: set) -> str | None:
@@ -135,7 +136,7 @@ def _expected_skip(run: dict, seen: set) -> str | None:
 
 
 @pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma",
-                                  "methods", "single-image", "duan-images", "fidelity", "fidelity-extra"])
+                                  "methods", "single-image", "duan-images", "fidelity", "fidelity-extra", "diagonal"])
 def test_shipped_sweeps_are_valid(name):
     from math import prod
 
