@@ -91,8 +91,10 @@ def zoom(rgb: np.ndarray, box, size: int = 96) -> np.ndarray:
 def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
     """PNGs of one run: ``truth``, ``composite`` (zoom boxes drawn), ``error`` for one ground-truth
     checkerboard, ``zoom0``/``zoom1`` (the boxes enlarged: truth left, composite right), and the
-    maps ``mask`` (extracted vs true), ``rho``, ``F``, ``source`` (source-location error) and ``transport``
-    (the marginals' W1 to the truth, :mod:`evaluate.transport_metrics`)."""
+    maps ``mask`` (extracted vs true), ``rho``, ``F``, ``source`` (source-location error), ``transport``
+    (the marginals' W1 to the truth, :mod:`evaluate.transport_metrics`) and ``ghosts`` (the share of each
+    pixel's weight where the truth is dark, 0 to 0.5, :mod:`evaluate.ghosts`)."""
+    from .ghosts import ghost_map
     from .metrics import source_errors
     from .transport_metrics import transport_errors
 
@@ -114,6 +116,7 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
             "error": _png(heatmap(err, mask)), "mask": _png(mask_overlay(matte.mask, mask)),
             "rho": _png(scalar_map(rho, 1.0)), "F": _png(scalar_map(F, max(float(F.max()), 1e-6))),
             "source": _png(scalar_map(src, 8.0, "inferno")), "transport": _png(scalar_map(w1, 8.0, "inferno")),
+            "ghosts": _png(scalar_map(ghost_map(matte, acq), 0.5, "inferno")),
             **colour_images(matte, acq, boxes)}
 
 

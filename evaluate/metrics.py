@@ -23,7 +23,9 @@ from envmatte.simulate.acquisition import (
     open_acquisition,
 )
 
+from .ghosts import ghost_weights
 from .oracle import oracle_matte
+from .separability import SECOND, flag_scores, separability_mse, truth_ghost_map
 from .transport_metrics import transport_errors
 
 #: Section 5.2: patterns shown at 2 frames per second, so minutes = images / 120.
@@ -86,6 +88,17 @@ def colour_errors(matte, acq: Acquisition, mask: np.ndarray) -> dict:
 _ORACLE_FLOORS: dict = {}
 
 
+def per_truth(acq: Acquisition, tag: str, compute):
+    """``compute()`` memoised per ground truth and ``tag``: what depends on the truth alone (the oracle's
+    errors, the truth's ghost pixels) is computed once per truth, not once per run of a sweep."""
+    prov = acq.manifest.get("provenance", {})
+    key = json.dumps([acq.manifest["truth"], prov.get("scene_file"), prov.get("render"), acq.manifest["n"], tag],
+                     sort_keys=True, default=str)
+    if key not in _ORACLE_FLOORS:
+        _ORACLE_FLOORS[key] = compute()
+    return _ORACLE_FLOORS[key]
+
+
 def oracle_floor(acq: Acquisition, threshold: float, mask: np.ndarray) -> float:
     """Mean composite MSE of the separable oracle, memoised per ground truth and threshold (``None``: against
     the true transport's own composite instead of the truth renders, :func:`evaluate.separability.separability_mse`).
@@ -93,17 +106,10 @@ def oracle_floor(acq: Acquisition, threshold: float, mask: np.ndarray) -> float:
     The oracle depends on the ground truth only, which every ``k`` and ``sigma`` of a
     scene share (a sweep copies it), so it is computed once per truth, not once per run.
     """
-    prov = acq.manifest.get("provenance", {})
-    key = json.dumps([acq.manifest["truth"], prov.get("scene_file"), prov.get("render"), acq.manifest["n"],
-                      None if threshold is None else float(threshold)], sort_keys=True, default=str)
-    if key not in _ORACLE_FLOORS:
-        if threshold is None:  # against the true transport's own composite (evaluate.separability)
-            from .separability import separability_mse
-
-            _ORACLE_FLOORS[key] = separability_mse(acq, mask)
-        else:
-            _ORACLE_FLOORS[key] = float(np.mean(composite_errors(oracle_matte(acq, threshold), acq, mask)))
-    return _ORACLE_FLOORS[key]
+    if threshold is None:  # against the true transport's own composite (evaluate.separability)
+        return per_truth(acq, "separability", lambda: separability_mse(acq, mask))
+    return per_truth(acq, float(threshold),
+                     lambda: float(np.mean(composite_errors(oracle_matte(acq, threshold), acq, mask))))
 
 
 def captures(manifest: dict) -> int:
@@ -192,7 +198,10 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
         ``mask_iou``, ``rho_error``, ``F_error`` (mean absolute, over the true
         mask), ``source_error_px``, ``support_coverage``, ``transport_w1_px``,
         ``transport_far``, ``misplaced_weight`` (:mod:`evaluate.transport_metrics`), ``low_confidence``
-        and ``ambiguous`` (fractions of pixels; :func:`extract.separability.ambiguous`), ``m``, ``sigma``, ``k`` (per channel, as the paper
+        and ``ambiguous`` (fractions of pixels; :func:`extract.separability.ambiguous`), ``ghost_weight`` and
+        ``ghost_pixels`` (the matte's weight where the truth is dark, :mod:`evaluate.ghosts`; its mean and the
+        fraction of pixels over 0.1), ``non_separable``, ``ambiguous_precision`` and ``ambiguous_recall`` (the
+        truth's ghost pixels and the flag against them, :func:`evaluate.separability.flag_scores`), ``m``, ``sigma``, ``k`` (per channel, as the paper
         counts), ``captures`` (times the pattern sequence is shown: once per
         display primary), ``images`` (m x captures), ``acquisition_minutes``
         (images / 120), ``extract_seconds``.
@@ -234,6 +243,12 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
     out["low_confidence"] = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
     # pixels whose rows and columns both split: their product holds ghost sources (extract.separability)
     out["ambiguous"] = float(ambiguous(matte).mean()) if matte.pixels.size else 0.0
+    ghosts = ghost_weights(matte, acq)
+    scored = np.isfinite(ghosts)
+    out["ghost_weight"] = float(ghosts[scored].mean()) if scored.any() else float("nan")
+    out["ghost_pixels"] = float((ghosts[scored] > SECOND).mean()) if scored.any() else float("nan")
+    if oracle:
+        out.update(flag_scores(matte, per_truth(acq, "ghosts", lambda: truth_ghost_map(acq, mask))))
     plan = acq.manifest.get("plan", {})
     m = int(matte.meta.get("m", plan.get("m", 0)))
     n = int(acq.manifest["n"])

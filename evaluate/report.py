@@ -18,7 +18,8 @@ from . import figures
 
 COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "image_mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
            "oracle_threshold_mse", "separability_mse", "mask_iou", "source_error_median_px", "support_coverage", "transport_w1_px",
-           "transport_far", "misplaced_weight", "low_confidence", "ambiguous", "acquisition_minutes", "extract_seconds"]
+           "transport_far", "misplaced_weight", "ghost_weight", "non_separable", "low_confidence", "ambiguous",
+           "acquisition_minutes", "extract_seconds"]
 
 
 def _env() -> jinja2.Environment:
@@ -62,6 +63,24 @@ def dispersion_panels(scene_rows: list[dict], out_dir: Path | None) -> list[dict
     return pairs
 
 
+def two_region_figures(scene_rows: list[dict], out_dir: Path | None) -> list[dict]:
+    """The Fig. 6-style two-region pixel panels (:mod:`evaluate.two_region`) the sweep drew for a scene."""
+    from .two_region import panel_key, panel_pairs
+
+    found = []
+    for base, diag in panel_pairs(scene_rows):
+        key = panel_key(base, diag)
+        png, info = f"cache/pairs/{key}.png", Path(out_dir or ".") / "cache" / "pairs" / f"{key}.panel"
+        if out_dir is None or not (out_dir / png).is_file() or not info.is_file():
+            continue
+        meta = json.loads(info.read_text())
+        found.append({"file": png, "caption": (
+            f"{figures.run_label(base)} against {figures.run_label(diag)}: pixel {tuple(meta['pixel'])}, the "
+            f"ambiguous pixel with two regions in the truth whose product misplaces most; on ghosts "
+            f"{meta['ghost_base']:.0%} against {meta['ghost_diagonal']:.0%}")})
+    return found
+
+
 def render_index(rows: list[dict], provenance: dict | None = None, title: str = "sweep", out_dir: Path | None = None):
     """The index page and its figures."""
     ok = [r for r in rows if r.get("status") == "ok"]
@@ -95,6 +114,7 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
         truth = f"cache/images/{scene_rows[0]['matte']}/truth.png" if grid else None
         scenes.append({"name": name, "figures": figs, "grid": grid, "truth": truth,
                        "dispersion": dispersion_panels(scene_rows, out_dir),
+                       "two_region": two_region_figures(scene_rows, out_dir),
                        "rows": [{c: cell(r.get(c)) for c in COLUMNS} | {"variant": figures.variant_label(r)}
                                 for r in scene_rows]})
     html = _env().get_template("index.html").render(
@@ -180,7 +200,7 @@ def render_methods(rows: list[dict], provenance: dict | None = None, title: str 
         table1_runs=t["runs"], table1=t["table1"], figure3=figure3)
 
 
-MAPS = ["composite", "error", "mask", "rho", "F", "source", "transport"]
+MAPS = ["composite", "error", "mask", "rho", "F", "source", "transport", "ghosts"]
 
 
 def render_scene(rows: list[dict], scene: str) -> str:

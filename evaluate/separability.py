@@ -106,6 +106,31 @@ def separability_errors(matte, acq) -> dict:
             "ambiguous_recall": hits / int(ghosts.sum()) if ghosts.any() else float("nan")}
 
 
+def truth_ghost_map(acq, mask: np.ndarray) -> np.ndarray:
+    """``(h, w)``: the separable oracle's ghost weight per pixel (:mod:`evaluate.ghosts`): the share of the
+    product of the true marginals that lands where the true transport is dark. Over ``SECOND``: the truth
+    says the pixel is not separable (its product has ghosts), measured on lit cells grown by one, so that a
+    sampled footprint is not taken for a non-separable one; NaN off ``mask`` or where nothing is lit."""
+    from .ghosts import ghost_map
+    from .oracle import oracle_matte
+
+    return ghost_map(oracle_matte(acq, 0.0, mask), acq)
+
+
+def flag_scores(matte, truth_ghosts: np.ndarray) -> dict:
+    """``non_separable`` (the truth's fraction of ghost pixels among the matte's scored pixels) and the
+    ambiguity flag's ``ambiguous_precision`` and ``ambiguous_recall`` against them (NaN where undefined)."""
+    g = truth_ghosts.ravel()[np.asarray(matte.pixels)]
+    scored = np.isfinite(g)
+    truth = scored & (np.nan_to_num(g) > SECOND)
+    flag = ambiguous(matte)[:, 0] & scored
+    hits = int((flag & truth).sum())
+    nan = float("nan")
+    return {"non_separable": float(truth.sum() / scored.sum()) if scored.any() else nan,
+            "ambiguous_precision": hits / int(flag.sum()) if flag.any() else nan,
+            "ambiguous_recall": hits / int(truth.sum()) if truth.any() else nan}
+
+
 def separability_mse(acq, mask: np.ndarray) -> float:
     """Mean MSE over ``mask`` and the ground-truth checkerboards between the separable oracle's composite and
     the true transport's own (``F + T B``): the row-times-column model's error alone, without the truth

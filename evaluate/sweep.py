@@ -39,11 +39,12 @@ from .grid import (  # noqa: F401
 )
 from .pairs import score_dispersion_pairs
 from .results import read_results, write_results  # noqa: F401  (the sweep's public API)
+from .two_region import two_region_panels
 
 #: Mitsuba/drjit renders from one thread of a process at a time (a Dask worker may run several).
 _RENDER_LOCK = threading.Lock()
 #: Pictures every run's image entry holds (see evaluate.images.run_images).
-IMAGES = ("truth", "composite", "error", "zoom0", "zoom1", "mask", "rho", "F", "source", "transport")
+IMAGES = ("truth", "composite", "error", "zoom0", "zoom1", "mask", "rho", "F", "source", "transport", "ghosts")
 
 
 def scene_data(scene, devices: bool = True) -> dict:
@@ -224,6 +225,7 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
     for (i, _, _), row in zip(todo, done, strict=True):
         rows[i] = row
     score_dispersion_pairs(rows, cache)
+    two_region_panels(rows, cache)
     results = write_results(rows, out)
     write_json(out / "provenance.json", _provenance(sweep, vers, scheduler, len(rows)))
     return results

@@ -74,6 +74,39 @@ def test_flag_finds_the_ghost_pixels_from_extracted_weights(tmp_path):
     assert r["non_separable"] == pytest.approx(3 / 6)
 
 
+def test_ghost_weights_of_exact_weights_and_their_product(tmp_path):
+    """The dft matte's rows times columns on the planted pixels: on pixel 1 the product puts ``ab + ba`` on
+    the cross terms (5, 40) and (40, 5), cells of 8 texels two and more cells from the lit ones, so its ghost
+    weight is ``2ab`` = 4/9 (a = 2/3, b = 1/3); pixel 4 likewise with a = 1/1.3; the one-row pair, the
+    two spots two texels apart, the compact spot and the single texel have none. The true transport as
+    single-texel boxes (qian-diagonal's form) has none anywhere."""
+    from dataclasses import replace
+
+    from envmatte.evaluate.ghosts import _cell_overlap, ghost_weights
+
+    N_period = make_plan(N, 2, 0.5).N
+    p = make_plan(N, 2, N_period / N, seed=0)
+    T = transport()
+    path = composed_acquisition(tmp_path / "a", p.frames, N, T, np.full(len(SPOTS), 0.02), width=len(SPOTS))
+    m = extract(path, method="dft", mask="all", threshold=0.0, progress=False)
+    acq = SimpleNamespace(manifest={"n": N}, transport=lambda ch: T)
+    a, b = 1 / 1.3, 0.3 / 1.3
+    np.testing.assert_allclose(ghost_weights(m, acq), [0, 4 / 9, 0, 0, 2 * a * b, 0], atol=1e-4)
+    Tc = T.tocsr()
+    R = int(np.diff(Tc.indptr).max())
+    box_index, box_weight = np.full((len(SPOTS), 1, R, 4), -1, np.int32), np.zeros((len(SPOTS), 1, R), np.float32)
+    for q in range(len(SPOTS)):
+        tex, w = Tc.indices[Tc.indptr[q]:Tc.indptr[q + 1]], Tc.data[Tc.indptr[q]:Tc.indptr[q + 1]]
+        r, c = tex // N, tex % N
+        box_index[q, 0, :len(tex)] = np.stack([r, r + 1, c, c + 1], axis=1)
+        box_weight[q, 0, :len(tex)] = w / w.sum()
+    exact = replace(m, row_weight=np.zeros_like(m.row_weight), col_weight=np.zeros_like(m.col_weight),
+                    box_index=box_index, box_weight=box_weight)
+    np.testing.assert_allclose(ghost_weights(exact, acq), 0, atol=1e-6)
+    # a box over texels [4, 12) lies half in cell 0 and half in cell 1
+    np.testing.assert_allclose(_cell_overlap(np.array(4), np.array(12), 3, 8), [0.5, 0.5, 0])
+
+
 def test_separability_mse_against_a_dense_reference(tmp_path):
     """The separable oracle's composite against the true transport's own, recomputed here with dense
     marginals: each pixel's ``rho r c^T`` from its true row and column sums, against ``T`` itself."""

@@ -229,6 +229,35 @@ def test_dispersion_sweep_shows_fig6(tmp_path):
         assert (out / src).is_file()
 
 
+def test_diagonal_sweep_shows_the_two_region_pixel_and_ghost_maps(tmp_path):
+    """sweeps/diagonal.toml's test grid (goblet-on-pan, 32 px, n = 128): the index shows the two-region panel of
+    qian-coherent against qian-diagonal, whose pixel has two regions in the truth; the separable matte puts
+    weight on ghosts there and the refit less; every run's page has its ghost map; and the report command
+    redraws a deleted panel from the cache (a sweep written before the panel existed)."""
+    import shutil
+
+    from envmatte.evaluate.two_region import panel_key, panel_pairs
+
+    out = tmp_path / "g"
+    assert cli.main(["sweep", str(QUICK.parent / "diagonal.toml"), "-o", str(out), "--test", "-q"]) == 0
+    rows = sw.read_results(out / "results.csv")
+    (base, diag), = panel_pairs(rows)
+    assert base["method"] == "qian-coherent" and diag["method"] == "qian-diagonal"
+    info = json.loads((out / "cache" / "pairs" / f"{panel_key(base, diag)}.panel").read_text())
+    assert info["ghost_base"] > 0.1 and info["ghost_diagonal"] < info["ghost_base"]
+    html = (out / "index.html").read_text()
+    assert "A two-region pixel" in html and f"cache/pairs/{panel_key(base, diag)}.png" in html
+    assert diag["ghost_weight"] < base["ghost_weight"]
+    page = (out / "scene-goblet-on-pan.html").read_text()
+    for r in rows:
+        assert f"cache/images/{r['matte']}/ghosts.png" in page and (out / "cache/images" / r["matte"] / "ghosts.png").is_file()
+    shutil.rmtree(out / "cache" / "pairs")
+    (out / "index.html").unlink()
+    assert cli.main(["report", str(out)]) == 0
+    assert (out / "cache" / "pairs" / f"{panel_key(base, diag)}.png").is_file()
+    assert "A two-region pixel" in (out / "index.html").read_text()
+
+
 def test_precompensation_without_gamma_is_skipped(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text('[grid]\nscene = ["sphere"]\ngamma = [1.0]\nprecompensate = [true]\n'

@@ -60,7 +60,13 @@ def _report(args) -> int:
               "written before typed tables needs a rerun)", file=sys.stderr)
         return 2
     prov = out / "provenance.json"
-    page = write_report(out, read_results(out), json.loads(prov.read_text()) if prov.exists() else {})
+    rows = read_results(out)
+    if (out / "cache" / "mattes").is_dir():
+        # cross-run pictures a sweep written by an older envmatte lacks, from its cached mattes
+        from envmatte.evaluate.two_region import two_region_panels
+
+        two_region_panels(rows, out / "cache")
+    page = write_report(out, rows, json.loads(prov.read_text()) if prov.exists() else {})
     print(f"report: {page}")
     return 0
 

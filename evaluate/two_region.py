@@ -1,0 +1,153 @@
+"""The paper's Fig. 6 red box, measured: one two-region pixel's sources from a separable matte and from
+``qian-diagonal``'s, against the traced truth.
+
+For each scene of a sweep with a ``qian-diagonal`` run and a run of its base method (``qian`` or
+``qian-coherent``: rows times columns, Eq. (4)) on the same transport, :func:`two_region_panels` picks,
+among the pixels the base matte flags ambiguous (:func:`extract.separability.ambiguous`) whose truth holds
+exactly two regions (the second at least a fifth of the first, :func:`evaluate.separability.regions`), the
+one whose base matte puts most of its weight on ghosts (:mod:`evaluate.ghosts`), and draws the three
+transports over the backdrop. Chosen from the base matte and the truth only, so the picture does not pick
+the pixel ``qian-diagonal`` happens to get right. Run after a sweep's runs (like :mod:`evaluate.pairs`).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .cache import digest, stage, write_json
+from .ghosts import ghost_weights
+from .separability import regions
+
+#: Variant keys two runs must share to be compared on one transport.
+SAME = ("scene", "seed", "noise", "gamma", "precompensate", "dispersion", "channels")
+
+
+def pick_pixel(T, matte, n: int, second: float = 0.2) -> int | None:
+    """Index into ``matte.pixels`` of the clean two-region pixel its product misplaces most (module
+    docstring), or None when there is none."""
+    from types import SimpleNamespace
+
+    from envmatte.extract.separability import ambiguous
+
+    T = T.tocsr()
+    amb = np.flatnonzero(ambiguous(matte)[:, 0])
+    two = []
+    for i in amb:
+        p = int(matte.pixels[i])
+        s = regions(T.data[T.indptr[p]:T.indptr[p + 1]], T.indices[T.indptr[p]:T.indptr[p + 1]], n)
+        if len(s) == 2 and s[1] >= second * s[0]:
+            two.append(i)
+    if not two:
+        return None
+    g = ghost_weights(matte, SimpleNamespace(transport=lambda ch: T), which=np.array(two))
+    if not np.isfinite(g).any():
+        return None
+    return int(two[int(np.nanargmax(g))])
+
+
+def panel_png(maps: dict[str, np.ndarray], title: str) -> bytes:
+    """The transports ``maps`` (title -> ``(n, n)``) side by side, cropped to where any is lit, as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lit = np.argwhere(sum(np.abs(m) for m in maps.values()) > 0)
+    n = next(iter(maps.values())).shape[0]
+    (r0, c0), (r1, c1) = np.maximum(lit.min(0) - 3, 0), np.minimum(lit.max(0) + 4, n)
+    fig, axes = plt.subplots(1, len(maps), figsize=(4.3 * len(maps), 5.0))
+    top = max(float(m.max()) for m in maps.values())
+    for ax, (label, m) in zip(np.atleast_1d(axes), maps.items(), strict=True):
+        ax.imshow(m[r0:r1, c0:c1], cmap="magma", vmin=0, vmax=top, interpolation="nearest",
+                  extent=(c0 - 0.5, c1 - 0.5, r1 - 0.5, r0 - 0.5))
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("backdrop column")
+    np.atleast_1d(axes)[0].set_ylabel("backdrop row")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.02, 1, 0.95))
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def pixel_panel(base, diagonal, T, n: int, width: int, label: str) -> tuple[bytes, dict] | None:
+    """The panel of :func:`pick_pixel`'s pixel and what it shows (pixel, ghost weights), or None."""
+    from types import SimpleNamespace
+
+    i = pick_pixel(T, base, n)
+    if i is None:
+        return None
+    p = int(base.pixels[i])
+    hit = np.flatnonzero(np.asarray(diagonal.pixels) == p)
+    if not len(hit):  # the masks differ there
+        return None
+    j = int(hit[0])
+    acq = SimpleNamespace(transport=lambda ch: T)
+    g_base = float(ghost_weights(base, acq, which=[i])[0])
+    g_diag = float(ghost_weights(diagonal, acq, which=[j])[0])
+    y, x = divmod(p, width)
+    maps = {"truth (traced)": T.tocsr()[p].toarray().reshape(n, n),
+            f"{base.meta.get('method', 'base')}: rows x columns, {g_base:.0%} on ghosts": dense(base, i, n),
+            f"qian-diagonal: refitted with the diagonal frames, {g_diag:.0%} on ghosts": dense(diagonal, j, n)}
+    info = {"pixel": [y, x], "ghost_base": g_base, "ghost_diagonal": g_diag}
+    return panel_png(maps, f"{label}: pixel ({y}, {x})"), info
+
+
+def dense(matte, i: int, n: int, channel: int = 0) -> np.ndarray:
+    """Matte pixel ``i``'s transport ``(n, n)``: its rows times its columns plus its boxes, times ``rho``."""
+    out = np.zeros((n, n))
+    ri, rw = matte.row_index[i, channel], matte.row_weight[i, channel].astype(float)
+    ci, cw = matte.col_index[i, channel], matte.col_weight[i, channel].astype(float)
+    r, c = ri >= 0, ci >= 0
+    np.add.at(out, (ri[r][:, None], ci[c][None, :]), rw[r][:, None] * cw[c][None, :])
+    for (r0, r1, c0, c1), wt in zip(matte.box_index[i, channel], matte.box_weight[i, channel], strict=True):
+        if r0 >= 0 and wt > 0:
+            out[r0:r1, c0:c1] += wt / ((r1 - r0) * (c1 - c0))
+    return out * float(matte.rho.reshape(-1, matte.shape[2])[int(matte.pixels[i]), channel])
+
+
+def panel_key(base: dict, diagonal: dict) -> str:
+    return digest({"two_region": [base["matte"], diagonal["matte"], diagonal["acquisition"]]})
+
+
+def panel_pairs(rows: list[dict]) -> list[tuple[dict, dict]]:
+    """``(base run, qian-diagonal run)`` for every ``qian-diagonal`` run whose base method ran on the same
+    scene and variant (the base's row and column frames: ``qian-diagonal`` shows them too)."""
+    ok = [r for r in rows if r and r.get("status") == "ok" and r.get("matte")]
+    out = []
+    for d in (r for r in ok if r["method"] == "qian-diagonal"):
+        base = d.get("base") or "qian"
+        same = [r for r in ok if r["method"] == base and all(str(r.get(k)) == str(d.get(k)) for k in SAME)]
+        if same:
+            out.append((same[0], d))
+    return out
+
+
+def two_region_panels(rows: list[dict], cache: Path) -> None:
+    """Draw the panel of every :func:`panel_pairs` pair into ``cache/pairs/KEY.png`` (with ``KEY.panel``:
+    the pixel and both ghost weights, JSON), cached; the report finds them by :func:`panel_key`."""
+    for base, diag in panel_pairs(rows):
+        entry = cache / "pairs" / f"{panel_key(base, diag)}.panel"
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        stage(entry, lambda p, b=base, d=diag: _write(p, cache, b, d), lambda p: json.loads(p.read_text()))
+
+
+def _write(path: Path, cache: Path, base: dict, diag: dict) -> None:
+    from envmatte.extract.matte import load_matte
+    from envmatte.simulate.acquisition import open_acquisition
+
+    acq = open_acquisition(cache / "acquisitions" / diag["acquisition"])
+    n, (_, w, _) = int(acq.manifest["n"]), acq.shape
+    made = pixel_panel(load_matte(cache / "mattes" / f"{base['matte']}.zarr"),
+                       load_matte(cache / "mattes" / f"{diag['matte']}.zarr"), acq.transport(0), n, w,
+                       f"{diag['scene']}, n = {n}, {diag.get('images', '?')} images")
+    info = {"pixel": None}
+    if made is not None:
+        png, info = made
+        (path.parent / f"{path.stem}.png").write_bytes(png)
+    write_json(path, info)
