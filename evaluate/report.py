@@ -76,7 +76,7 @@ def two_region_figures(scene_rows: list[dict], out_dir: Path | None) -> list[dic
         meta = json.loads(info.read_text())
         found.append({"file": png, "caption": (
             f"{figures.run_label(base)} against {figures.run_label(diag)}: pixel {tuple(meta['pixel'])}, the "
-            f"ambiguous pixel with two regions in the truth whose product misplaces most; on ghosts "
+            f"ambiguous pixel with two regions in the truth whose product puts most weight on ghosts; on ghosts "
             f"{meta['ghost_base']:.0%} against {meta['ghost_diagonal']:.0%}")})
     return found
 

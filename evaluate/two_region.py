@@ -22,8 +22,9 @@ from .cache import digest, stage, write_json
 from .ghosts import ghost_weights
 from .separability import regions
 
-#: Variant keys two runs must share to be compared on one transport.
-SAME = ("scene", "seed", "noise", "gamma", "precompensate", "dispersion", "channels")
+#: Keys two runs must share to be compared: one transport (scene, seed, variants) and the same row and
+#: column frames (k, sigma).
+SAME = ("scene", "seed", "noise", "gamma", "precompensate", "dispersion", "channels", "k", "sigma_requested")
 
 
 def pick_pixel(T, matte, n: int, second: float = 0.2) -> int | None:
@@ -117,7 +118,7 @@ def panel_key(base: dict, diagonal: dict) -> str:
 
 def panel_pairs(rows: list[dict]) -> list[tuple[dict, dict]]:
     """``(base run, qian-diagonal run)`` for every ``qian-diagonal`` run whose base method ran on the same
-    scene and variant (the base's row and column frames: ``qian-diagonal`` shows them too)."""
+    scene, variant, ``k`` and ``sigma`` (the row and column frames ``qian-diagonal`` shows too)."""
     ok = [r for r in rows if r and r.get("status") == "ok" and r.get("matte")]
     out = []
     for d in (r for r in ok if r["method"] == "qian-diagonal"):
