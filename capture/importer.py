@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import warnings
 from pathlib import Path
 
@@ -204,10 +203,7 @@ def _write(out: Path, parts: dict, n, channels, mix, meta, overwrite):
     if parts["checks"][2]:
         manifest["checks"] = [dict(e, index=i) for i, e in enumerate(parts["checks"][2])]
     acq_mod.validate_manifest(manifest, str(out))
-    tmp = out.with_name(f".{out.name}.import-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    try:
-        tmp.mkdir(parents=True)
+    with acq_mod.staged(out, overwrite, tag="import") as tmp:
         for name, (lin, idx, ents) in parts.items():
             if not ents:
                 continue
@@ -215,8 +211,4 @@ def _write(out: Path, parts: dict, n, channels, mix, meta, overwrite):
             for y0, y1, x in lin.tiles(idx):
                 arr[y0:y1] = mix(x)
         acq_mod.write_manifest(tmp, manifest)
-        acq_mod.commit(tmp, out, overwrite)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -121,9 +120,7 @@ def write_backdrops(out: str | os.PathLike, method, n: int = 1024, seed: int = 0
         msg = f"{out} already exists; pass --overwrite to replace it"
         raise FileExistsError(msg)
     slides = passes(plan, n)
-    tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    try:
+    with acq_mod.staged(out, overwrite) as tmp:
         for name, items in slides.items():
             (tmp / name).mkdir(parents=True)
             for j, s in enumerate(items):
@@ -140,10 +137,6 @@ def write_backdrops(out: str | os.PathLike, method, n: int = 1024, seed: int = 0
                     "reference": [s["entry"] for s in slides["reference"]]}
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1, default=acq_mod._json_default))
         (tmp / "slideshow.html").write_text(slideshow(manifest))
-        acq_mod.commit(tmp, out, overwrite)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

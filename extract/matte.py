@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -247,21 +246,16 @@ class EnvironmentMatte:
         if path.exists() and not overwrite:
             msg = f"{path} already exists; pass --overwrite to replace it"
             raise FileExistsError(msg)
-        from envmatte.simulate.acquisition import commit
+        from envmatte.simulate.acquisition import staged
 
-        tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
-        shutil.rmtree(tmp, ignore_errors=True)
-        try:
+        # the old matte is moved aside, not deleted, until the new one is in place; a failure (a full disk)
+        # leaves nothing behind and the old matte as it was
+        with staged(path, overwrite=True, make=False) as tmp:
             g = zarr.open_group(str(tmp), mode="w")
             for name in _ARRAYS:
                 g.create_array(name, data=np.asarray(getattr(self, name)))
             g.attrs.update({"format": FORMAT, "version": VERSION, "n": int(self.n), "channels": list(self.channels),
                             "meta": json.loads(json.dumps(self.meta, default=_plain))})
-            # the old matte is moved aside, not deleted, until the new one is in place
-            commit(tmp, path, overwrite=True)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)  # a full disk leaves nothing behind, and the old matte
-            raise
         return path
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -224,18 +225,11 @@ def write_acquisition(directory: str | os.PathLike, frames, entries: list[dict],
         msg = f"{directory} already exists; pass overwrite=True to replace it"
         raise FileExistsError(msg)
     directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = directory.with_name(f".{directory.name}.partial-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
+    with staged(directory, overwrite) as tmp:
         create_frames(tmp / "frames.zarr", h, w, len(channels), frames.shape[3])[:] = frames
         if reference is not None:
             create_frames(tmp / "reference.zarr", h, w, len(channels), reference.shape[3])[:] = reference
         write_manifest(tmp, manifest)
-        commit(tmp, directory, overwrite)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return directory
 
 
@@ -252,6 +246,27 @@ def _as_stack(frames, channels: int, what: str) -> np.ndarray:
         msg = f"{what} hold {int(bad.sum())} NaN or Inf values (first at pixel ({y}, {x}), channel {c}, frame {f})"
         raise AcquisitionError(msg)
     return a
+
+
+@contextmanager
+def staged(final: str | os.PathLike, overwrite: bool, tag: str = "partial", make: bool = True):
+    """A temporary folder beside ``final`` to write a result into: moved into place (:func:`commit`) when the
+    block finishes, removed when anything in it fails (a full disk, an interrupt), so a failure never leaves a
+    partial result under the final name nor touches the one already there.
+
+    ``make``: create the folder (False: the block creates it, e.g. by copying or by a zarr group).
+    """
+    final = Path(final)
+    tmp = final.with_name(f".{final.name}.{tag}-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        if make:
+            tmp.mkdir(parents=True)
+        yield tmp
+        commit(tmp, final, overwrite)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def commit(tmp: Path, final: Path, overwrite: bool) -> None:

@@ -49,10 +49,8 @@ def extend(scene, path: str | os.PathLike, entries: list[dict], stream: str) -> 
     mode = modes.TransportMode(scene, transports=acq.transports(a))
     h, w, c = a.shape
     old = a.frames
-    tmp = path.with_name(f".{path.name}.extend-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copytree(path, tmp, ignore=shutil.ignore_patterns("frames.zarr"))
-    try:
+    with acq.staged(path, overwrite=True, tag="extend", make=False) as tmp:
+        shutil.copytree(path, tmp, ignore=shutil.ignore_patterns("frames.zarr"))
         new = acq.create_frames(tmp / "frames.zarr", h, w, c, old.shape[3] + len(entries))
         for y0 in range(0, h, acq.CHUNK):  # the old frames, tile row by tile row
             new[y0:y0 + acq.CHUNK, :, :, :old.shape[3]] = old[y0:y0 + acq.CHUNK]
@@ -63,8 +61,4 @@ def extend(scene, path: str | os.PathLike, entries: list[dict], stream: str) -> 
         start = len(manifest["frames"])
         manifest["frames"] = manifest["frames"] + [dict(e, index=start + i) for i, e in enumerate(entries)]
         acq.write_manifest(tmp, manifest)
-        acq.commit(tmp, path, overwrite=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return path

@@ -77,19 +77,11 @@ def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: 
         plan = plan_mod.make_plan(scene.n, int(a["k"]), float(a["sigma"]), seed=scene.render["seed"], o=int(a["o"]),
                                   phase_candidates=int(a["phase_candidates"]))
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    try:
+    with acq.staged(out, overwrite) as tmp:
         manifest = _run(scene, plan, mode_cls, tmp, progress, reuse)
         if method is not None:
             manifest["plan"] = {"method": method, **manifest["plan"]}
         acq.write_manifest(tmp, manifest)
-        acq.commit(tmp, out, overwrite)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 
