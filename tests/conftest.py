@@ -137,3 +137,23 @@ def composed_acquisition(path, entries, n, T, F, noise=0.0, rng=None, width=6, *
     h = P // width
     return acquisition.write_acquisition(path, frames.reshape(h, width, 1, -1), entries, n,
                                          reference=ref.reshape(h, width, 1, -1), reference_entries=ref_entries, **meta)
+
+
+@pytest.fixture
+def browser_page():
+    """A page of the system Chromium driven by Playwright (no browser download), and the list its console
+    errors and uncaught exceptions are collected in; skips without Debian's ``chromium`` or ``playwright``."""
+    import shutil
+
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        pytest.skip("Debian's chromium is not installed")
+    sync = pytest.importorskip("playwright.sync_api")
+    errors = []
+    with sync.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox", "--disable-gpu"])
+        page = browser.new_page()
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        yield page, errors
+        browser.close()

@@ -6,14 +6,11 @@ as a researcher opens a report.
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import pytest
 
-CHROMIUM = shutil.which("chromium")
 OUT = Path(__file__).parent / "output"
-playwright = pytest.importorskip("playwright.sync_api")
 
 
 @pytest.fixture(scope="module")
@@ -27,33 +24,26 @@ def report(tmp_path_factory):
     return out
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
-def test_clicking_a_pixel_shows_its_marginals(report):
-    errors = []
-    with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"])
-        page = browser.new_page()
-        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-        page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto((report / "scene-sphere.html").as_uri())
-        img = page.locator("img[data-inspect]").first
-        box = img.bounding_box()
-        assert page.locator("#inspector").is_hidden()
-        img.click(position={"x": box["width"] / 2, "y": box["height"] / 2})  # the sphere's centre
-        page.wait_for_selector("#inspector", state="visible", timeout=10_000)
-        page.wait_for_function("document.getElementById('inspector-info').textContent.includes('W1')")
-        info = page.locator("#inspector-info").text_content()
-        title = page.locator("#inspector-title").text_content()
-        # something is drawn on both marginal plots
-        drawn = page.evaluate("""['inspector-rows', 'inspector-cols'].map(id => {
-            const c = document.getElementById(id), d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
-            let k = 0; for (let i = 3; i < d.length; i += 4) k += d[i] > 0; return k; })""")
-        OUT.mkdir(exist_ok=True)
-        page.screenshot(path=str(OUT / "inspector.png"))  # for a person to look at
-        # a pixel in the image's corner is outside the mask: the panel says so
-        img.click(position={"x": 2, "y": 2})
-        page.wait_for_function("document.getElementById('inspector-title').textContent.includes('not in')")
-        browser.close()
+def test_clicking_a_pixel_shows_its_marginals(report, browser_page):
+    page, errors = browser_page
+    page.goto((report / "scene-sphere.html").as_uri())
+    img = page.locator("img[data-inspect]").first
+    box = img.bounding_box()
+    assert page.locator("#inspector").is_hidden()
+    img.click(position={"x": box["width"] / 2, "y": box["height"] / 2})  # the sphere's centre
+    page.wait_for_selector("#inspector", state="visible", timeout=10_000)
+    page.wait_for_function("document.getElementById('inspector-info').textContent.includes('W1')")
+    info = page.locator("#inspector-info").text_content()
+    title = page.locator("#inspector-title").text_content()
+    # something is drawn on both marginal plots
+    drawn = page.evaluate("""['inspector-rows', 'inspector-cols'].map(id => {
+        const c = document.getElementById(id), d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        let k = 0; for (let i = 3; i < d.length; i += 4) k += d[i] > 0; return k; })""")
+    OUT.mkdir(exist_ok=True)
+    page.screenshot(path=str(OUT / "inspector.png"))  # for a person to look at
+    # a pixel in the image's corner is outside the mask: the panel says so
+    img.click(position={"x": 2, "y": 2})
+    page.wait_for_function("document.getElementById('inspector-title').textContent.includes('not in')")
     assert "pixel (" in title and "W1 to the truth" in info and "residual" in info
     assert min(drawn) > 20, drawn
     assert errors == []
