@@ -51,25 +51,34 @@ def pick_pixel(T, matte, n: int, second: float = 0.2) -> int | None:
 
 
 def panel_png(maps: dict[str, np.ndarray], title: str) -> bytes:
-    """The transports ``maps`` (title -> ``(n, n)``) side by side, cropped to where any is lit, as PNG."""
+    """The transports ``maps`` (title -> ``(n, n)``) side by side as PNG: each lit texel a dot coloured by its
+    weight (a texel is too small to see as a pixel at n = 1024), cropped to where any map is lit."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    lit = np.argwhere(sum(np.abs(m) for m in maps.values()) > 0)
-    n = next(iter(maps.values())).shape[0]
-    (r0, c0), (r1, c1) = np.maximum(lit.min(0) - 3, 0), np.minimum(lit.max(0) + 4, n)
-    fig, axes = plt.subplots(1, len(maps), figsize=(4.3 * len(maps), 5.0))
     top = max(float(m.max()) for m in maps.values())
+    # the crop holds every texel of at least 1% of the largest weight (a faint far texel would shrink the rest)
+    lit = np.argwhere(sum(np.abs(m) for m in maps.values()) >= 0.01 * top)
+    n = next(iter(maps.values())).shape[0]
+    pad = max(3, int(0.05 * np.ptp(lit, axis=0).max()))
+    (r0, c0), (r1, c1) = np.maximum(lit.min(0) - pad, 0), np.minimum(lit.max(0) + pad + 1, n)
+    fig, axes = plt.subplots(1, len(maps), figsize=(4.3 * len(maps), 4.6), layout="constrained")
     for ax, (label, m) in zip(np.atleast_1d(axes), maps.items(), strict=True):
-        ax.imshow(m[r0:r1, c0:c1], cmap="magma", vmin=0, vmax=top, interpolation="nearest",
-                  extent=(c0 - 0.5, c1 - 0.5, r1 - 0.5, r0 - 0.5))
+        r, c = np.nonzero(m)
+        order = np.argsort(m[r, c])  # the strongest on top
+        dots = ax.scatter(c[order], r[order], c=m[r, c][order], s=18, cmap="magma", vmin=0, vmax=top,
+                          marker="s", edgecolors="none")
+        ax.set_facecolor("black")
+        ax.set_xlim(c0 - 0.5, c1 - 0.5)
+        ax.set_ylim(r1 - 0.5, r0 - 0.5)
+        ax.set_aspect("equal")
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("backdrop column")
     np.atleast_1d(axes)[0].set_ylabel("backdrop row")
+    fig.colorbar(dots, ax=list(np.atleast_1d(axes)), shrink=0.7, label="weight (rho W)")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.02, 1, 0.95))
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
@@ -92,9 +101,10 @@ def pixel_panel(base, diagonal, T, n: int, width: int, label: str) -> tuple[byte
     g_base = float(ghost_weights(base, acq, which=[i])[0])
     g_diag = float(ghost_weights(diagonal, acq, which=[j])[0])
     y, x = divmod(p, width)
-    maps = {"truth (traced)": T.tocsr()[p].toarray().reshape(n, n),
-            f"{base.meta.get('method', 'base')}: rows x columns, {g_base:.0%} on ghosts": dense(base, i, n),
-            f"qian-diagonal: refitted with the diagonal frames, {g_diag:.0%} on ghosts": dense(diagonal, j, n)}
+    maps = {"truth (traced)\n": T.tocsr()[p].toarray().reshape(n, n),
+            f"{base.meta.get('method', 'base')}: rows x columns\n{g_base:.0%} of the weight on ghosts": dense(base, i, n),
+            f"qian-diagonal: refitted with the diagonal frames\n{g_diag:.0%} of the weight on ghosts":
+                dense(diagonal, j, n)}
     info = {"pixel": [y, x], "ghost_base": g_base, "ghost_diagonal": g_diag}
     return panel_png(maps, f"{label}: pixel ({y}, {x})"), info
 
