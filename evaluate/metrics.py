@@ -25,7 +25,7 @@ from envmatte.simulate.acquisition import (
 
 from .ghosts import ghost_weights
 from .oracle import oracle_matte
-from .separability import SECOND, flag_scores, separability_mse, truth_ghost_map
+from .separability import SECOND, capture_mse, flag_scores, separability_mse, truth_ghost_map
 from .transport_metrics import transport_errors
 
 #: Section 5.2: patterns shown at 2 frames per second, so minutes = images / 120.
@@ -190,7 +190,8 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
     dict
         ``mse`` (mean over the ground-truth checkerboards and channels),
         ``mse_per_checkerboard``, ``mse_per_channel``, ``psnr``; ``separability_mse`` (the separable oracle against the true
-        transport's own composite: the row-times-column model's error alone); for colour
+        transport's own composite), ``capture_mse`` (that composite against the truth renders: the score of
+        a method that recovered the capture exactly); for colour
         acquisitions ``colour_mse`` (composites in front of the colour
         checkerboard and the test image), ``colour_mse_per_channel``,
         ``colour_mse_per_backdrop``, ``colour_noise_floor_mse``; ``noise_floor_mse``, ``oracle_mse`` (separable oracle, no
@@ -234,7 +235,8 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
         T = matte.meta.get("threshold", 0.5)
         out["oracle_mse"] = oracle_floor(acq, 0.0, mask)
         out["oracle_threshold_mse"] = oracle_floor(acq, T, mask)
-        out["separability_mse"] = oracle_floor(acq, None, mask)  # the model's own error, no render noise
+        out["separability_mse"] = oracle_floor(acq, None, mask)  # the model against the capture itself
+        out["capture_mse"] = per_truth(acq, "capture", lambda: capture_mse(acq, mask))
     out["mask_iou"] = mask_iou(matte.mask, mask)
     out["rho_error"] = float(np.abs(matte.rho - truth["rho"][:])[mask].mean()) if mask.any() else 0.0
     out["F_error"] = float(np.abs(matte.F - truth["F"][:])[mask].mean()) if mask.any() else 0.0

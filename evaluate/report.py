@@ -17,7 +17,7 @@ from envmatte.errors import EnvmatteError
 from . import figures
 
 COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "image_mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
-           "oracle_threshold_mse", "separability_mse", "mask_iou", "source_error_median_px", "support_coverage", "transport_w1_px",
+           "oracle_threshold_mse", "separability_mse", "capture_mse", "mask_iou", "source_error_median_px", "support_coverage", "transport_w1_px",
            "transport_far", "misplaced_weight", "ghost_weight", "non_separable", "low_confidence", "ambiguous",
            "acquisition_minutes", "extract_seconds"]
 

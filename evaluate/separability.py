@@ -131,22 +131,40 @@ def flag_scores(matte, truth_ghosts: np.ndarray) -> dict:
             "ambiguous_recall": hits / int(truth.sum()) if truth.any() else nan}
 
 
-def separability_mse(acq, mask: np.ndarray) -> float:
-    """Mean MSE over ``mask`` and the ground-truth checkerboards between the separable oracle's composite and
-    the true transport's own (``F + T B``): the row-times-column model's error alone, without the truth
-    renders' Monte Carlo noise (the oracle MSE holds both)."""
+def _capture_composites(acq):
+    """The traced transport's own composites ``F + T B`` ``(h, w, c)``, one per ground-truth checkerboard."""
     from envmatte.simulate import backdrops
 
-    from .oracle import oracle_matte
-
-    oracle = oracle_matte(acq, 0.0, mask)
     n = int(acq.manifest["n"])
     h, w, c = acq.shape
     T = [acq.transport(ch) for ch in range(c)]
     F = acq.truth["F"][:].reshape(-1, c)
-    errs = []
     for entry in acq.manifest["truth"]["checkerboards"]:
         B = backdrops.checkerboard(n, entry["size"], entry.get("offset", 0))
-        exact = np.stack([F[:, ch] + T[ch] @ B.ravel() for ch in range(c)], axis=-1).reshape(h, w, c)
-        errs.append(float(((oracle.composite(B) - exact) ** 2)[mask].mean()) if mask.any() else 0.0)
+        yield B, np.stack([F[:, ch] + T[ch] @ B.ravel() for ch in range(c)], axis=-1).reshape(h, w, c)
+
+
+def separability_mse(acq, mask: np.ndarray) -> float:
+    """Mean MSE over ``mask`` and the ground-truth checkerboards between the separable oracle's composite and
+    the traced transport's own (``F + T B``): the row-times-column model against the capture it was made
+    from, without the truth renders' noise. It holds the capture's own Monte Carlo noise too, which the
+    product of the marginals averages away: on a broad glossy lobe sampled by 64 paths it can exceed the
+    oracle's MSE against the (less noisy) truth renders."""
+    from .oracle import oracle_matte
+
+    oracle = oracle_matte(acq, 0.0, mask)
+    errs = [float(((oracle.composite(B) - exact) ** 2)[mask].mean()) if mask.any() else 0.0
+            for B, exact in _capture_composites(acq)]
+    return float(np.mean(errs))
+
+
+def capture_mse(acq, mask: np.ndarray) -> float:
+    """Mean MSE over ``mask`` of the traced transport's own composites against the ground-truth renders: what
+    a method that recovered the capture's transport exactly would score. The capture is traced at the
+    scene's spp and the truth rendered at ``truth_spp``, so this is their Monte Carlo noise together; where
+    it exceeds ``oracle_mse`` (a broad lobe, which the separable product smooths) a method faithful to the
+    capture cannot go below the separable oracle."""
+    gt = acq.truth["checker"][:]
+    errs = [float(((exact - gt[..., j]) ** 2)[mask].mean()) if mask.any() else 0.0
+            for j, (_, exact) in enumerate(_capture_composites(acq))]
     return float(np.mean(errs))

@@ -129,3 +129,11 @@ def test_separability_mse_against_a_dense_reference(tmp_path):
         errs.append(float((d[mask] ** 2).mean()))
     assert separability_mse(a, mask) == pytest.approx(np.mean(errs), rel=1e-4)
     assert np.mean(errs) > 0  # goblet-on-pan is not separable
+    # the capture's own composite against the truth renders, densely: rho T B plus F, minus the render
+    from envmatte.evaluate.separability import capture_mse
+
+    F, gt = np.asarray(a.truth["F"])[..., 0].ravel(), np.asarray(a.truth["checker"])[..., 0, :]
+    own = [float((((F + np.einsum("prc,rc->p", T, checkerboard(32, e["size"]))).reshape(mask.shape) - gt[..., j])
+                  ** 2)[mask].mean()) for j, e in enumerate(a.manifest["truth"]["checkerboards"])]
+    assert capture_mse(a, mask) == pytest.approx(np.mean(own), rel=1e-4)
+    assert np.mean(own) > 0  # 8 paths against 4: their noise
