@@ -73,7 +73,7 @@ def test_a_real_sweep_report_loads(tmp_path):
     assert attrs.get("images-total") == str(3 + 1 + 4 * ok) == attrs.get("images-loaded"), attrs
     assert errors == []
     attrs, errors = open_page(tmp_path / "scene-sphere.html", tmp_path / "profile")
-    assert attrs.get("images-total") == str(7 * ok) == attrs.get("images-loaded"), attrs
+    assert attrs.get("images-total") == str(8 * ok) == attrs.get("images-loaded"), attrs  # the scene page: 8 maps a run
     assert errors == []
 
 
