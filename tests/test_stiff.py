@@ -63,7 +63,13 @@ def test_stiff_scenes_within_the_stated_error(stiff):
     for m in (q, c):
         assert_finite(m)
     rq, rc = evaluate(q, stiff), evaluate(c, stiff)
-    assert all(np.isfinite(v) for r in (rq, rc) for v in r.values() if isinstance(v, float))
+    # every number finite, except a precision or recall whose denominator is empty (nothing flagged, or no
+    # non-separable pixel in the truth): undefined, and reported as NaN rather than a made-up 0 or 1
+    undefined = {"ambiguous_precision": "ambiguous", "ambiguous_recall": "non_separable"}
+    for r in (rq, rc):
+        bad = [k for k, v in r.items() if isinstance(v, float) and not np.isfinite(v)
+               and not (k in undefined and r[undefined[k]] == 0)]
+        assert not bad, (bad, r)
     assert rq["mse"] <= 3 * rq["oracle_mse"], rq
     assert rc["mse"] <= 2 * rc["oracle_mse"] and rc["mse"] <= rq["mse"] * 1.02, (rc, rq)
 
