@@ -63,12 +63,13 @@ def truth_cells(T, rows: np.ndarray, n: int, block: int = BLOCK) -> np.ndarray:
     return ndimage.binary_dilation(lit, np.ones((1, 3, 3), bool))
 
 
-def ghost_weights(matte, acq, channel: int = 0, which: np.ndarray | None = None, block: int = BLOCK,
+def ghost_weights(matte, T, channel: int = 0, which: np.ndarray | None = None, block: int = BLOCK,
                   chunk: int = 256) -> np.ndarray:
-    """Each matte pixel's ghost weight (module docstring), ``(P,)``, or ``(len(which),)`` for the pixels
-    ``which`` (indices into ``matte.pixels``); NaN where the truth or the matte has no light for it."""
+    """Each matte pixel's ghost weight (module docstring) against the true transport ``T`` of ``channel``
+    (``acq.transport(channel)``), ``(P,)``, or ``(len(which),)`` for the pixels ``which`` (indices into
+    ``matte.pixels``); NaN where the truth or the matte has no light for it."""
     n = matte.n
-    T = acq.transport(channel).tocsr()
+    T = T.tocsr()
     px = np.asarray(matte.pixels)
     which = np.arange(len(px)) if which is None else np.asarray(which, int)
     out = np.full(len(which), np.nan)
@@ -83,9 +84,9 @@ def ghost_weights(matte, acq, channel: int = 0, which: np.ndarray | None = None,
     return out
 
 
-def ghost_map(matte, acq, channel: int = 0) -> np.ndarray:
+def ghost_map(matte, T, channel: int = 0) -> np.ndarray:
     """``(h, w)``: :func:`ghost_weights` as an image, NaN off the matte."""
     h, w, _ = matte.shape
     img = np.full(h * w, np.nan)
-    img[np.asarray(matte.pixels)] = ghost_weights(matte, acq, channel)
+    img[np.asarray(matte.pixels)] = ghost_weights(matte, T, channel)
     return img.reshape(h, w)

@@ -116,7 +116,7 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
             "error": _png(heatmap(err, mask)), "mask": _png(mask_overlay(matte.mask, mask)),
             "rho": _png(scalar_map(rho, 1.0)), "F": _png(scalar_map(F, max(float(F.max()), 1e-6))),
             "source": _png(scalar_map(src, 8.0, "inferno")), "transport": _png(scalar_map(w1, 8.0, "inferno")),
-            "ghosts": _png(scalar_map(ghost_map(matte, acq), 0.5, "inferno")),
+            "ghosts": _png(scalar_map(ghost_map(matte, acq.transport(0)), 0.5, "inferno")),
             **colour_images(matte, acq, boxes)}
 
 

@@ -245,7 +245,7 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
     out["low_confidence"] = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
     # pixels whose rows and columns both split: their product holds ghost sources (extract.separability)
     out["ambiguous"] = float(ambiguous(matte).mean()) if matte.pixels.size else 0.0
-    ghosts = ghost_weights(matte, acq)
+    ghosts = ghost_weights(matte, acq.transport(0))
     scored = np.isfinite(ghosts)
     out["ghost_weight"] = float(ghosts[scored].mean()) if scored.any() else float("nan")
     out["ghost_pixels"] = float((ghosts[scored] > SECOND).mean()) if scored.any() else float("nan")

@@ -67,11 +67,13 @@ def two_region_figures(scene_rows: list[dict], out_dir: Path | None) -> list[dic
     """The Fig. 6-style two-region pixel panels (:mod:`evaluate.two_region`) the sweep drew for a scene."""
     from .two_region import panel_key, panel_pairs
 
+    if out_dir is None:
+        return []
     found = []
     for base, diag in panel_pairs(scene_rows):
         key = panel_key(base, diag)
-        png, info = f"cache/pairs/{key}.png", Path(out_dir or ".") / "cache" / "pairs" / f"{key}.panel"
-        if out_dir is None or not (out_dir / png).is_file() or not info.is_file():
+        png, info = f"cache/pairs/{key}.png", out_dir / "cache" / "pairs" / f"{key}.panel"
+        if not (out_dir / png).is_file() or not info.is_file():
             continue
         meta = json.loads(info.read_text())
         found.append({"file": png, "caption": (

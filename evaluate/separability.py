@@ -1,9 +1,10 @@
 """How much of a scene's error is separability: which pixels the truth says are not separable, how well
-:func:`extract.separability.ambiguous` finds them, and the separable model's own error without Monte Carlo noise.
+:func:`extract.separability.ambiguous` finds them, and the separable model against the capture and the
+capture against the truth renders.
 
-A pixel is **non-separable** in the truth when its transport has a second region: its texels of weight at
-least ``REL`` of its largest, grouped into regions that are more than ``GAP`` texels apart, hold a second
-region with at least ``SECOND`` of the largest region's weight.
+A pixel is **non-separable** in the truth when the product of its true marginals puts more than ``SECOND``
+of its weight on ghosts (:func:`truth_ghost_map`, :mod:`evaluate.ghosts`). :func:`regions` splits one pixel's
+transport into its separate regions (for picking a clean two-region pixel to draw).
 """
 
 from __future__ import annotations
@@ -11,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from envmatte.extract.separability import GAP, REL, ambiguous, groups
+from envmatte.extract.separability import GAP, REL, ambiguous
 
-#: A second region must carry this fraction of the first's weight to count.
+#: Ghost weight over which a pixel counts as having ghosts (a second region of this share and more).
 SECOND = 0.1
-#: Cells (texels per side) on which the product of the marginals is compared with the transport.
+#: Cells (texels per side) on which a matte's weight is compared with the transport's (evaluate.ghosts).
 BLOCK = 8
 
 
@@ -36,76 +37,6 @@ def regions(row: np.ndarray, cols: np.ndarray, n: int, rel: float = REL, gap: in
     return np.sort(sums)[::-1]
 
 
-def non_separable(T, pixels: np.ndarray, n: int, second: float = SECOND) -> np.ndarray:
-    """``(P,)`` bool: the truth's non-separable pixels among ``pixels`` (rows of the CSR transport ``T``).
-
-    Regions are labelled only where a marginal splits into separate groups (``extract.separability.groups``
-    on the true row and column sums): two regions more than ``GAP`` apart split one of them, except in
-    shapes such as a ring, which are taken as one region.
-    """
-    from envmatte.simulate.compose import marginal_operators
-
-    T = T.tocsr()
-    out = np.zeros(len(pixels), bool)
-    m = (T[pixels] @ marginal_operators(n)).toarray()
-    split = np.zeros(len(pixels), bool)
-    for axis in (slice(1, n + 1), slice(n + 1, None)):
-        w = m[:, axis]
-        split |= groups(np.broadcast_to(np.arange(n), w.shape), w, REL, GAP) >= 2
-    for i in np.flatnonzero(split):
-        p = pixels[i]
-        lo, hi = T.indptr[p], T.indptr[p + 1]
-        s = regions(T.data[lo:hi], T.indices[lo:hi], n)
-        out[i] = len(s) >= 2 and s[1] >= second * s[0]
-    return out
-
-
-def product_error(T, pixels: np.ndarray, n: int, block: int = BLOCK, max_cells: int = 1 << 20) -> np.ndarray:
-    """``(P,)``: the fraction of each pixel's weight that the product of its true marginals puts elsewhere,
-    ``||T - r c^T / |T| ||_1 / (2 |T|)``, on cells of ``block x block`` texels (0: separable; the ghosts'
-    share otherwise). Cells, because a traced transport is a sample: 64 paths scattered over a smooth
-    footprint are not the product of their marginals texel by texel, yet the footprint is. NaN where the
-    product would exceed ``max_cells`` cells."""
-    T = T.tocsr()
-    out = np.zeros(len(pixels))
-    for i, p in enumerate(pixels):
-        lo, hi = T.indptr[p], T.indptr[p + 1]
-        w, idx = T.data[lo:hi], T.indices[lo:hi]
-        total = w.sum()
-        if total <= 0:
-            continue
-        rows, ri = np.unique(idx // n // block, return_inverse=True)
-        cols, ci = np.unique(idx % n // block, return_inverse=True)
-        if len(rows) * len(cols) > max_cells:
-            out[i] = np.nan
-            continue
-        dense = np.zeros((len(rows), len(cols)))
-        np.add.at(dense, (ri, ci), w)
-        prod = np.outer(dense.sum(1), dense.sum(0)) / total
-        out[i] = np.abs(dense - prod).sum() / (2 * total)
-    return out
-
-
-def separability_errors(matte, acq) -> dict:
-    """Over the matte's pixels (channel 0): ``non_separable`` (the truth's two-region fraction, module
-    docstring), ``product_error`` (mean share of weight the product of the true marginals misplaces) and
-    ``ghosts`` (pixels where it misplaces more than ``SECOND``), the flag's ``ambiguous_fraction`` and its
-    precision and recall against the ghost pixels (``ambiguous_precision``, ``ambiguous_recall``)."""
-    n = int(acq.manifest["n"])
-    T = acq.transport(0)
-    regions_truth = non_separable(T, matte.pixels, n)
-    err = product_error(T, matte.pixels, n)
-    ghosts = np.nan_to_num(err, nan=1.0) > SECOND
-    flag = ambiguous(matte)[:, 0]
-    hits = int((flag & ghosts).sum())
-    return {"non_separable": float(regions_truth.mean()) if regions_truth.size else 0.0,
-            "product_error": float(np.nanmean(err)) if err.size else 0.0,
-            "ghosts": float(ghosts.mean()) if ghosts.size else 0.0,
-            "ambiguous_fraction": float(flag.mean()) if flag.size else 0.0,
-            "ambiguous_precision": hits / int(flag.sum()) if flag.any() else float("nan"),
-            "ambiguous_recall": hits / int(ghosts.sum()) if ghosts.any() else float("nan")}
-
-
 def truth_ghost_map(acq, mask: np.ndarray) -> np.ndarray:
     """``(h, w)``: the separable oracle's ghost weight per pixel (:mod:`evaluate.ghosts`): the share of the
     product of the true marginals that lands where the true transport is dark. Over ``SECOND``: the truth
@@ -114,7 +45,7 @@ def truth_ghost_map(acq, mask: np.ndarray) -> np.ndarray:
     from .ghosts import ghost_map
     from .oracle import oracle_matte
 
-    return ghost_map(oracle_matte(acq, 0.0, mask), acq)
+    return ghost_map(oracle_matte(acq, 0.0, mask), acq.transport(0))
 
 
 def flag_scores(matte, truth_ghosts: np.ndarray) -> dict:

@@ -30,8 +30,6 @@ SAME = ("scene", "seed", "noise", "gamma", "precompensate", "dispersion", "chann
 def pick_pixel(T, matte, n: int, second: float = 0.2) -> int | None:
     """Index into ``matte.pixels`` of the clean two-region pixel its product misplaces most (module
     docstring), or None when there is none."""
-    from types import SimpleNamespace
-
     from envmatte.extract.separability import ambiguous
 
     T = T.tocsr()
@@ -44,7 +42,7 @@ def pick_pixel(T, matte, n: int, second: float = 0.2) -> int | None:
             two.append(i)
     if not two:
         return None
-    g = ghost_weights(matte, SimpleNamespace(transport=lambda ch: T), which=np.array(two))
+    g = ghost_weights(matte, T, which=np.array(two))
     if not np.isfinite(g).any():
         return None
     return int(two[int(np.nanargmax(g))])
@@ -87,8 +85,6 @@ def panel_png(maps: dict[str, np.ndarray], title: str) -> bytes:
 
 def pixel_panel(base, diagonal, T, n: int, width: int, label: str) -> tuple[bytes, dict] | None:
     """The panel of :func:`pick_pixel`'s pixel and what it shows (pixel, ghost weights), or None."""
-    from types import SimpleNamespace
-
     i = pick_pixel(T, base, n)
     if i is None:
         return None
@@ -97,9 +93,8 @@ def pixel_panel(base, diagonal, T, n: int, width: int, label: str) -> tuple[byte
     if not len(hit):  # the masks differ there
         return None
     j = int(hit[0])
-    acq = SimpleNamespace(transport=lambda ch: T)
-    g_base = float(ghost_weights(base, acq, which=[i])[0])
-    g_diag = float(ghost_weights(diagonal, acq, which=[j])[0])
+    g_base = float(ghost_weights(base, T, which=[i])[0])
+    g_diag = float(ghost_weights(diagonal, T, which=[j])[0])
     y, x = divmod(p, width)
     maps = {"truth (traced)\n": T.tocsr()[p].toarray().reshape(n, n),
             f"{base.meta.get('method', 'base')}: rows x columns\n{g_base:.0%} of the weight on ghosts": dense(base, i, n),

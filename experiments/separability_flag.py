@@ -38,7 +38,7 @@ def main() -> None:
             truths[key] = truth_ghost_map(acq, mask)
         m = load_matte(args.sweep / "cache" / "mattes" / f"{r['matte']}.zarr")
         s = flag_scores(m, truths[key])
-        g = ghost_weights(m, acq)
+        g = ghost_weights(m, acq.transport(0))
         ok = np.isfinite(g)
         label = r["method"] + (f" T = {r['threshold']}" if r["method"] == "qian" else "")
         print(f"| {r['scene']} | {label} | {s['non_separable']:.3f} | {ambiguous(m)[:, 0].mean():.3f} | "

@@ -5,13 +5,12 @@ Planted pixels on a 64 x 64 backdrop, weights exact: a compact spot (separable),
 two spots on one row (two regions, yet an exact product), two spots two texels apart (one region).
 """
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from envmatte.evaluate.separability import non_separable, product_error, separability_errors
+from envmatte.evaluate.ghosts import ghost_map
+from envmatte.evaluate.separability import flag_scores, regions
 from envmatte.extract.pipeline import extract
 from envmatte.extract.separability import ambiguous, groups
 from envmatte.simulate.plan import make_plan
@@ -37,17 +36,16 @@ def transport(rho=0.8):
     return sp.csr_matrix((vals, (rows, cols)), shape=(len(SPOTS), N * N))
 
 
-def test_truth_regions_and_product_error():
-    T = transport()
-    px = np.arange(len(SPOTS))
-    assert non_separable(T, px, N).tolist() == [False, True, True, False, True, False]
-    err = product_error(T, px, N, block=1)  # texel by texel: the planted weights are exact
-    # spots a = 2/3 at (5, 5), b = 1/3 at (40, 40): the product puts a^2, ab, ab, b^2 on the four corners, so
-    # |T - P| = (a - a^2) + 2ab + (b - b^2) = 4ab = 8/9 of the weight, half of which is misplaced: 4/9
-    assert err[1] == pytest.approx(4 / 9)
-    assert err[0] == pytest.approx(0) and err[2] == pytest.approx(0) and err[5] == pytest.approx(0)
-    a, b = 1 / 1.3, 0.3 / 1.3
-    assert err[4] == pytest.approx(2 * a * b)
+def test_truth_regions():
+    """Regions of each planted pixel's transport (texels of at least 10% of its largest, joined within 3
+    texels): the compact spot and the pair two texels apart are one region, the other pairs two, with the
+    planted weights (times rho = 0.8)."""
+    T = transport().tocsr()
+    got = [regions(T.data[T.indptr[p]:T.indptr[p + 1]], T.indices[T.indptr[p]:T.indptr[p + 1]], N)
+           for p in range(len(SPOTS))]
+    assert [len(g) for g in got] == [1, 2, 2, 1, 2, 1]
+    np.testing.assert_allclose(got[1], [0.8 * 2 / 3, 0.8 / 3])
+    np.testing.assert_allclose(got[4], [0.8 / 1.3, 0.8 * 0.3 / 1.3])
 
 
 def test_groups_count_separate_runs():
@@ -65,13 +63,12 @@ def test_flag_finds_the_ghost_pixels_from_extracted_weights(tmp_path):
     m = extract(path, method="dft", mask="all", threshold=0.0, progress=False)
     flag = ambiguous(m)[:, 0]
     assert flag.tolist() == [False, True, False, False, True, False]
-    acq = SimpleNamespace(manifest={"n": N}, transport=lambda ch: T)
-    r = separability_errors(m, acq)
-    # ghosts (product error > 0.1 on 8-texel cells): pixels 1 and 4; pixel 3's spots share a cell (a smear,
-    # not a ghost far away), and the flag leaves it too
-    assert r["ghosts"] == pytest.approx(2 / 6) and r["ambiguous_fraction"] == pytest.approx(2 / 6)
+    # the truth's non-separable pixels: the exact marginals' product (this matte is the separable oracle)
+    # puts more than 0.1 on ghosts at pixels 1 and 4 (4/9 and 2ab, next test); pixel 2 is an exact product and
+    # pixel 3's spots share a cell (a smear, not a ghost far away): the flag leaves both too
+    r = flag_scores(m, ghost_map(m, T))
+    assert r["non_separable"] == pytest.approx(2 / 6)
     assert r["ambiguous_precision"] == 1.0 and r["ambiguous_recall"] == 1.0
-    assert r["non_separable"] == pytest.approx(3 / 6)
 
 
 def test_ghost_weights_of_exact_weights_and_their_product(tmp_path):
@@ -89,9 +86,8 @@ def test_ghost_weights_of_exact_weights_and_their_product(tmp_path):
     T = transport()
     path = composed_acquisition(tmp_path / "a", p.frames, N, T, np.full(len(SPOTS), 0.02), width=len(SPOTS))
     m = extract(path, method="dft", mask="all", threshold=0.0, progress=False)
-    acq = SimpleNamespace(manifest={"n": N}, transport=lambda ch: T)
     a, b = 1 / 1.3, 0.3 / 1.3
-    np.testing.assert_allclose(ghost_weights(m, acq), [0, 4 / 9, 0, 0, 2 * a * b, 0], atol=1e-4)
+    np.testing.assert_allclose(ghost_weights(m, T), [0, 4 / 9, 0, 0, 2 * a * b, 0], atol=1e-4)
     Tc = T.tocsr()
     R = int(np.diff(Tc.indptr).max())
     box_index, box_weight = np.full((len(SPOTS), 1, R, 4), -1, np.int32), np.zeros((len(SPOTS), 1, R), np.float32)
@@ -102,7 +98,7 @@ def test_ghost_weights_of_exact_weights_and_their_product(tmp_path):
         box_weight[q, 0, :len(tex)] = w / w.sum()
     exact = replace(m, row_weight=np.zeros_like(m.row_weight), col_weight=np.zeros_like(m.col_weight),
                     box_index=box_index, box_weight=box_weight)
-    np.testing.assert_allclose(ghost_weights(exact, acq), 0, atol=1e-6)
+    np.testing.assert_allclose(ghost_weights(exact, T), 0, atol=1e-6)
     # a box over texels [4, 12) lies half in cell 0 and half in cell 1
     np.testing.assert_allclose(_cell_overlap(np.array(4), np.array(12), 3, 8), [0.5, 0.5, 0])
 
