@@ -131,3 +131,20 @@ def test_compiled_dgs_on_a_block_grid_equals_the_numpy_form():
     z = np.empty(2 * G * G)
     dgs_compiled._scores(e[0], 0.25, 1, G, G, z)
     np.testing.assert_array_equal(z, dgs_mod.group_scores(e, 0.5, 1, (2, G, G))[0])
+
+
+@pytest.mark.parametrize("k", [1, 2, 7, dgs_compiled.INSERT_MAX, dgs_compiled.INSERT_MAX + 1, 60])
+def test_selection_marks_the_k_largest_positive_scores_first_ties_first(k):
+    # the reference: a stable sort (ties in index order), non-positive scores never marked
+    rng = np.random.default_rng(k)
+    z = rng.choice(np.array([0.0, -1.0, 0.5, 0.25, 2.0]), 80) * rng.choice([1.0, 1.0, 3.0], 80)
+    z[rng.choice(80, 20, replace=False)] = rng.uniform(0.01, 5.0, 20)  # distinct values among the repeats
+    buf = np.empty(80)
+    for n in (80, 37):
+        sel = np.zeros(80, bool)
+        dgs_compiled._select(z, n, k, sel, buf)
+        order = np.argsort(-z[:n], kind="stable")[:min(k, n)]
+        want = np.zeros(80, bool)
+        want[order[z[order] > 0]] = True
+        np.testing.assert_array_equal(sel, want)
+        assert dgs_compiled._kth_largest(z, n, min(k, n), buf) == np.sort(z[:n])[::-1][min(k, n) - 1]

@@ -36,15 +36,44 @@ def _scores(e, w2, radius, rows, cols, z):
         z[f] = v
 
 
+#: Above this many kept scores :func:`_kth_largest` partitions instead of inserting (insertion costs ``O(n k)``
+#: at worst; numba's ``np.partition`` costs about 6 us on 512 scores whatever ``k``, measured 2026-12-15)
+INSERT_MAX = 24
+
+
 @njit(nogil=True, cache=True)
-def _select(z, k, sel):
-    """Mark the ``k`` largest positive scores of ``z`` in ``sel`` (ties at the ``k``-th: the first ones)."""
-    n = len(z)
+def _kth_largest(z, n, k, buf):
+    """The ``k``-th largest of ``z[:n]`` counting repeats (``1 <= k <= n``), ``buf`` a scratch of ``n`` or more.
+
+    For small ``k`` the ``k`` largest so far are kept sorted in ``buf`` (a score enters only when it beats the
+    smallest of them, so this is near ``O(n)``), otherwise ``np.partition``: the same value either way.
+    """
+    if k > INSERT_MAX:
+        return -np.partition(-z[:n], k - 1)[k - 1]
+    filled = 0
+    for f in range(n):
+        v = z[f]
+        if filled < k:
+            i = filled
+            filled += 1
+        elif v > buf[k - 1]:
+            i = k - 1
+        else:
+            continue
+        while i > 0 and buf[i - 1] < v:
+            buf[i] = buf[i - 1]
+            i -= 1
+        buf[i] = v
+    return buf[k - 1]
+
+
+@njit(nogil=True, cache=True)
+def _select(z, n, k, sel, buf):
+    """Mark the ``k`` largest positive scores of ``z[:n]`` in ``sel`` (ties at the ``k``-th: the first ones)."""
     k = min(k, n)
     if k <= 0:
         return
-    # the k-th largest by an O(n) partition, not an O(n log n) sort (two selections per iteration)
-    kth = -np.partition(-z, k - 1)[k - 1]
+    kth = _kth_largest(z, n, k, buf)
     taken = 0
     for f in range(n):
         if z[f] > kth and z[f] > 0:
@@ -110,6 +139,8 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max
     e = np.empty(band)
     z = np.empty(band)
     sel = np.zeros(band, np.bool_)
+    keep = np.zeros(band, np.bool_)
+    buf = np.empty(band)
     use_allowed = allowed.shape[0] > 0
     for b in range(B):
         res[b] = 1.0 if yy[b] > 0 else 0.0
@@ -136,7 +167,7 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max
                         z[f] = 0.0
             # merge the 2K best candidates with the current support, least squares on the union
             sel[:] = False
-            _select(z, 2 * K, sel)
+            _select(z, band, 2 * K, sel, buf)
             for f in range(band):
                 for t in range(g):
                     if x[g * f + t] != 0:
@@ -145,16 +176,34 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max
             if m:
                 normal_solve(G, Aty[b], cols, m, ridge, work)
             # prune to the K strongest, least squares on them
-            e[:] = 0.0
-            for i in range(0, m, g):
-                v = 0.0
-                for t in range(g):
-                    v += work[2][i + t] ** 2
-                e[cols[i] // g] = v
-            _scores(e, prune_w2, radius, grid_rows, grid_cols, z)
-            sel[:] = False
-            _select(z, K, sel)
-            m = _columns(sel, g, cols)
+            if prune_w2 == 0.0:
+                # CoSaMP's rule: the scores are the merged groups' own energies, so select among those m / g
+                # (in group order, as over the whole band: the same ties) instead of the whole band
+                for i in range(0, m, g):
+                    v = 0.0
+                    for t in range(g):
+                        v += work[2][i + t] ** 2
+                    z[i // g] = v
+                    keep[i // g] = False
+                _select(z, m // g, K, keep, buf)
+                kept = 0
+                for i in range(0, m, g):
+                    if keep[i // g]:
+                        for t in range(g):
+                            cols[kept] = cols[i + t]
+                            kept += 1
+                m = kept
+            else:
+                e[:] = 0.0
+                for i in range(0, m, g):
+                    v = 0.0
+                    for t in range(g):
+                        v += work[2][i + t] ** 2
+                    e[cols[i] // g] = v
+                _scores(e, prune_w2, radius, grid_rows, grid_cols, z)
+                sel[:] = False
+                _select(z, band, K, sel, buf)
+                m = _columns(sel, g, cols)
             fit = normal_solve(G, Aty[b], cols, m, ridge, work) if m else 0.0
             x[:] = 0.0
             for i in range(m):
