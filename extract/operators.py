@@ -76,6 +76,15 @@ class FrequencyOperator:
         """``A^T A`` of the real matrix, ``(2K, 2K)``: least squares on any support gathers from it."""
         return self.real.T @ self.real
 
+    @cached_property
+    def frame_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(cos table (K, N), frame ids (M,), real matrix transposed (2K, M))``: what the compiled DGS needs to
+        solve a support on the frames' side (``A_S A_S^T`` is a sum of the table's rows, at the frames' differences).
+        """
+        f, d = np.asarray(self.freqs, np.int64), np.arange(self.N, dtype=np.int64)
+        table = np.cos(2 * np.pi * ((f[:, None] * d[None, :]) % self.N) / self.N)
+        return table, np.asarray(self.omega, np.int64), np.ascontiguousarray(self.real.T)
+
     def real_adjoint(self, y: np.ndarray) -> np.ndarray:
         """``(B, M)`` -> ``(B, 2K)``: ``A^T y`` in the interleaved real layout."""
         if not self.use_fft:

@@ -66,6 +66,26 @@ def test_compiled_dgs_equals_the_numpy_form():
     assert np.mean(np.linalg.norm(clean.X - X, axis=1) / np.linalg.norm(X, axis=1) < 1e-6) >= 0.99
 
 
+def test_compiled_dgs_with_merged_supports_wider_than_m_follows_the_numpy_form():
+    # K = 8 at M = 40: CoSaMP's merged supports (3K groups, 48 reals) are wider than M, so the compiled form
+    # solves them on the frames' side (frame_solve) where the numpy form solves the ridge normal equations;
+    # the ridge makes those ill-conditioned (cond ~ ||G|| / ridge ~ 1e11), so rounding may part them on a few
+    # pixels, not on most (measured: on none); noise-free likewise (16 of 40 reals: both recover a third)
+    op = _op(M=40)
+    m, N = 48, op.N
+    assert m**3 > 40**3 + 3 * (m // 2) * N  # the kernel's rule for the frames' side holds for these supports
+    X = _planted(op, 200, 8)
+    for noise in (0.01, 0.0):
+        y = op.forward(X) + noise * np.random.default_rng(6).standard_normal((200, 40))
+        args = (op, y, 8, 0.5, 1, 30, np.full(200, 1e-9), 2, None, False, None, None)
+        a, c = dgs_mod._dgs_batched(*args), dgs_mod._dgs_compiled(*args)
+        same = np.all((a.X != 0) == (c.X != 0), axis=1) & (a.iterations == c.iterations)
+        assert same.mean() >= 0.95
+        np.testing.assert_allclose(c.residual[same], a.residual[same], rtol=1e-6, atol=1e-9)
+    exact = np.linalg.norm(c.X - X, axis=1) / np.linalg.norm(X, axis=1) < 1e-6
+    assert 0.2 < exact.mean() < 0.6
+
+
 def test_compiled_dgs_honours_allowed_groups_and_warm_starts():
     op = _op(M=60)
     X = _planted(op, 50, 2)
@@ -148,3 +168,40 @@ def test_selection_marks_the_k_largest_positive_scores_first_ties_first(k):
         want[order[z[order] > 0]] = True
         np.testing.assert_array_equal(sel, want)
         assert dgs_compiled._kth_largest(z, n, min(k, n), buf) == np.sort(z[:n])[::-1][min(k, n) - 1]
+
+
+@pytest.mark.parametrize("M", [40, 90])
+def test_compiled_adadgs_takes_the_loops_steps(M):
+    # the compiled AdaDGS (every K of a pixel in one kernel) against the loop over K of the compiled DGS on the
+    # active pixels: the same supports, residuals, K and flags to the bit, where the merged supports are wider
+    # than M (M = 40: solved on the frames' side) and where they are not (M = 90)
+    op = _op(M=M)
+    X = _planted(op, 24, 6)
+    X[::3] += _planted(op, 8, 9, seed=5)  # wider supports on a third of the pixels
+    y = op.forward(X) + 0.01 * np.random.default_rng(2).standard_normal((24, M))
+    K_max = M // 4
+    r = dgs_mod.adadgs(op, y, K_max=K_max, tol=1e-3)
+    ref = dgs_mod._adadgs_loop(op, y, K_max, np.full(24, 1e-3), 0.9, 3, 1.5, 1)
+    np.testing.assert_array_equal(r.info["K"], ref.info["K"])
+    assert len(set(r.info["K"])) > 2  # several K reached, the cap included
+    np.testing.assert_array_equal(r.X, ref.X)
+    np.testing.assert_array_equal(r.residual, ref.residual)
+    np.testing.assert_array_equal(r.iterations, ref.iterations)
+    np.testing.assert_array_equal(r.capped, ref.capped)
+
+
+def test_frames_side_solve_equals_the_normal_equations():
+    # a support wider than M: A_S^T (A_S A_S^T + r I)^-1 y against (A_S^T A_S + r I)^-1 A_S^T y in numpy, both
+    # at a ridge large enough for the second to be well conditioned (the identity holds for any ridge)
+    op = _op(M=30)
+    ctab, omega, AT = op.frame_parts
+    rng = np.random.default_rng(3)
+    groups = np.sort(rng.choice(op.shape[1], 25, replace=False))
+    cols = np.sort(np.r_[2 * groups, 2 * groups + 1]).astype(np.int64)
+    y = rng.standard_normal(30)
+    ridge = 1e-3
+    A = op.real[:, cols]
+    want = np.linalg.solve(A.T @ A + ridge * np.eye(50), A.T @ y)
+    out = np.empty(50)
+    kernels.frame_solve(ctab, omega, AT, y, cols, 50, ridge, out, kernels.frame_workspace(30, op.N), kernels.workspace(50))
+    np.testing.assert_allclose(out, want, rtol=1e-8, atol=1e-10)

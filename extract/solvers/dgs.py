@@ -100,10 +100,28 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
     return solve(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty)
 
 
+def _compiled_args(op, y, neighbor_weight, radius, prune_neighbors, allowed):
+    """What both compiled kernels take besides the pixels' ``A^T y``: Gram matrices, the group prior's layout,
+    the allowed groups, the ridge, the frames and the operator's frames' side (empty where it has none)."""
+    gram, rows = op.gram_rows(len(y))
+    allowed = np.zeros((0, 0), bool) if allowed is None else np.ascontiguousarray(allowed, dtype=bool)
+    # the group prior's layout: a line, or planes whose last two axes are the backdrop's block rows and columns
+    grid = (1, op.shape[1]) if op.grid is None or len(op.grid) == 1 else tuple(op.grid[-2:])
+    prune_w2 = neighbor_weight**2 if prune_neighbors else 0.0
+    # frequency operators also offer the frames' side of a least squares (cheaper for a support wider than M)
+    ctab, omega, AT = getattr(op, "frame_parts", (np.zeros((0, 0)), np.zeros(0, np.int64), np.zeros((0, 0))))
+    return dict(gram=gram, rows=rows, w2=float(neighbor_weight**2), radius=int(radius), grid_rows=int(grid[0]),
+                grid_cols=int(grid[1]), allowed=allowed, prune_w2=float(prune_w2), g=op.group_size,
+                ridge=RIDGE * y.shape[1], y=np.ascontiguousarray(y, dtype=float), ctab=ctab, omega=omega, AT=AT)
+
+
+def _complex(Xr: np.ndarray, g: int) -> np.ndarray:
+    return Xr[:, 0::2] + 1j * Xr[:, 1::2] if g == 2 else Xr
+
+
 def _dgs_compiled(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
     """:func:`dgs` by :func:`extract.solvers.dgs_compiled.dgs_pixels`: each pixel to the end in compiled code."""
-    B, g = len(y), op.group_size
-    gram, rows = op.gram_rows(B)
+    g = op.group_size
     Aty = np.ascontiguousarray(op.real_adjoint(y) if Aty is None else Aty, dtype=float)
     yy = np.einsum("bm,bm->b", y, y)
     X0r = np.zeros_like(Aty)
@@ -111,18 +129,12 @@ def _dgs_compiled(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0
         X0r[:, 0::g] = X0.real
         if g == 2:
             X0r[:, 1::2] = X0.imag
-    allowed = np.zeros((0, 0), bool) if allowed is None else np.ascontiguousarray(allowed, dtype=bool)
-    prune_w2 = neighbor_weight**2 if prune_neighbors else 0.0
-    # the group prior's layout: a line, or planes whose last two axes are the backdrop's block rows and columns
-    grid = (1, op.shape[1]) if op.grid is None or len(op.grid) == 1 else tuple(op.grid[-2:])
+    args = _compiled_args(op, y, neighbor_weight, radius, prune_neighbors, allowed)
     with one_blas_thread():  # LAPACK's own threads on a 100-column factorisation only contend
-        best, res, iters = dgs_compiled.dgs_pixels(gram, rows, Aty, yy, X0r, int(K),
-                                              float(neighbor_weight**2), int(radius), int(grid[0]), int(grid[1]),
-                                              int(max_iter),
-                                              np.ascontiguousarray(tol, dtype=float), int(patience), allowed,
-                                              float(prune_w2), g, RIDGE * y.shape[1])
-    X = best[:, 0::2] + 1j * best[:, 1::2] if g == 2 else best
-    return SolverResult.of(X, res, iters)
+        best, res, iters = dgs_compiled.dgs_pixels(Aty=Aty, yy=yy, X0=X0r, K=int(K), max_iter=int(max_iter),
+                                                   tol=np.ascontiguousarray(tol, dtype=float),
+                                                   patience=int(patience), **args)
+    return SolverResult.of(_complex(best, g), res, iters)
 
 
 def _dgs_batched(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty):
@@ -193,19 +205,45 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     """
     y = np.asarray(y, dtype=float)
     M, band = op.shape
-    allowed = kw.get("allowed")
     if K is not None:
         r = dgs(op, y, K, patience=inner_patience, noise=noise, **kw)
         return SolverResult.of(r.X, r.residual, r.iterations, K=np.full(len(y), K))
     # K groups are g K reals (g = 2 for complex frequencies): beyond M / 2g the fit is no longer overdetermined
     K_max = max(1, min(band, M // (2 * op.group_size))) if K_max is None else int(K_max)
     B = len(y)
+    tol = noise_target(noise, B, tol)
+    if hasattr(op, "gram_rows"):
+        # every K of every pixel in compiled code: the loop below, without its per-step gathers
+        kw = {"neighbor_weight": 0.5, "radius": 1, "max_iter": 30, "prune_neighbors": False, **kw}
+        args = _compiled_args(op, y, kw.pop("neighbor_weight"), kw.pop("radius"), kw.pop("prune_neighbors"),
+                              kw.pop("allowed", None))
+        max_iter = kw.pop("max_iter")
+        if kw:
+            msg = f"adadgs: unknown options {sorted(kw)}"
+            raise TypeError(msg)
+        with one_blas_thread():
+            Xr, res, iters, used, stale = dgs_compiled.adadgs_pixels(
+                Aty=np.ascontiguousarray(op.real_adjoint(y), dtype=float), yy=np.einsum("bm,bm->b", y, y),
+                schedule=np.array(k_schedule(K_max, growth), np.int64), stall=float(stall), patience=int(patience),
+                tol=np.ascontiguousarray(tol, dtype=float), max_iter=int(max_iter),
+                inner_patience=int(inner_patience), **args)
+        X = _complex(Xr, op.group_size)
+        return SolverResult.of(X, res, iters, _capped(used, res, tol, stale, patience, K_max, M, op.group_size),
+                               K=used)
+    return _adadgs_loop(op, y, K_max, tol, stall, patience, growth, inner_patience, **kw)
+
+
+def _adadgs_loop(op, y, K_max, tol, stall, patience, growth, inner_patience, **kw) -> SolverResult:
+    """:func:`adadgs` as a loop over ``K`` of :func:`dgs` on every active pixel: for operators without Gram
+    rows, and the reference the compiled form is tested against."""
+    M, band = op.shape
+    allowed = kw.get("allowed")
+    B = len(y)
     X = np.zeros((B, band), dtype=op.dtype)
     res = np.where(np.linalg.norm(y, axis=1) > 0, 1.0, 0.0)
     used = np.zeros(B, dtype=int)
     iters = np.zeros(B, dtype=int)
     stale = np.zeros(B, dtype=int)
-    tol = noise_target(noise, B, tol)
     active = res > tol
     Aty = op.real_adjoint(y)  # once for every K: it does not depend on K
     for k in k_schedule(K_max, growth):
@@ -221,7 +259,10 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
         X[idx[gain]], res[idx[gain]], used[idx[gain]] = Xk[gain], rk[gain], k
         stale[idx] = np.where(gain, 0, stale[idx] + 1)
         active[idx[(res[idx] <= tol[idx]) | (stale[idx] >= patience)]] = False
-    # still improving at K_max: the signal wants more groups than M frames can determine; or as many unknowns
-    # as frames (M below any sparsity worth the name): every signal fits exactly, so the fit proves nothing
-    capped = ((used >= K_max) & (res > tol) & (stale < patience)) | ((used * op.group_size >= M) & (used > 0))
-    return SolverResult.of(X, res, iters, capped, K=used)
+    return SolverResult.of(X, res, iters, _capped(used, res, tol, stale, patience, K_max, M, op.group_size), K=used)
+
+
+def _capped(used, res, tol, stale, patience, K_max, M, g):
+    """Still improving at K_max: the signal wants more groups than M frames can determine; or as many unknowns
+    as frames (M below any sparsity worth the name): every signal fits exactly, so the fit proves nothing."""
+    return ((used >= K_max) & (res > tol) & (stale < patience)) | ((used * g >= M) & (used > 0))

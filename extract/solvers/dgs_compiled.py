@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernels import group_energy, normal_solve, workspace
+from .kernels import frame_solve, frame_workspace, group_energy, normal_solve, workspace
 
 
 @njit(nogil=True, cache=True)
@@ -100,15 +100,117 @@ def _columns(sel, g, cols):
 
 
 @njit(nogil=True, cache=True)
+def _workspace(R, band, cap, M, N):
+    """What one pixel's DGS reuses: the solves' workspace, support columns, the proxy, the iterate, group
+    energies and scores, two selections, a scratch for :func:`_select`, the frames' side's workspace."""
+    return (workspace(cap), np.empty(cap, np.int64), np.empty(R), np.empty(R), np.empty(band), np.empty(band),
+            np.zeros(band, np.bool_), np.zeros(band, np.bool_), np.empty(band), frame_workspace(M, N))
+
+
+@njit(nogil=True, cache=True)
+def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max_iter, tol_b, patience,
+               allowed_b, prune_w2, g, ridge, ctab, omega, AT, ws, best_b):
+    """One pixel's DGS to the end (the body of :func:`dgs_pixels`); the best iterate into ``best_b``.
+    Returns ``(residual, iterations)``."""
+    work, cols, c, x, e, z, sel, keep, buf, fw = ws
+    R = len(Aty_b)
+    band = R // g
+    use_frames = ctab.shape[0] > 0 and g == 2
+    M, N = len(omega), ctab.shape[1]
+    res = 1.0 if yy_b > 0 else 0.0
+    iters = 0
+    if not res > tol_b:
+        return res, iters
+    for j in range(R):
+        x[j] = x0[j]
+    stale = 0
+    for _ in range(max_iter):
+        # the proxy: A^T (y - A x) from A^T y and the Gram rows of x's non-zeros
+        for j in range(R):
+            c[j] = Aty_b[j]
+        for i in range(R):
+            if x[i] != 0:
+                xi = x[i]
+                for j in range(R):
+                    c[j] -= xi * G[i, j]
+        group_energy(c, g, e)
+        _scores(e, w2, radius, grid_rows, grid_cols, z)
+        for f in range(len(allowed_b)):
+            if not allowed_b[f]:
+                z[f] = 0.0
+        # merge the 2K best candidates with the current support, least squares on the union
+        sel[:] = False
+        _select(z, band, 2 * K, sel, buf)
+        for f in range(band):
+            for t in range(g):
+                if x[g * f + t] != 0:
+                    sel[f] = True
+        m = _columns(sel, g, cols)
+        # a merged support with more unknowns than frames: on the frames' side where the operator offers its
+        # cosine table (frequency operators) and that is cheaper (flops of the two factorisations and of h)
+        if m and use_frames and m ** 3 > M ** 3 + 3 * (m // 2) * N:
+            frame_solve(ctab, omega, AT, y_b, cols, m, ridge, work[2], fw, work)
+        elif m:
+            normal_solve(G, Aty_b, cols, m, ridge, work)
+        # prune to the K strongest, least squares on them
+        if prune_w2 == 0.0:
+            # CoSaMP's rule: the scores are the merged groups' own energies, so select among those m / g
+            # (in group order, as over the whole band: the same ties) instead of the whole band
+            for i in range(0, m, g):
+                v = 0.0
+                for t in range(g):
+                    v += work[2][i + t] ** 2
+                z[i // g] = v
+                keep[i // g] = False
+            _select(z, m // g, K, keep, buf)
+            kept = 0
+            for i in range(0, m, g):
+                if keep[i // g]:
+                    for t in range(g):
+                        cols[kept] = cols[i + t]
+                        kept += 1
+            m = kept
+        else:
+            e[:] = 0.0
+            for i in range(0, m, g):
+                v = 0.0
+                for t in range(g):
+                    v += work[2][i + t] ** 2
+                e[cols[i] // g] = v
+            _scores(e, prune_w2, radius, grid_rows, grid_cols, z)
+            sel[:] = False
+            _select(z, band, K, sel, buf)
+            m = _columns(sel, g, cols)
+        fit = normal_solve(G, Aty_b, cols, m, ridge, work) if m else 0.0
+        x[:] = 0.0
+        for i in range(m):
+            x[cols[i]] = work[2][i]
+        rn = np.sqrt(max(yy_b - fit, 0.0) / yy_b)
+        iters += 1
+        if rn < res * (1 - 1e-9):
+            for j in range(R):
+                best_b[j] = x[j]
+            res = rn
+            stale = 0
+        else:
+            stale += 1
+        if res <= tol_b or stale >= patience:
+            break
+    return res, iters
+
+
+@njit(nogil=True, cache=True)
 def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max_iter, tol, patience,
-               allowed, prune_w2, g, ridge):
+               allowed, prune_w2, g, ridge, y, ctab, omega, AT):
     """DGS (CoSaMP with the group prior) for every pixel to the end, in the real layout.
 
     The compiled form of :func:`extract.solvers.dgs.dgs` (groups on a line, or on planes of ``grid_rows x
     grid_cols`` blocks: the operator's ``grid``'s last two axes): same selection, pruning and
     stopping rules, each pixel iterating until it stops (no batch bookkeeping). ``X0`` ``(B, R)`` is the
     warm start (zeros: cold), ``allowed`` ``(B, K_band)`` or ``(0, 0)`` for every group, ``w2`` and
-    ``prune_w2`` the squared neighbour weights of selection and pruning, ``tol`` per pixel.
+    ``prune_w2`` the squared neighbour weights of selection and pruning, ``tol`` per pixel; ``y`` the frames,
+    ``ctab``, ``omega``, ``AT`` the operator's :attr:`~extract.operators.FrequencyOperator.frame_parts` (or
+    empty: no solve on the frames' side).
 
     Returns
     -------
@@ -132,91 +234,53 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max
                     break
         start = max(start, nz)
     cap = (2 * K + max(K, start)) * g  # CoSaMP merges 2K candidates with the current support
-    work = workspace(cap)
-    cols = np.empty(cap, np.int64)
-    c = np.empty(R)
-    x = np.empty(R)
-    e = np.empty(band)
-    z = np.empty(band)
-    sel = np.zeros(band, np.bool_)
-    keep = np.zeros(band, np.bool_)
-    buf = np.empty(band)
-    use_allowed = allowed.shape[0] > 0
+    ws = _workspace(R, band, cap, len(omega), ctab.shape[1])
+    every = np.zeros(0, np.bool_)
+    for b in range(B):
+        res[b], iters[b] = _dgs_pixel(gram[rows[b]], Aty[b], yy[b], y[b], X0[b], K, w2, radius, grid_rows,
+                                      grid_cols, max_iter, tol[b], patience,
+                                      allowed[b] if allowed.shape[0] > 0 else every, prune_w2, g, ridge, ctab,
+                                      omega, AT, ws, best[b])
+    return best, res, iters
+
+
+@njit(nogil=True, cache=True)
+def adadgs_pixels(gram, rows, Aty, yy, schedule, stall, patience, tol, w2, radius, grid_rows, grid_cols,
+                  max_iter, inner_patience, allowed, prune_w2, g, ridge, y, ctab, omega, AT):
+    """AdaDGS (:func:`extract.solvers.dgs.adadgs`) for every pixel, all its ``K`` in compiled code.
+
+    Each pixel runs DGS from a cold start (inner tolerance 1e-9, as :func:`~extract.solvers.dgs.dgs`'s)
+    at every ``K`` of ``schedule`` until its residual reaches ``tol`` or ``patience`` steps bring no
+    residual below ``stall`` times its best: the same steps as the batched loop, without its per-step
+    gathers of every active pixel's rows. Returns ``(X (B, R), residual, iterations, K used, stale steps)``.
+    """
+    B, R = Aty.shape
+    band = R // g
+    X = np.zeros((B, R))
+    res = np.zeros(B)
+    iters = np.zeros(B, np.int64)
+    used = np.zeros(B, np.int64)
+    stale = np.zeros(B, np.int64)
+    ws = _workspace(R, band, 3 * schedule.max() * g, len(omega), ctab.shape[1])
+    cold = np.zeros(R)
+    xk = np.empty(R)
+    every = np.zeros(0, np.bool_)
     for b in range(B):
         res[b] = 1.0 if yy[b] > 0 else 0.0
         if not res[b] > tol[b]:
             continue
-        G = gram[rows[b]]
-        for j in range(R):
-            x[j] = X0[b, j]
-        stale = 0
-        for _ in range(max_iter):
-            # the proxy: A^T (y - A x) from A^T y and the Gram rows of x's non-zeros
-            for j in range(R):
-                c[j] = Aty[b, j]
-            for i in range(R):
-                if x[i] != 0:
-                    xi = x[i]
-                    for j in range(R):
-                        c[j] -= xi * G[i, j]
-            group_energy(c, g, e)
-            _scores(e, w2, radius, grid_rows, grid_cols, z)
-            if use_allowed:
-                for f in range(band):
-                    if not allowed[b, f]:
-                        z[f] = 0.0
-            # merge the 2K best candidates with the current support, least squares on the union
-            sel[:] = False
-            _select(z, band, 2 * K, sel, buf)
-            for f in range(band):
-                for t in range(g):
-                    if x[g * f + t] != 0:
-                        sel[f] = True
-            m = _columns(sel, g, cols)
-            if m:
-                normal_solve(G, Aty[b], cols, m, ridge, work)
-            # prune to the K strongest, least squares on them
-            if prune_w2 == 0.0:
-                # CoSaMP's rule: the scores are the merged groups' own energies, so select among those m / g
-                # (in group order, as over the whole band: the same ties) instead of the whole band
-                for i in range(0, m, g):
-                    v = 0.0
-                    for t in range(g):
-                        v += work[2][i + t] ** 2
-                    z[i // g] = v
-                    keep[i // g] = False
-                _select(z, m // g, K, keep, buf)
-                kept = 0
-                for i in range(0, m, g):
-                    if keep[i // g]:
-                        for t in range(g):
-                            cols[kept] = cols[i + t]
-                            kept += 1
-                m = kept
-            else:
-                e[:] = 0.0
-                for i in range(0, m, g):
-                    v = 0.0
-                    for t in range(g):
-                        v += work[2][i + t] ** 2
-                    e[cols[i] // g] = v
-                _scores(e, prune_w2, radius, grid_rows, grid_cols, z)
-                sel[:] = False
-                _select(z, band, K, sel, buf)
-                m = _columns(sel, g, cols)
-            fit = normal_solve(G, Aty[b], cols, m, ridge, work) if m else 0.0
-            x[:] = 0.0
-            for i in range(m):
-                x[cols[i]] = work[2][i]
-            rn = np.sqrt(max(yy[b] - fit, 0.0) / yy[b])
-            iters[b] += 1
-            if rn < res[b] * (1 - 1e-9):
+        for k in schedule:
+            xk[:] = 0.0
+            rk, it = _dgs_pixel(gram[rows[b]], Aty[b], yy[b], y[b], cold, k, w2, radius, grid_rows, grid_cols,
+                                max_iter, 1e-9, inner_patience, allowed[b] if allowed.shape[0] > 0 else every,
+                                prune_w2, g, ridge, ctab, omega, AT, ws, xk)
+            iters[b] += it
+            if rk < stall * res[b]:
                 for j in range(R):
-                    best[b, j] = x[j]
-                res[b] = rn
-                stale = 0
+                    X[b, j] = xk[j]
+                res[b], used[b], stale[b] = rk, k, 0
             else:
-                stale += 1
-            if res[b] <= tol[b] or stale >= patience:
+                stale[b] += 1
+            if res[b] <= tol[b] or stale[b] >= patience:
                 break
-    return best, res, iters
+    return X, res, iters, used, stale

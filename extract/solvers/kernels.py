@@ -2,7 +2,7 @@
 
 :func:`support_normal_solve` is the inner step of :func:`extract.solvers.common.lstsq_support`: for every
 pixel, gather its support's block of the Gram matrix, add the ridge and solve the normal equations by
-Cholesky (LAPACK ``dposv`` from SciPy's ``cython_lapack``, so the same LAPACK numpy uses). numpy's batched
+Cholesky (LAPACK ``dpotrf`` and BLAS ``dtrsv`` from SciPy's ``cython_lapack`` / ``cython_blas``, so the same LAPACK numpy uses). numpy's batched
 ``linalg.solve`` needs the gathered ``(B, s, s)`` blocks in memory first and factorises them by LU (twice the
 flops of Cholesky, measured 67% of the paper-scale solve); here each pixel's block lives only in a small
 workspace. The kernels release the GIL, so the extraction's threads run them on every core.
@@ -17,11 +17,32 @@ from numba.extending import get_cython_function_address
 
 # LAPACK by symbol name, not by a pointer baked into the code: numba can then cache the compiled kernels
 # (the symbols are registered again on every import, before a cached kernel is loaded)
-for _name in ("dposv", "dgesv"):
-    llvm.add_symbol(f"envmatte_{_name}", get_cython_function_address("scipy.linalg.cython_lapack", _name))
+for _lib, _name in (("lapack", "dpotrf"), ("lapack", "dgesv"), ("blas", "dtrsv")):
+    llvm.add_symbol(f"envmatte_{_name}", get_cython_function_address(f"scipy.linalg.cython_{_lib}", _name))
 _ptr = types.voidptr
-_dposv = types.ExternalFunction("envmatte_dposv", types.void(*(_ptr,) * 8))
+_dpotrf = types.ExternalFunction("envmatte_dpotrf", types.void(*(_ptr,) * 5))
 _dgesv = types.ExternalFunction("envmatte_dgesv", types.void(*(_ptr,) * 8))
+_dtrsv = types.ExternalFunction("envmatte_dtrsv", types.void(*(_ptr,) * 8))
+#: LAPACK's character arguments: lower, no transpose, transpose, non-unit diagonal
+_CHARS = np.array([ord("L"), ord("N"), ord("T"), ord("N")], np.uint8)
+
+
+@njit(nogil=True, cache=True)
+def _cholesky_solve(A, rhs, n_, one, info, chars):
+    """Solve ``A x = rhs`` (``n_[0]`` unknowns, ``A`` symmetric, destroyed) by ``dpotrf`` and two ``dtrsv``;
+    ``x`` replaces ``rhs``. ``info[0]`` is LAPACK's (non-zero: not positive definite).
+
+    ``dposv``'s own solve (``dpotrs``) goes through the matrix-matrix ``dtrsm`` and cost a quarter of
+    ``dposv`` at 150 unknowns (measured 2026-12-15); with one right-hand side ``dtrsv`` does the same work.
+    """
+    L, N, T = chars[0:1], chars[1:2], chars[2:3]
+    _dpotrf(L.ctypes.data, n_.ctypes.data, A.ctypes.data, n_.ctypes.data, info.ctypes.data)
+    if info[0] != 0:
+        return
+    _dtrsv(L.ctypes.data, N.ctypes.data, N.ctypes.data, n_.ctypes.data, A.ctypes.data, n_.ctypes.data,
+           rhs.ctypes.data, one.ctypes.data)
+    _dtrsv(L.ctypes.data, T.ctypes.data, N.ctypes.data, n_.ctypes.data, A.ctypes.data, n_.ctypes.data,
+           rhs.ctypes.data, one.ctypes.data)
 
 
 @njit(nogil=True, cache=True)
@@ -51,8 +72,7 @@ def normal_solve(G, Aty_b, cols, m, ridge, work):
     for i in range(m):
         rhs2[i] = rhs[i]
     n_[0] = m
-    _dposv(uplo.ctypes.data, n_.ctypes.data, one.ctypes.data, A.ctypes.data, n_.ctypes.data, rhs.ctypes.data,
-           n_.ctypes.data, info.ctypes.data)
+    _cholesky_solve(A, rhs, n_, one, info, _CHARS)
     if info[0] != 0:
         # not numerically positive definite (a padded or collinear support): LU, as numpy would
         _gather(G, cols, m, ridge, A2, rhs, Aty_b)
@@ -62,6 +82,67 @@ def normal_solve(G, Aty_b, cols, m, ridge, work):
     for i in range(m):
         f += rhs[i] * rhs2[i]
     return f
+
+
+@njit(nogil=True, cache=True)
+def frame_workspace(M, N):
+    """Arrays :func:`frame_solve` reuses for ``M`` frames of period ``N``: ``h``, the frames' Gram matrix (twice,
+    for the LU fallback), the right-hand side and its copy, pivots."""
+    return np.empty(N), np.empty(M * M), np.empty(M * M), np.empty(M), np.empty(M), np.empty(M, np.int32)
+
+
+@njit(nogil=True, cache=True)
+def _frame_gram(ctab, omega, cols, m, ridge, h, D):
+    """``A_S A_S^T + ridge I`` (``M x M``) of a support of whole frequency groups (``cols`` pairs ``2f, 2f + 1``).
+
+    A frequency's two columns are ``cos`` and ``-sin`` of ``2 pi f t / N``, so their part of ``A_S A_S^T`` at
+    frames ``t_p, t_q`` is ``cos(2 pi f (t_p - t_q) / N)``: the whole matrix is ``h(t_p - t_q mod N)`` with
+    ``h(d) = sum_{f in S} cos(2 pi f d / N)``, summed from the table ``ctab[f, d]`` in ``|S| N`` additions
+    instead of the ``M^2 |S|`` of the product.
+    """
+    N, M = ctab.shape[1], len(omega)
+    h[:] = 0.0
+    for i in range(0, m, 2):
+        row = ctab[cols[i] // 2]
+        for d in range(N):
+            h[d] += row[d]
+    for p in range(M):
+        for q in range(M):
+            d = omega[p] - omega[q]
+            D[p * M + q] = h[d + N if d < 0 else d]
+        D[p * M + p] += ridge
+
+
+@njit(nogil=True, cache=True)
+def frame_solve(ctab, omega, AT, y_b, cols, m, ridge, out, fw, work):
+    """``(A_S^T A_S + ridge I)^{-1} A_S^T y`` by the frames' side: ``A_S^T (A_S A_S^T + ridge I)^{-1} y``.
+
+    The same solution (the push-through identity), from an ``M x M`` system instead of an ``m x m`` one:
+    cheaper where a support has more unknowns than frames (CoSaMP's merged support near ``K_max``), and
+    better conditioned there (``A_S A_S^T`` has full rank, ``A_S^T A_S`` only the ridge in ``m - M``
+    directions). ``ctab`` ``(K_band, N)``: ``cos(2 pi f d / N)`` per band frequency; ``AT`` ``(2 K_band,
+    M)``: the real matrix's transpose. The solution is left in ``out[:m]``.
+    """
+    h, D, D2, u, u2, ipiv = fw
+    uplo, n_, one, info = work[5], work[6], work[7], work[8]
+    M = len(omega)
+    _frame_gram(ctab, omega, cols, m, ridge, h, D)
+    for p in range(M):
+        u[p] = y_b[p]
+    n_[0] = M
+    _cholesky_solve(D, u, n_, one, info, _CHARS)
+    if info[0] != 0:
+        _frame_gram(ctab, omega, cols, m, ridge, h, D2)
+        for p in range(M):
+            u[p] = y_b[p]
+        _dgesv(n_.ctypes.data, one.ctypes.data, D2.ctypes.data, n_.ctypes.data, ipiv.ctypes.data, u.ctypes.data,
+               n_.ctypes.data, info.ctypes.data)
+    for i in range(m):
+        row = AT[cols[i]]
+        v = 0.0
+        for p in range(M):
+            v += row[p] * u[p]
+        out[i] = v
 
 
 @njit(nogil=True, cache=True)
