@@ -7,11 +7,14 @@ patterns) and one ``phase_setting`` ``q``; its frame ids ``t`` form ``omega``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from envmatte.simulate.acquisition import AcquisitionError
 from envmatte.simulate.phases import check_phase_settings, phase_matrix
+
+from .operators import FrequencyOperator
 
 
 @dataclass(frozen=True)
@@ -36,6 +39,12 @@ class Family:
     @property
     def M(self) -> int:
         return len(self.omega)
+
+    @cached_property
+    def operator(self) -> FrequencyOperator:
+        """Eq. (3)'s :class:`~extract.operators.FrequencyOperator` of these frames, built once: its Gram matrix
+        and tables then serve every batch of pixels."""
+        return FrequencyOperator(self.omega, self.freqs, self.N)
 
     @property
     def complete(self) -> bool:

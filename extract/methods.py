@@ -36,7 +36,6 @@ from .coherent import extract_coherent
 from .diagonal import check_axes, check_base, diagonal_plan, extract_diagonal, frame_profiles
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
-from .operators import FrequencyOperator
 from .peers import extract_wavelets, haar_frames
 from .peers import refine as refine_haar
 from .params import (CANDIDATES, LINES, NOISE_MODEL, SOLVER, SOLVER_OPTIONS, THRESHOLD, K, O, check_fraction,
@@ -51,7 +50,7 @@ def qian_transform(solver: str = "dgs", **options):
     solve = SOLVERS.lookup(solver)
 
     def transform(y: np.ndarray, fam, noise=None):
-        r = solve(FrequencyOperator(fam.omega, fam.freqs, fam.N), y, noise=noise, **options)
+        r = solve(fam.operator, y, noise=noise, **options)
         return r.X, r.residual, r.capped
 
     return transform

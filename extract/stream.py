@@ -153,8 +153,10 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
     pixels, futures, pending, pending_px = [], [], [], []
     workers = max(1, os.cpu_count() or 1) if workers is None else max(1, int(workers))
     total = int(fg.sum())
-    # enough batches to keep every worker busy, none larger than `batch`
-    batch = int(min(batch, max(256, -(-total // (2 * workers)))))
+    # enough batches to keep every worker busy to the end (the last batch's time is the idle tail of the others;
+    # measured at the paper's scale, qian, two threads: 34.1 s solving in batches of 4096, 31.3 in 2048, 31.0 in
+    # 1024), none larger than `batch`
+    batch = int(min(batch, max(256, -(-total // (16 * workers)))))
     # one BLAS thread per worker: the batched small solves scale across workers far better than BLAS threads
     limits = threadpool_limits(1)
     pool, forked = _executor(workers, processes, solve)

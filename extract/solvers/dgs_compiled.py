@@ -37,8 +37,9 @@ def _scores(e, w2, radius, rows, cols, z):
 
 
 #: Above this many kept scores :func:`_kth_largest` partitions instead of inserting (insertion costs ``O(n k)``
-#: at worst; numba's ``np.partition`` costs about 6 us on 512 scores whatever ``k``, measured 2026-12-15)
-INSERT_MAX = 24
+#: at worst; measured on 512 proxy energies, 2026-12-15: insertion 0.5 / 2.3 us at k = 1 / 18, the
+#: partitions about 2-4 us at any k, numba's ``np.partition`` 6-9 us)
+INSERT_MAX = 16
 
 
 @njit(nogil=True, cache=True)
@@ -46,10 +47,12 @@ def _kth_largest(z, n, k, buf):
     """The ``k``-th largest of ``z[:n]`` counting repeats (``1 <= k <= n``), ``buf`` a scratch of ``n`` or more.
 
     For small ``k`` the ``k`` largest so far are kept sorted in ``buf`` (a score enters only when it beats the
-    smallest of them, so this is near ``O(n)``), otherwise ``np.partition``: the same value either way.
+    smallest of them, so this is near ``O(n)``), otherwise a quickselect on a copy whose partitions swap
+    unconditionally and advance by the comparison (no branch to mispredict on the scores' order): the same
+    value either way.
     """
     if k > INSERT_MAX:
-        return -np.partition(-z[:n], k - 1)[k - 1]
+        return _quickselect(z, n, k, buf)
     filled = 0
     for f in range(n):
         v = z[f]
@@ -65,6 +68,36 @@ def _kth_largest(z, n, k, buf):
             i -= 1
         buf[i] = v
     return buf[k - 1]
+
+
+@njit(nogil=True, cache=True)
+def _quickselect(z, n, k, buf):
+    """:func:`_kth_largest` by a three-way quickselect (larger, equal, smaller than a median-of-three pivot)."""
+    for i in range(n):
+        buf[i] = z[i]
+    lo, hi, t = 0, n, k - 1
+    while hi - lo > 1:
+        a, b, c = buf[lo], buf[(lo + hi) // 2], buf[hi - 1]
+        p = max(min(a, b), min(max(a, b), c))
+        j = lo
+        for i in range(lo, hi):
+            v = buf[i]
+            buf[i] = buf[j]
+            buf[j] = v
+            j += v > p
+        e = j
+        for i in range(j, hi):
+            v = buf[i]
+            buf[i] = buf[e]
+            buf[e] = v
+            e += v == p
+        if t < j:
+            hi = j
+        elif t < e:
+            return p
+        else:
+            lo = e
+    return buf[t]
 
 
 @njit(nogil=True, cache=True)
