@@ -183,7 +183,7 @@ def test_compiled_adadgs_takes_the_loops_steps(M):
     r = dgs_mod.adadgs(op, y, K_max=K_max, tol=1e-3)
     ref = dgs_mod._adadgs_loop(op, y, K_max, np.full(24, 1e-3), 0.9, 3, 1.5, 1)
     np.testing.assert_array_equal(r.info["K"], ref.info["K"])
-    assert len(set(r.info["K"])) > 2  # several K reached, the cap included
+    assert K_max in r.info["K"] and len(set(r.info["K"])) >= 2  # pixels stop at different K, the cap included
     np.testing.assert_array_equal(r.X, ref.X)
     np.testing.assert_array_equal(r.residual, ref.residual)
     np.testing.assert_array_equal(r.iterations, ref.iterations)
