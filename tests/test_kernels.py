@@ -5,7 +5,7 @@ import importlib
 import numpy as np
 import pytest
 from envmatte.extract.operators import BlockOperator, FrequencyOperator, band
-from envmatte.extract.solvers import dgs_compiled, kernels
+from envmatte.extract.solvers import dgs_compiled, kernels, select
 from envmatte.extract.solvers.common import lstsq_support
 from envmatte.simulate.backdrops import period
 
@@ -153,7 +153,7 @@ def test_compiled_dgs_on_a_block_grid_equals_the_numpy_form():
     np.testing.assert_array_equal(z, dgs_mod.group_scores(e, 0.5, 1, (2, G, G))[0])
 
 
-@pytest.mark.parametrize("k", [1, 2, 7, dgs_compiled.INSERT_MAX, dgs_compiled.INSERT_MAX + 1, 60])
+@pytest.mark.parametrize("k", [1, 2, 7, select.INSERT_MAX, select.INSERT_MAX + 1, 60])
 def test_selection_marks_the_k_largest_positive_scores_first_ties_first(k):
     # the reference: a stable sort (ties in index order), non-positive scores never marked
     rng = np.random.default_rng(k)
@@ -162,12 +162,12 @@ def test_selection_marks_the_k_largest_positive_scores_first_ties_first(k):
     buf = np.empty(80)
     for n in (80, 37):
         sel = np.zeros(80, bool)
-        dgs_compiled._select(z, n, k, sel, buf)
+        select.mark_largest(z, n, k, sel, buf)
         order = np.argsort(-z[:n], kind="stable")[:min(k, n)]
         want = np.zeros(80, bool)
         want[order[z[order] > 0]] = True
         np.testing.assert_array_equal(sel, want)
-        assert dgs_compiled._kth_largest(z, n, min(k, n), buf) == np.sort(z[:n])[::-1][min(k, n) - 1]
+        assert select.kth_largest(z, n, min(k, n), buf) == np.sort(z[:n])[::-1][min(k, n) - 1]
 
 
 @pytest.mark.parametrize("M", [40, 90])

@@ -11,6 +11,7 @@ import numpy as np
 from numba import njit
 
 from .kernels import frame_solve, frame_workspace, group_energy, normal_solve, workspace
+from .select import mark_largest
 
 
 @njit(nogil=True, cache=True)
@@ -36,90 +37,6 @@ def _scores(e, w2, radius, rows, cols, z):
         z[f] = v
 
 
-#: Above this many kept scores :func:`_kth_largest` partitions instead of inserting (insertion costs ``O(n k)``
-#: at worst; measured on 512 proxy energies, 2026-12-15: insertion 0.5 / 2.3 us at k = 1 / 18, the
-#: partitions about 2-4 us at any k, numba's ``np.partition`` 6-9 us)
-INSERT_MAX = 16
-
-
-@njit(nogil=True, cache=True)
-def _kth_largest(z, n, k, buf):
-    """The ``k``-th largest of ``z[:n]`` counting repeats (``1 <= k <= n``), ``buf`` a scratch of ``n`` or more.
-
-    For small ``k`` the ``k`` largest so far are kept sorted in ``buf`` (a score enters only when it beats the
-    smallest of them, so this is near ``O(n)``), otherwise a quickselect on a copy whose partitions swap
-    unconditionally and advance by the comparison (no branch to mispredict on the scores' order): the same
-    value either way.
-    """
-    if k > INSERT_MAX:
-        return _quickselect(z, n, k, buf)
-    filled = 0
-    for f in range(n):
-        v = z[f]
-        if filled < k:
-            i = filled
-            filled += 1
-        elif v > buf[k - 1]:
-            i = k - 1
-        else:
-            continue
-        while i > 0 and buf[i - 1] < v:
-            buf[i] = buf[i - 1]
-            i -= 1
-        buf[i] = v
-    return buf[k - 1]
-
-
-@njit(nogil=True, cache=True)
-def _quickselect(z, n, k, buf):
-    """:func:`_kth_largest` by a three-way quickselect (larger, equal, smaller than a median-of-three pivot)."""
-    for i in range(n):
-        buf[i] = z[i]
-    lo, hi, t = 0, n, k - 1
-    while hi - lo > 1:
-        a, b, c = buf[lo], buf[(lo + hi) // 2], buf[hi - 1]
-        p = max(min(a, b), min(max(a, b), c))
-        j = lo
-        for i in range(lo, hi):
-            v = buf[i]
-            buf[i] = buf[j]
-            buf[j] = v
-            j += v > p
-        e = j
-        for i in range(j, hi):
-            v = buf[i]
-            buf[i] = buf[e]
-            buf[e] = v
-            e += v == p
-        if t < j:
-            hi = j
-        elif t < e:
-            return p
-        else:
-            lo = e
-    return buf[t]
-
-
-@njit(nogil=True, cache=True)
-def _select(z, n, k, sel, buf):
-    """Mark the ``k`` largest positive scores of ``z[:n]`` in ``sel`` (ties at the ``k``-th: the first ones)."""
-    k = min(k, n)
-    if k <= 0:
-        return
-    kth = _kth_largest(z, n, k, buf)
-    taken = 0
-    for f in range(n):
-        if z[f] > kth and z[f] > 0:
-            sel[f] = True
-            taken += 1
-    for f in range(n):
-        if taken >= k:
-            break
-        if z[f] == kth and z[f] > 0:
-            sel[f] = True
-            taken += 1
-
-
 @njit(nogil=True, cache=True)
 def _columns(sel, g, cols):
     """The real columns of the selected groups into ``cols``; returns how many."""
@@ -135,7 +52,7 @@ def _columns(sel, g, cols):
 @njit(nogil=True, cache=True)
 def _workspace(R, band, cap, M, N):
     """What one pixel's DGS reuses: the solves' workspace, support columns, the proxy, the iterate, group
-    energies and scores, two selections, a scratch for :func:`_select`, the frames' side's workspace."""
+    energies and scores, two selections, a scratch for :func:`mark_largest`, the frames' side's workspace."""
     return (workspace(cap), np.empty(cap, np.int64), np.empty(R), np.empty(R), np.empty(band), np.empty(band),
             np.zeros(band, np.bool_), np.zeros(band, np.bool_), np.empty(band), frame_workspace(M, N))
 
@@ -173,7 +90,7 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
                 z[f] = 0.0
         # merge the 2K best candidates with the current support, least squares on the union
         sel[:] = False
-        _select(z, band, 2 * K, sel, buf)
+        mark_largest(z, band, 2 * K, sel, buf)
         for f in range(band):
             for t in range(g):
                 if x[g * f + t] != 0:
@@ -195,7 +112,7 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
                     v += work[2][i + t] ** 2
                 z[i // g] = v
                 keep[i // g] = False
-            _select(z, m // g, K, keep, buf)
+            mark_largest(z, m // g, K, keep, buf)
             kept = 0
             for i in range(0, m, g):
                 if keep[i // g]:
@@ -212,7 +129,7 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
                 e[cols[i] // g] = v
             _scores(e, prune_w2, radius, grid_rows, grid_cols, z)
             sel[:] = False
-            _select(z, band, K, sel, buf)
+            mark_largest(z, band, K, sel, buf)
             m = _columns(sel, g, cols)
         fit = normal_solve(G, Aty_b, cols, m, ridge, work) if m else 0.0
         x[:] = 0.0
