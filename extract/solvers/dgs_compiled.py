@@ -52,9 +52,11 @@ def _columns(sel, g, cols):
 @njit(nogil=True, cache=True)
 def _workspace(R, band, cap, M, N):
     """What one pixel's DGS reuses: the solves' workspace, support columns, the proxy, the iterate, group
-    energies and scores, two selections, a scratch for :func:`mark_largest`, the frames' side's workspace."""
+    energies and scores, two selections, a scratch for :func:`mark_largest`, the frames' side's workspace,
+    the iterate's non-zeros."""
     return (workspace(cap), np.empty(cap, np.int64), np.empty(R), np.empty(R), np.empty(band), np.empty(band),
-            np.zeros(band, np.bool_), np.zeros(band, np.bool_), np.empty(band), frame_workspace(M, N))
+            np.zeros(band, np.bool_), np.zeros(band, np.bool_), np.empty(band), frame_workspace(M, N),
+            np.empty(R, np.int64))
 
 
 @njit(nogil=True, cache=True)
@@ -62,7 +64,7 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
                allowed_b, prune_w2, g, ridge, ctab, omega, AT, ws, best_b):
     """One pixel's DGS to the end (the body of :func:`dgs_pixels`); the best iterate into ``best_b``.
     Returns ``(residual, iterations)``."""
-    work, cols, c, x, e, z, sel, keep, buf, fw = ws
+    work, cols, c, x, e, z, sel, keep, buf, fw, nz = ws
     R = len(Aty_b)
     band = R // g
     use_frames = ctab.shape[0] > 0 and g == 2
@@ -71,18 +73,24 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
     iters = 0
     if not res > tol_b:
         return res, iters
+    # the iterate and its non-zeros in ascending order (the loops below visit only those, in the order a scan of
+    # the whole iterate would: the same sums)
+    nnz = 0
     for j in range(R):
         x[j] = x0[j]
+        if x[j] != 0:
+            nz[nnz] = j
+            nnz += 1
     stale = 0
     for _ in range(max_iter):
         # the proxy: A^T (y - A x) from A^T y and the Gram rows of x's non-zeros
         for j in range(R):
             c[j] = Aty_b[j]
-        for i in range(R):
-            if x[i] != 0:
-                xi = x[i]
-                for j in range(R):
-                    c[j] -= xi * G[i, j]
+        for t in range(nnz):
+            i = nz[t]
+            xi = x[i]
+            for j in range(R):
+                c[j] -= xi * G[i, j]
         group_energy(c, g, e)
         _scores(e, w2, radius, grid_rows, grid_cols, z)
         for f in range(len(allowed_b)):
@@ -91,10 +99,8 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
         # merge the 2K best candidates with the current support, least squares on the union
         sel[:] = False
         mark_largest(z, band, 2 * K, sel, buf)
-        for f in range(band):
-            for t in range(g):
-                if x[g * f + t] != 0:
-                    sel[f] = True
+        for t in range(nnz):
+            sel[nz[t] // g] = True
         m = _columns(sel, g, cols)
         # a merged support with more unknowns than frames: on the frames' side where the operator offers its
         # cosine table (frequency operators) and that is cheaper (flops of the two factorisations and of h)
@@ -132,9 +138,14 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
             mark_largest(z, band, K, sel, buf)
             m = _columns(sel, g, cols)
         fit = normal_solve(G, Aty_b, cols, m, ridge, work) if m else 0.0
-        x[:] = 0.0
+        for t in range(nnz):
+            x[nz[t]] = 0.0
+        nnz = 0
         for i in range(m):
             x[cols[i]] = work[2][i]
+            if work[2][i] != 0:
+                nz[nnz] = cols[i]
+                nnz += 1
         rn = np.sqrt(max(yy_b - fit, 0.0) / yy_b)
         iters += 1
         if rn < res * (1 - 1e-9):
