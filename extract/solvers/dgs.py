@@ -13,6 +13,8 @@ when it is unknown (AdaDGS).
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
 from . import dgs_compiled
@@ -98,6 +100,11 @@ def dgs(op, y: np.ndarray, K: int, neighbor_weight: float = 0.5, radius: int = 1
     # compiled where the operator offers its Gram matrices (every built-in one); numpy for a user's operator
     solve = _dgs_compiled if hasattr(op, "gram_rows") else _dgs_batched
     return solve(op, y, K, neighbor_weight, radius, max_iter, tol, patience, X0, prune_neighbors, allowed, Aty)
+
+
+#: :func:`dgs`'s defaults, which the compiled AdaDGS's inner DGS takes as :func:`dgs` would
+_DGS_DEFAULTS = {name: p.default for name, p in inspect.signature(dgs).parameters.items()
+                 if p.default is not inspect.Parameter.empty}
 
 
 def _compiled_args(op, y, neighbor_weight, radius, prune_neighbors, allowed):
@@ -222,7 +229,8 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     tol = noise_target(noise, B, tol)
     if hasattr(op, "gram_rows"):
         # every K of every pixel in compiled code: the loop below, without its per-step gathers
-        kw = {"neighbor_weight": 0.5, "radius": 1, "max_iter": 30, "prune_neighbors": False, **kw}
+        inner = ("neighbor_weight", "radius", "max_iter", "prune_neighbors")
+        kw = {name: _DGS_DEFAULTS[name] for name in inner} | kw
         args = _compiled_args(op, y, kw.pop("neighbor_weight"), kw.pop("radius"), kw.pop("prune_neighbors"),
                               kw.pop("allowed", None))
         max_iter = kw.pop("max_iter")
@@ -234,7 +242,7 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
                 Aty=np.ascontiguousarray(op.real_adjoint(y), dtype=float), yy=np.einsum("bm,bm->b", y, y),
                 schedule=np.array(k_schedule(K_max, growth), np.int64), stall=float(stall), patience=int(patience),
                 tol=np.ascontiguousarray(tol, dtype=float), max_iter=int(max_iter),
-                inner_patience=int(inner_patience), **args)
+                inner_patience=int(inner_patience), inner_tol=float(_DGS_DEFAULTS["tol"]), **args)
         X = _complex(Xr, op.group_size)
         return SolverResult.of(X, res, iters, _capped(used, res, tol, stale, patience, K_max, M, op.group_size),
                                K=used)

@@ -207,10 +207,10 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max
 
 @njit(nogil=True, cache=True)
 def adadgs_pixels(gram, rows, Aty, yy, schedule, stall, patience, tol, w2, radius, grid_rows, grid_cols,
-                  max_iter, inner_patience, allowed, prune_w2, g, ridge, y, ctab, omega, AT):
+                  max_iter, inner_patience, inner_tol, allowed, prune_w2, g, ridge, y, ctab, omega, AT):
     """AdaDGS (:func:`extract.solvers.dgs.adadgs`) for every pixel, all its ``K`` in compiled code.
 
-    Each pixel runs DGS from a cold start (inner tolerance 1e-9, as :func:`~extract.solvers.dgs.dgs`'s)
+    Each pixel runs DGS from a cold start (``inner_tol``: :func:`~extract.solvers.dgs.dgs`'s default)
     at every ``K`` of ``schedule`` until its residual reaches ``tol`` or ``patience`` steps bring no
     residual below ``stall`` times its best: the same steps as the batched loop, without its per-step
     gathers of every active pixel's rows. Returns ``(X (B, R), residual, iterations, K used, stale steps)``.
@@ -233,7 +233,7 @@ def adadgs_pixels(gram, rows, Aty, yy, schedule, stall, patience, tol, w2, radiu
         for k in schedule:
             xk[:] = 0.0
             rk, it = _dgs_pixel(gram[rows[b]], Aty[b], yy[b], y[b], cold, k, w2, radius, grid_rows, grid_cols,
-                                max_iter, 1e-9, inner_patience, allowed[b] if allowed.shape[0] > 0 else every,
+                                max_iter, inner_tol, inner_patience, allowed[b] if allowed.shape[0] > 0 else every,
                                 prune_w2, g, ridge, ctab, omega, AT, ws, xk)
             iters[b] += it
             if rk < stall * res[b]:

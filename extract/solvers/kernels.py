@@ -2,7 +2,8 @@
 
 :func:`support_normal_solve` is the inner step of :func:`extract.solvers.common.lstsq_support`: for every
 pixel, gather its support's block of the Gram matrix, add the ridge and solve the normal equations by
-Cholesky (LAPACK ``dpotrf`` and BLAS ``dtrsv`` from SciPy's ``cython_lapack`` / ``cython_blas``, so the same LAPACK numpy uses). numpy's batched
+Cholesky (LAPACK ``dpotrf`` and BLAS ``dtrsv`` from SciPy's ``cython_lapack`` / ``cython_blas``, so the
+same LAPACK numpy uses). numpy's batched
 ``linalg.solve`` needs the gathered ``(B, s, s)`` blocks in memory first and factorises them by LU (twice the
 flops of Cholesky, measured 67% of the paper-scale solve); here each pixel's block lives only in a small
 workspace. The kernels release the GIL, so the extraction's threads run them on every core.
@@ -23,8 +24,8 @@ _ptr = types.voidptr
 _dpotrf = types.ExternalFunction("envmatte_dpotrf", types.void(*(_ptr,) * 5))
 _dgesv = types.ExternalFunction("envmatte_dgesv", types.void(*(_ptr,) * 8))
 _dtrsv = types.ExternalFunction("envmatte_dtrsv", types.void(*(_ptr,) * 8))
-#: LAPACK's character arguments: lower, no transpose, transpose, non-unit diagonal
-_CHARS = np.array([ord("L"), ord("N"), ord("T"), ord("N")], np.uint8)
+#: LAPACK's character arguments: lower, no transpose (also: non-unit diagonal), transpose
+_CHARS = np.array([ord("L"), ord("N"), ord("T")], np.uint8)
 
 
 @njit(nogil=True, cache=True)
@@ -46,6 +47,14 @@ def _cholesky_solve(A, rhs, n_, one, info, chars):
 
 
 @njit(nogil=True, cache=True)
+def _lu_solve(A, rhs, ipiv, n_, one, info):
+    """Solve ``A x = rhs`` by LU (``dgesv``, ``A`` destroyed): where Cholesky found ``A`` not numerically
+    positive definite (a padded or collinear support), as numpy would; ``x`` replaces ``rhs``."""
+    _dgesv(n_.ctypes.data, one.ctypes.data, A.ctypes.data, n_.ctypes.data, ipiv.ctypes.data, rhs.ctypes.data,
+           n_.ctypes.data, info.ctypes.data)
+
+
+@njit(nogil=True, cache=True)
 def _gather(G, cols, m, ridge, A, rhs, Aty_b):
     for i in range(m):
         ci = cols[i]
@@ -58,26 +67,25 @@ def _gather(G, cols, m, ridge, A, rhs, Aty_b):
 @njit(nogil=True, cache=True)
 def workspace(size):
     """Arrays one pixel's solves of up to ``size`` unknowns reuse: the matrix (twice: Cholesky's input is
-    destroyed, LU may need it again), right-hand side and its copy, pivots, and LAPACK's scalar arguments."""
+    destroyed, LU may need it again), right-hand side and its copy, pivots, and LAPACK's scalar arguments (the
+    order, the increment 1, the status)."""
     return (np.empty(size * size), np.empty(size * size), np.empty(size), np.empty(size), np.empty(size, np.int32),
-            np.array([ord("L")], np.uint8), np.empty(1, np.int32), np.ones(1, np.int32), np.zeros(1, np.int32))
+            np.empty(1, np.int32), np.ones(1, np.int32), np.zeros(1, np.int32))
 
 
 @njit(nogil=True, cache=True)
 def normal_solve(G, Aty_b, cols, m, ridge, work):
     """Solve ``(G[cols, cols] + ridge I) c = Aty_b[cols]`` (Cholesky, LU if that fails); ``c`` is left in
     ``work[2][:m]``. Returns ``c^T Aty_b[cols]``."""
-    A, A2, rhs, rhs2, ipiv, uplo, n_, one, info = work
+    A, A2, rhs, rhs2, ipiv, n_, one, info = work
     _gather(G, cols, m, ridge, A, rhs, Aty_b)
     for i in range(m):
         rhs2[i] = rhs[i]
     n_[0] = m
     _cholesky_solve(A, rhs, n_, one, info, _CHARS)
     if info[0] != 0:
-        # not numerically positive definite (a padded or collinear support): LU, as numpy would
         _gather(G, cols, m, ridge, A2, rhs, Aty_b)
-        _dgesv(n_.ctypes.data, one.ctypes.data, A2.ctypes.data, n_.ctypes.data, ipiv.ctypes.data, rhs.ctypes.data,
-               n_.ctypes.data, info.ctypes.data)
+        _lu_solve(A2, rhs, ipiv, n_, one, info)
     f = 0.0
     for i in range(m):
         f += rhs[i] * rhs2[i]
@@ -87,8 +95,8 @@ def normal_solve(G, Aty_b, cols, m, ridge, work):
 @njit(nogil=True, cache=True)
 def frame_workspace(M, N):
     """Arrays :func:`frame_solve` reuses for ``M`` frames of period ``N``: ``h``, the frames' Gram matrix (twice,
-    for the LU fallback), the right-hand side and its copy, pivots."""
-    return np.empty(N), np.empty(M * M), np.empty(M * M), np.empty(M), np.empty(M), np.empty(M, np.int32)
+    for the LU fallback), the right-hand side, pivots."""
+    return np.empty(N), np.empty(M * M), np.empty(M * M), np.empty(M), np.empty(M, np.int32)
 
 
 @njit(nogil=True, cache=True)
@@ -121,10 +129,11 @@ def frame_solve(ctab, omega, AT, y_b, cols, m, ridge, out, fw, work):
     cheaper where a support has more unknowns than frames (CoSaMP's merged support near ``K_max``), and
     better conditioned there (``A_S A_S^T`` has full rank, ``A_S^T A_S`` only the ridge in ``m - M``
     directions). ``ctab`` ``(K_band, N)``: ``cos(2 pi f d / N)`` per band frequency; ``AT`` ``(2 K_band,
-    M)``: the real matrix's transpose. The solution is left in ``out[:m]``.
+    M)``: the real matrix's transpose. The solution is left in ``out[:m]``; ``work`` (:func:`workspace`) lends
+    LAPACK's scalar arguments.
     """
-    h, D, D2, u, u2, ipiv = fw
-    uplo, n_, one, info = work[5], work[6], work[7], work[8]
+    h, D, D2, u, ipiv = fw
+    n_, one, info = work[5], work[6], work[7]
     M = len(omega)
     _frame_gram(ctab, omega, cols, m, ridge, h, D)
     for p in range(M):
@@ -135,8 +144,7 @@ def frame_solve(ctab, omega, AT, y_b, cols, m, ridge, out, fw, work):
         _frame_gram(ctab, omega, cols, m, ridge, h, D2)
         for p in range(M):
             u[p] = y_b[p]
-        _dgesv(n_.ctypes.data, one.ctypes.data, D2.ctypes.data, n_.ctypes.data, ipiv.ctypes.data, u.ctypes.data,
-               n_.ctypes.data, info.ctypes.data)
+        _lu_solve(D2, u, ipiv, n_, one, info)
     for i in range(m):
         row = AT[cols[i]]
         v = 0.0

@@ -1,7 +1,8 @@
 """The ``k`` largest of a few hundred scores, compiled (numba): CoSaMP's two selections per iteration.
 
-numba's ``np.partition`` costs 6-9 us on 512 scores whatever ``k`` and was half of every DGS iteration at
-``K = 1`` (measured 2026-12-15 on paper-scale batches); these take 0.5-4 us and return the same selection.
+numba's ``np.partition`` costs 5-9 us on 512 scores whatever ``k`` and was half of every DGS iteration at
+``K = 1`` (measured 2026-12-15 on paper-scale batches); these take 0.5-4 us and return the same selection
+(``benchmarks/dgs_kernel.py``).
 """
 
 from __future__ import annotations

@@ -1,0 +1,94 @@
+"""Benchmark: the compiled DGS kernel's two costliest pieces at the paper's scale, one core (issue 12).
+
+On the row family of ``n = 1024``, ``k = 2``, ``sigma = 0.1`` (``M = 102`` frames, 512 band frequencies):
+
+- the ``k``-th largest of 512 scores (CoSaMP selects twice per iteration) by ``extract.solvers.select`` against
+  numba's ``np.partition``, which it replaced;
+- the least squares of a support of ``m`` unknowns (whole frequency groups) by its normal equations
+  (``kernels.normal_solve``, ``m x m``) and on the frames' side (``kernels.frame_solve``, ``M x M``), with
+  the largest difference of their solutions relative to its largest entry: where ``m > M`` the normal
+  equations are singular but for the ridge, where ``m < M`` the frames' side is (which is why the kernel
+  takes each only on its own side of the crossover), so they differ by that side's rounding.
+
+    .venv/bin/python benchmarks/dgs_kernel.py [--repeats 2000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from envmatte.extract.operators import FrequencyOperator, band
+from envmatte.extract.solvers import kernels, select
+from envmatte.extract.solvers.common import RIDGE
+from envmatte.simulate.backdrops import period
+from numba import njit
+from threadpoolctl import threadpool_limits
+
+
+@njit
+def _selections(Z, k, repeats, ours):
+    buf = np.empty(Z.shape[1])
+    t = 0.0
+    for r in range(repeats):
+        z = Z[r % len(Z)]
+        t += select.kth_largest(z, len(z), k, buf) if ours else -np.partition(-z, k - 1)[k - 1]
+    return t
+
+
+@njit
+def _normal(G, Aty, cols, m, ridge, repeats):
+    work = kernels.workspace(m)
+    for _ in range(repeats):
+        kernels.normal_solve(G, Aty, cols, m, ridge, work)
+    return work[2][:m].copy()
+
+
+@njit
+def _frames(ctab, omega, AT, y, cols, m, ridge, repeats):
+    work, fw, out = kernels.workspace(m), kernels.frame_workspace(len(omega), ctab.shape[1]), np.empty(m)
+    for _ in range(repeats):
+        kernels.frame_solve(ctab, omega, AT, y, cols, m, ridge, out, fw, work)
+    return out
+
+
+def _us(fn, repeats):
+    fn(2)  # compile
+    t0 = time.perf_counter()
+    out = fn(repeats)
+    return (time.perf_counter() - t0) / repeats * 1e6, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=2000)
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    n, k, M = 1024, 2, 102
+    N = period(n, k)
+    op = FrequencyOperator(np.sort(rng.choice(N, M, replace=False)), band(n, k, 10), N)
+    y = rng.standard_normal((200, M))
+    Aty = y @ op.real
+    scores = Aty[:, 0::2] ** 2 + Aty[:, 1::2] ** 2  # group energies of a first proxy, 512 per pixel
+    ridge = RIDGE * M
+    with threadpool_limits(1):
+        print(f"k-th largest of {scores.shape[1]} scores, us per call")
+        print(f"{'k':>5} {'select':>8} {'np.partition':>13}")
+        for kk in (1, 2, 9, 18, 50, 100):
+            ours, _ = _us(lambda r, kk=kk: _selections(scores, kk, r, True), args.repeats)
+            theirs, _ = _us(lambda r, kk=kk: _selections(scores, kk, r, False), args.repeats)
+            print(f"{kk:>5} {ours:8.2f} {theirs:13.2f}")
+        ctab, omega, AT = op.frame_parts
+        print(f"\nleast squares of m unknowns from M = {M} frames, us per solve")
+        print(f"{'m':>5} {'normal eq.':>11} {'frames side':>12} {'rel. diff':>10}")
+        for m in (50, 100, 150, 200):
+            groups = np.sort(rng.choice(op.shape[1], m // 2, replace=False))
+            cols = np.sort(np.r_[2 * groups, 2 * groups + 1]).astype(np.int64)
+            t_n, a = _us(lambda r, c=cols, m=m: _normal(op.gram, Aty[0], c, m, ridge, r), args.repeats)
+            t_f, b = _us(lambda r, c=cols, m=m: _frames(ctab, omega, AT, y[0], c, m, ridge, r), args.repeats)
+            print(f"{m:>5} {t_n:11.1f} {t_f:12.1f} {np.abs(a - b).max() / np.abs(b).max():10.1e}")
+
+
+if __name__ == "__main__":
+    main()
