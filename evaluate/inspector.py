@@ -23,14 +23,37 @@ TILE = 32
 KEEP, MOST = 0.005, 48
 
 
-def _sparse(v: np.ndarray) -> list:
-    """``[[texel, weight], ...]`` of a normalised marginal: the entries that show in a plot."""
-    top = v.max() if v.size else 0.0
-    if top <= 0:
-        return []
-    idx = np.flatnonzero(v >= KEEP * top)
-    idx = idx[np.argsort(-v[idx])[:MOST]]
-    return [[int(i), float(f"{v[i]:.3g}")] for i in np.sort(idx)]
+def _sparse(v: np.ndarray) -> list[list]:
+    """Per row of ``v`` (normalised marginals), ``[[texel, weight], ...]``: the entries that show in a plot.
+
+    An entry shows when it is at least ``KEEP`` of its row's largest (and positive), at most the ``MOST``
+    largest of them, in texel order, weights to three significant digits.
+    """
+    top = v.max(axis=1, initial=0.0)[:, None]
+    show = (v >= KEEP * top) & (top > 0)
+    crowded = np.flatnonzero(show.sum(1) > MOST)
+    if crowded.size:  # rare: keep only the MOST largest
+        largest = np.argpartition(-v[crowded], MOST - 1, axis=1)[:, :MOST]
+        show[crowded] = False
+        show[crowded[:, None], largest] = True
+    rows, texels = np.nonzero(show)  # row by row, in texel order
+    ends = np.cumsum(show.sum(1)).tolist()
+    texels, weights = texels.tolist(), _three_digits(v[rows, texels]).tolist()
+    return [[[t, x] for t, x in zip(texels[a:b], weights[a:b], strict=True)]
+            for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+
+
+def _three_digits(x: np.ndarray) -> np.ndarray:
+    """``x`` in ``[0, 1]`` to three significant digits: ``float(f"{x:.3g}")`` for a whole array.
+
+    ``m / 10**k`` with ``m`` the rounded integer: both exact, and a division rounds correctly, so the result
+    is the double nearest the decimal, as the text round trip gives.
+    """
+    x = np.asarray(x, dtype=float)
+    pos = x > 0
+    k = np.where(pos, 2 - np.floor(np.log10(np.where(pos, x, 1.0))), 0).astype(int)
+    scale = 10.0 ** k
+    return np.where(pos, np.round(x * scale) / scale, 0.0)
 
 
 def inspector_tiles(matte, acq, channel: int = 0, tile: int = TILE) -> dict[str, str]:
@@ -49,12 +72,13 @@ def inspector_tiles(matte, acq, channel: int = 0, tile: int = TILE) -> dict[str,
         norm = [a / np.maximum(a.sum(1, keepdims=True), 1e-300) for a in (mr, mc, tr, tc)]
         found = (mr.sum(1) > 0) & (tr.sum(1) > 0)
         w1 = wasserstein_1d(norm[0], norm[2]) + wasserstein_1d(norm[1], norm[3])
-        for j, i in enumerate(sel):
+        r, c, tr, tc = (_sparse(a) for a in norm)
+        res = matte.residual[sel, channel].tolist()
+        for j, i in enumerate(sel.tolist()):
             y, x = divmod(int(px[i]), w)
             name = f"t_{y // tile}_{x // tile}"
             tiles.setdefault(name, {})[f"{y}_{x}"] = {
-                "r": _sparse(norm[0][j]), "c": _sparse(norm[1][j]), "tr": _sparse(norm[2][j]),
-                "tc": _sparse(norm[3][j]), "res": [float(f"{v:.3g}") for v in matte.residual[i, channel]],
+                "r": r[j], "c": c[j], "tr": tr[j], "tc": tc[j], "res": [float(f"{v:.3g}") for v in res[j]],
                 "low": bool(low[i]), "w1": float(f"{w1[j]:.3g}") if found[j] else None}
     return {f"{name}.js": f"envmatteInspect({json.dumps(name)}, "
                           f"{json.dumps({'n': n, 'px': data}, separators=(',', ':'))});\n"

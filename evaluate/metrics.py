@@ -11,7 +11,10 @@ Eq. (4)), the error of the row-times-column model alone.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -86,16 +89,50 @@ def colour_errors(matte, acq: Acquisition, mask: np.ndarray) -> dict:
 
 
 _ORACLE_FLOORS: dict = {}
+#: Where :func:`per_truth` also keeps its values on disk (``directory``, ``salt``; see :func:`memo_on_disk`).
+_ON_DISK: dict = {}
+
+
+@contextlib.contextmanager
+def memo_on_disk(directory: os.PathLike, salt: str = ""):
+    """Within the block, :func:`per_truth` keeps its values in ``directory`` too.
+
+    A sweep scores its runs in several processes; on disk, each truth's oracle is computed once for all of
+    them (an entry is a cache stage: locked while made, so a second process waits for it). ``salt`` (the code
+    version) keeps values of other code apart.
+    """
+    _ON_DISK.update(directory=Path(directory), salt=salt)
+    try:
+        yield
+    finally:
+        _ON_DISK.clear()
+
+
+def _load(path: Path):
+    value = np.load(path, allow_pickle=False)
+    return value.item() if value.ndim == 0 else value
+
+
+def _save(path: Path, value) -> None:
+    with open(path, "wb") as f:  # a file object: np.save would append ".npy" to a name
+        np.save(f, np.asarray(value), allow_pickle=False)
 
 
 def per_truth(acq: Acquisition, tag: str, compute):
     """``compute()`` memoised per ground truth and ``tag``: what depends on the truth alone (the oracle's
     errors, the truth's ghost pixels) is computed once per truth, not once per run of a sweep."""
+    from .cache import digest, stage
+
     prov = acq.manifest.get("provenance", {})
     key = json.dumps([acq.manifest["truth"], prov.get("scene_file"), prov.get("render"), acq.manifest["n"], tag],
                      sort_keys=True, default=str)
     if key not in _ORACLE_FLOORS:
-        _ORACLE_FLOORS[key] = compute()
+        if _ON_DISK:
+            entry = _ON_DISK["directory"] / f"{digest([key, _ON_DISK['salt']])}.npy"
+            stage(entry, lambda p: _save(p, compute()), _load)
+            _ORACLE_FLOORS[key] = _load(entry)
+        else:
+            _ORACLE_FLOORS[key] = compute()
     return _ORACLE_FLOORS[key]
 
 

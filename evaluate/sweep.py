@@ -135,10 +135,14 @@ def _named(run: dict) -> dict:
 def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: dict,
             reuse: Path | None = None) -> dict:
     """Every stage of one run (each cached); a row of the results table."""
+    return score_run(extract_run(run, scene, settings, mode, cache, versions, reuse), cache, versions)
+
+
+def extract_run(run: dict, scene, settings: dict, mode: str, cache: Path, versions: dict,
+                reuse: Path | None = None) -> dict:
+    """A run's acquisition and matte (cached): a row without its metrics (status ``ok``, or why not)."""
     from envmatte.extract.matte import load_matte
     from envmatte.extract.pipeline import extract
-
-    from .metrics import evaluate
 
     row = _named(run)
     try:
@@ -152,15 +156,33 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
         matte_dir = cache / "mattes" / f"{matte_key}.zarr"
         t_ext, _ = stage(matte_dir, lambda p: extract(acq_dir, method=run["method"], progress=False, **params).save(p),
                          load_matte)
-        metrics_file = cache / "metrics" / f"{matte_key}.metrics"
-        t_eval, _ = stage(metrics_file, lambda p: write_json(p, evaluate(load_matte(matte_dir), acq_dir)),
-                          lambda p: json.loads(p.read_text())["mse"])
-        metrics = _flat(json.loads(metrics_file.read_text()))
-        stage(cache / "images" / matte_key, lambda p: _write_images(p, matte_dir, acq_dir), _check_images)
-        return {**row, "status": "ok", "reason": "", **metrics, "simulate_seconds": t_sim,
-                "extract_wall_seconds": t_ext, "evaluate_seconds": t_eval, "acquisition": acq_key, "matte": matte_key}
+        return {**row, "status": "ok", "reason": "", "simulate_seconds": t_sim, "extract_wall_seconds": t_ext,
+                "acquisition": acq_key, "matte": matte_key}
     except AssumptionError as err:  # the method declined the scene: an outcome, not a failure
         return {**row, "status": "refused", "reason": str(err)}
+    except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
+        return {**row, "status": "error", "reason": f"{type(err).__name__}: {err}"}
+
+
+def score_run(row: dict, cache: Path, versions: dict) -> dict:
+    """A row of :func:`extract_run` with its metrics and pictures (cached); other rows as they are."""
+    from envmatte.extract.matte import load_matte
+
+    from . import metrics as metrics_mod
+
+    if row["status"] != "ok":
+        return row
+    try:
+        acq_dir, matte_dir = cache / "acquisitions" / row["acquisition"], cache / "mattes" / f"{row['matte']}.zarr"
+        metrics_file = cache / "metrics" / f"{row['matte']}.metrics"
+        # what depends on the truth alone (the oracle) is kept on disk: every process scoring the sweep shares it
+        with metrics_mod.memo_on_disk(cache / "truth", salt=digest(versions)):
+            t_eval, _ = stage(metrics_file,
+                              lambda p: write_json(p, metrics_mod.evaluate(load_matte(matte_dir), acq_dir)),
+                              lambda p: json.loads(p.read_text())["mse"])
+        metrics = _flat(json.loads(metrics_file.read_text()))
+        stage(cache / "images" / row["matte"], lambda p: _write_images(p, matte_dir, acq_dir), _check_images)
+        return {**row, **metrics, "evaluate_seconds": t_eval}
     except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
         return {**row, "status": "error", "reason": f"{type(err).__name__}: {err}"}
 
@@ -182,21 +204,59 @@ def plan_runs(sweep: Sweep, settings: dict) -> tuple[list, list]:
     return rows, todo
 
 
-def _run_local(todo, settings, mode, cache, versions, progress) -> list[dict]:
-    """Runs one after another; the first acquisition of each ground truth is the donor of the rest."""
+def _run_local(todo, settings, mode, cache, versions, progress, workers: int | None = None) -> list[dict]:
+    """Acquisitions and mattes one after another (the first acquisition of each ground truth is the donor of
+    the rest), then their metrics and pictures on ``workers`` processes (default: one per core).
+
+    Extraction runs alone, so its seconds (Fig. 2b) are not shared with scoring; scoring is single-threaded
+    numpy, so it runs a process per core.
+    """
     from tqdm.auto import tqdm
 
     donors, done = {}, []
-    for run, scene in tqdm(todo, desc="sweep", unit="run", disable=not progress):
+    for run, scene in tqdm(todo, desc="sweep: extracting", unit="run", disable=not progress):
         key = truth_key(scene, settings, mode, versions)
-        row = run_one(run, scene, settings, mode, cache, versions, reuse=donors.get(key))
+        row = extract_run(run, scene, settings, mode, cache, versions, reuse=donors.get(key))
         if row["status"] == "ok":
             donors.setdefault(key, cache / "acquisitions" / row["acquisition"])
         done.append(row)
+    workers = workers or len(os.sched_getaffinity(0))
+    # each truth's first run early: its oracle, computed once on disk, is then ready for the runs after it
+    order = sorted(range(len(done)), key=_first_of_truth(todo, settings, mode, versions).__getitem__)
+    with tqdm(total=len(done), desc="sweep: scoring", unit="run", disable=not progress) as bar:
+        if workers == 1:
+            for i in order:
+                done[i] = score_run(done[i], cache, versions)
+                bar.update()
+            return done
+        import concurrent.futures as cf
+        import multiprocessing
+
+        # spawn: the parent holds drjit's and numba's threads, which a fork would copy mid-flight
+        with cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(score_run, done[i], cache, versions): i for i in order}
+            for future in cf.as_completed(futures):
+                i = futures[future]
+                try:
+                    done[i] = future.result()
+                except Exception as err:  # noqa: BLE001 - a worker that died loses its run, not the sweep
+                    done[i] = {**done[i], "status": "error", "reason": f"{type(err).__name__}: {err}"}
+                bar.update()
     return done
 
 
-def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, scheduler: str | None = None) -> Path:
+def _first_of_truth(todo, settings, mode, versions) -> list[int]:
+    """Each run's rank among the runs of its ground truth (0 for the first of each)."""
+    seen, ranks = {}, []
+    for _, scene in todo:
+        key = truth_key(scene, settings, mode, versions)
+        ranks.append(seen.get(key, 0))
+        seen[key] = ranks[-1] + 1
+    return ranks
+
+
+def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, scheduler: str | None = None,
+              workers: int | None = None) -> Path:
     """Run every run of a sweep (cached), write ``OUT/results.csv``, ``OUT/results.parquet``, ``OUT/provenance.json``.
 
     Parameters
@@ -205,6 +265,9 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
         Address of a Dask distributed scheduler (``tcp://host:8786``): runs go
         to its workers, which must share ``OUT``. Acquisitions are built first,
         one task each, so no two workers simulate the same one.
+    workers : int, optional
+        Without a scheduler: processes that score the runs once every matte
+        is extracted (default: one per core; extraction runs alone).
 
     Returns
     -------
@@ -221,7 +284,7 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
 
         done = run_distributed(pairs, settings, mode, cache, vers, scheduler, progress)
     else:
-        done = _run_local(pairs, settings, mode, cache, vers, progress)
+        done = _run_local(pairs, settings, mode, cache, vers, progress, workers)
     for (i, _, _), row in zip(todo, done, strict=True):
         rows[i] = row
     score_dispersion_pairs(rows, cache)

@@ -207,7 +207,7 @@ class _Clock:
 
 
 def _write_truth(scene, transports, path: Path, progress: bool):
-    """Ground truth: transports, F, rho, mask, and direct checkerboard renders twice."""
+    """Ground truth: transports, F, rho, mask, and direct checkerboard renders (two independent halves)."""
     w, h = scene.resolution
     g = zarr.open_group(str(path), mode="w")
     shape = (h, w, len(transports))
@@ -229,17 +229,19 @@ def _write_truth(scene, transports, path: Path, progress: bool):
     sizes = [int(s) for s in scene.acquisition["checker_sizes"] if s <= scene.n]
     entries = [{"family": "checkerboard", "size": s} for s in sizes]
     spp, seed = scene.render["truth_spp"], scene.render["seed"]
-    renders = {}
     # the ground truth is what an ideal display and camera would see
     renderer = modes.DirectMode(scene, True, spp=spp, devices=False)
-    for name in ("checker", "checker_repeat"):
-        renderer.seed = seeds.derive(seed, name)  # independent renders for the noise floor
-        arr = g.create_array(name, shape=(*shape, len(entries)), dtype="float32",
-                             chunks=(min(32, h), min(32, w), len(transports), len(entries)))
-        with _bar(len(entries), f"rendering ground truth ({name})", progress) as bar:
+    halves = []
+    for i, half in enumerate(_halves(spp)):
+        renderer.spp, renderer.seed = half, seeds.derive(seed, "checker", i)  # independent halves
+        arr = np.empty((*shape, len(entries)), np.float32)
+        with _bar(len(entries), f"rendering ground truth (half {i + 1} of 2)", progress) as bar:
             renderer.write(entries, arr, progress=bar.update)
-        renders[name] = arr[:]
-    floor = _noise_floor(renders["checker"], renders["checker_repeat"], mask)
+        halves.append(arr)
+    checker, floor = _combine(halves, _halves(spp), mask)
+    chunks = (min(32, h), min(32, w), len(transports), len(entries))
+    g.create_array("checker", data=checker, chunks=chunks)
+    g.create_array("checker_halves", data=np.stack(halves), chunks=(1, *chunks))
     # every scene gets the photograph-like test image (its fine lines show blocky or blurred transports, which
     # the aligned checkerboards cannot); scenes of several channels also the colour checkerboard
     names = testimages.NAMES if len(transports) > 1 else ("test-image",)
@@ -264,29 +266,46 @@ def _write_truth(scene, transports, path: Path, progress: bool):
     return g, info
 
 
-def _noise_floor(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> list[float]:
-    """MSE over ``mask`` between two independent renders ``(h, w, c, J)``, per backdrop ``j``."""
+def _halves(spp: int) -> tuple[int, int]:
+    """Samples per pixel of the two independent half renders that make a ``spp`` ground truth (``spp >= 2``)."""
+    return (spp + 1) // 2, spp // 2
+
+
+def _combine(halves, spp, mask: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    """One render of ``sum(spp)`` samples from two independent ones, and its Monte Carlo noise floor.
+
+    The pixel of an independent sampler's render is the mean of its samples, so the samples-weighted mean of
+    two independent renders of ``S1`` and ``S2`` samples is a render of ``S = S1 + S2`` samples. Two such renders
+    would differ by ``2 v / S`` in mean square (``v`` a pixel's per-sample variance), the halves by
+    ``v / S1 + v / S2``; so the floor, per backdrop ``j``, is the halves' MSE over ``mask`` times
+    ``2 S1 S2 / S^2`` (one half for equal halves): the same expectation as two full renders, at the cost of one.
+    """
+    (a, b), (s1, s2) = halves, spp
+    total = (s1 * a + s2 * b) / (s1 + s2)
     if not mask.any():
-        return [0.0] * a.shape[-1]
-    return ((a - b) ** 2)[mask].mean(axis=(0, 1)).tolist()
+        return total.astype(np.float32), [0.0] * a.shape[-1]
+    floor = ((a - b) ** 2)[mask].mean(axis=(0, 1)) * (2 * s1 * s2 / (s1 + s2) ** 2)
+    return total.astype(np.float32), floor.tolist()
 
 
 def _write_colour_truth(scene, renderer, g, mask, progress, names) -> dict:
-    """Direct renders in front of colour backdrops, twice (noise floor), each channel seeing its primaries."""
+    """Direct renders in front of colour backdrops (two independent halves), each channel seeing its primaries."""
     mix = testimages.channel_mix(scene)
     display = scene.spectra["display"]
     entries = [{"name": name} for name in names]
     w, h = scene.resolution
-    renders = {}
-    for name in ("colour", "colour_repeat"):
+    spp = _halves(scene.render["truth_spp"])
+    halves = []
+    for i, half in enumerate(spp):
+        renderer.spp = half
         arr = np.empty((h, w, len(mix), len(entries)), np.float32)
-        with _bar(len(entries), f"rendering colour ground truth ({name})", progress) as bar:
+        with _bar(len(entries), f"rendering colour ground truth (half {i + 1} of 2)", progress) as bar:
             for j, e in enumerate(entries):
                 rgb = testimages.colour_backdrop(e["name"], scene.n, display)
-                arr[..., j] = renderer.render(rgb @ mix.T, seed=seeds.derive(scene.render["seed"], name, j))
+                arr[..., j] = renderer.render(rgb @ mix.T, seed=seeds.derive(scene.render["seed"], "colour", i, j))
                 bar.update(1)
-        g.create_array(name, data=arr)
-        renders[name] = arr
-    floor = _noise_floor(renders["colour"], renders["colour_repeat"], mask)
+        halves.append(arr)
+    colour, floor = _combine(halves, spp, mask)
+    g.create_array("colour", data=colour)
+    g.create_array("colour_halves", data=np.stack(halves))
     return {"backdrops": entries, "mix": mix.tolist(), "display": display, "noise_floor_mse": floor}
-

@@ -244,6 +244,8 @@ def validate(s: Scene) -> None:
         raise SceneError(f"scene {s.name!r}: ambient.radiance must be a number >= 0, got {amb!r}")
     for key in ("spp", "max_depth", "truth_spp"):
         _positive(s, f"render.{key}", s.render[key], integer=True)
+    if s.render["truth_spp"] < 2:  # the ground truth is two independent halves (their difference: the noise floor)
+        raise SceneError(f"scene {s.name!r}: render.truth_spp must be at least 2, got {s.render['truth_spp']!r}")
     if not isinstance(s.render["seed"], int) or s.render["seed"] < 0:
         raise SceneError(f"scene {s.name!r}: render.seed must be an integer >= 0, got {s.render['seed']!r}")
     _positive(s, "acquisition.phase_candidates", s.acquisition["phase_candidates"], integer=True)

@@ -77,15 +77,34 @@ def test_ground_truth(acquired):
     assert rho.max() <= 1 + 1e-5
     np.testing.assert_allclose(rho[~mask & (t["coverage"][:] == 0)], 1.0, atol=1e-5)
     info = a.manifest["truth"]
-    c, r = t["checker"][:], t["checker_repeat"][:]
-    assert c.shape == (24, 24, 1, len(info["checkerboards"]))
-    assert not np.array_equal(c, r)  # independent renders
-    floor = ((c - r) ** 2)[mask].mean(axis=(0, 1))
+    c, (a, b) = t["checker"][:], t["checker_halves"][:]
+    assert c.shape == a.shape == (24, 24, 1, len(info["checkerboards"]))
+    assert not np.array_equal(a, b)  # independent halves
+    np.testing.assert_allclose(c, (a + b) / 2, atol=1e-6)  # truth_spp even: equal halves
+    # two full renders differ by 2 v / S in mean square, the halves by 4 v / S: half their MSE
+    floor = ((a - b) ** 2)[mask].mean(axis=(0, 1)) / 2
     np.testing.assert_allclose(info["noise_floor_mse"], floor, rtol=1e-5)
     # Popoviciu: a box-filtered pixel averaging S samples in [0, 1] has variance at most 1 / (4 S), so two
     # independent renders differ by at most 1 / (2 S) in mean square (measured: 0.007-0.014 at S = 16,
     # seeds 0-2, every checkerboard)
     assert all(0 < f < 1 / (2 * scene.render["truth_spp"]) for f in info["noise_floor_mse"])
+
+
+def test_ground_truth_halves_are_one_render_and_its_floor():
+    # per-sample values of known variance v: the samples-weighted mean of two independent halves of S1 = 3 and
+    # S2 = 2 samples is the mean of all S = 5, and the floor is unbiased for 2 v / S, the mean square between two
+    # independent S-sample means (pipeline._combine's docstring)
+    from envmatte.simulate.pipeline import _combine, _halves
+
+    assert _halves(5) == (3, 2) and _halves(64) == (32, 32)
+    rng = np.random.default_rng(0)
+    v, S1, S2 = 0.04, 3, 2
+    x = rng.normal(0.5, np.sqrt(v), (400, 500, 1, 1, S1 + S2))
+    a, b = x[..., :S1].mean(-1), x[..., S1:].mean(-1)
+    total, floor = _combine([a, b], (S1, S2), np.ones((400, 500), bool))
+    np.testing.assert_allclose(total, x.mean(-1), atol=1e-6)
+    # 200 000 pixels: the estimate's relative standard error is sqrt(2 / 200 000) = 0.3%; 2% is ~6 of them
+    assert floor[0] == pytest.approx(2 * v / (S1 + S2), rel=0.02)
 
 
 def test_simulation_is_deterministic(acquired, tmp_path):
@@ -112,7 +131,7 @@ def test_failed_simulation_leaves_nothing_behind(tmp_path, monkeypatch):
 
     monkeypatch.setattr(pipeline, "_write_truth", boom)
     with pytest.raises(RuntimeError, match="renderer died"):
-        simulate(tiny("sphere", res=8, n=16, spp=1, truth_spp=1), tmp_path / "x", progress=False)
+        simulate(tiny("sphere", res=8, n=16, spp=1, truth_spp=2), tmp_path / "x", progress=False)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -143,7 +162,7 @@ def test_direct_mode_acquisition_matches_transport_mode(tmp_path):
     # K acquisitions per mode with different render seeds and one plan: every pixel of every frame must
     # agree in expectation (Welch's t per pixel and frame, Sidak-corrected: simulate/stats.py)
     K = 6
-    scene = tiny("sphere", res=12, n=16, spp=16, truth_spp=1)
+    scene = tiny("sphere", res=12, n=16, spp=16, truth_spp=2)
     p = plan.make_plan(16, 2, 0.5, seed=0)
     runs = {mode: [acq.open_acquisition(simulate(scene.override(seed=s), tmp_path / f"{mode}{s}", mode=mode,
                                                  progress=False, plan=p)) for s in range(K)]
@@ -234,7 +253,7 @@ def test_scene_with_a_broken_mesh_fails_clearly(tmp_path, capsys):
     scene.write_text('[[objects]]\nmesh = { file = "holey.ply", repair = true }\n'
                      'material = { type = "dielectric", ior = 1.5 }\n')
     args = ["simulate", str(scene), "-o", str(tmp_path / "out"), "-q", "--resolution", "8",
-            "--backdrop-res", "16", "--spp", "1", "--truth-spp", "1", "--sigma", "0.5"]
+            "--backdrop-res", "16", "--spp", "1", "--truth-spp", "2", "--sigma", "0.5"]
     assert cli.main(args) == 0
     assert (tmp_path / "out" / "manifest.json").is_file()  # the repaired mesh renders
     scene.write_text(scene.read_text().replace("holey", "torn"))

@@ -115,7 +115,7 @@ def test_bad_scene_files_name_file_line_and_key(tmp_path, capsys, text, mesh, ma
     (tmp_path / "bad.toml").write_text(text)
     out = tmp_path / "out"
     assert main(["simulate", str(tmp_path / "bad.toml"), "-o", str(out), "-q", "--resolution", "8",
-                 "--backdrop-res", "16", "--spp", "1", "--truth-spp", "1", "--sigma", "0.5"]) == 2
+                 "--backdrop-res", "16", "--spp", "1", "--truth-spp", "2", "--sigma", "0.5"]) == 2
     err = capsys.readouterr().err
     assert re.search(match, err), err
     assert "Traceback" not in err and not out.exists()

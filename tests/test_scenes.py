@@ -66,6 +66,7 @@ def test_malformed_toml(tmp_path):
     ({"backdrop": {"size": [1, float("nan")]}}, "backdrop.size"),
     ({"ambient": {"radiance": -1}}, "ambient"),
     ({"render": {"spp": 0}}, "render.spp"),
+    ({"render": {"truth_spp": 1}}, "render.truth_spp must be at least 2"),
     ({"channels": []}, "at least one channel"),
     ({"channels": [{"name": "x", "wavelengths": [50]}]}, "300..1000"),
     ({"objects": [{"mesh": {"generator": "icosphere"}}]}, "material"),

@@ -61,6 +61,20 @@ def test_rerun_does_no_work_and_corrupt_entries_are_redone(tmp_path):
     assert json.loads(metrics.read_text())["mse"] > 0
 
 
+def test_scoring_in_processes_matches_one_process(tmp_path):
+    # the runs are scored after every extraction, in spawned processes that share the truth's oracle on disk:
+    # the rows must be those of scoring in this process, value for value
+    s = _tiny(tmp_path, method=["qian"])
+    one = sw.read_results(sw.run_sweep(s, tmp_path / "one", progress=False, workers=1))
+    two = sw.read_results(sw.run_sweep(s, tmp_path / "two", progress=False, workers=2))
+    keys = ["mse", "oracle_mse", "separability_mse", "capture_mse", "transport_w1_px", "non_separable"]
+    assert len(one) == len(two) >= 2 and all(r["status"] == "ok" for r in one + two)
+    assert [[r[k] for k in keys] for r in one] == [[r[k] for k in keys] for r in two]
+    # one ground truth: each of its per-truth values made once (the oracle without and with the threshold,
+    # separability, capture, ghosts), whatever the number of runs and processes
+    assert len(list((tmp_path / "two" / "cache" / "truth").glob("*.npy"))) == 5
+
+
 def test_interrupted_sweep_resumes(tmp_path, monkeypatch):
     s = _tiny(tmp_path, method=["qian"])
     out = tmp_path / "out"

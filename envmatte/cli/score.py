@@ -35,7 +35,7 @@ def _sweep(args) -> int:
     from envmatte.evaluate.sweep import load_sweep, run_sweep
 
     results = run_sweep(load_sweep(args.sweep, test=args.test), args.output, progress=not args.quiet,
-                        scheduler=args.scheduler)
+                        scheduler=args.scheduler, workers=args.workers)
     rows = read_results(results)
     page = write_report(args.output, rows, json.loads((results.parent / "provenance.json").read_text()))
     ok = sum(r["status"] == "ok" for r in rows)
@@ -85,6 +85,8 @@ def register(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="output directory (results.csv, cache/)")
     p.add_argument("--test", action="store_true", help="use the sweep file's small [test] grid")
     p.add_argument("--scheduler", help="Dask distributed scheduler address (workers must share OUT)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes that score the runs after extraction (default: one per core)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_sweep)
 
