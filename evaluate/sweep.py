@@ -204,57 +204,6 @@ def plan_runs(sweep: Sweep, settings: dict) -> tuple[list, list]:
     return rows, todo
 
 
-def _run_local(todo, settings, mode, cache, versions, progress, workers: int | None = None) -> list[dict]:
-    """Acquisitions and mattes one after another (the first acquisition of each ground truth is the donor of
-    the rest), then their metrics and pictures on ``workers`` processes (default: one per core).
-
-    Extraction runs alone, so its seconds (Fig. 2b) are not shared with scoring; scoring is single-threaded
-    numpy, so it runs a process per core.
-    """
-    from tqdm.auto import tqdm
-
-    donors, done = {}, []
-    for run, scene in tqdm(todo, desc="sweep: extracting", unit="run", disable=not progress):
-        key = truth_key(scene, settings, mode, versions)
-        row = extract_run(run, scene, settings, mode, cache, versions, reuse=donors.get(key))
-        if row["status"] == "ok":
-            donors.setdefault(key, cache / "acquisitions" / row["acquisition"])
-        done.append(row)
-    workers = workers or len(os.sched_getaffinity(0))
-    # each truth's first run early: its oracle, computed once on disk, is then ready for the runs after it
-    order = sorted(range(len(done)), key=_first_of_truth(todo, settings, mode, versions).__getitem__)
-    with tqdm(total=len(done), desc="sweep: scoring", unit="run", disable=not progress) as bar:
-        if workers == 1:
-            for i in order:
-                done[i] = score_run(done[i], cache, versions)
-                bar.update()
-            return done
-        import concurrent.futures as cf
-        import multiprocessing
-
-        # spawn: the parent holds drjit's and numba's threads, which a fork would copy mid-flight
-        with cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(score_run, done[i], cache, versions): i for i in order}
-            for future in cf.as_completed(futures):
-                i = futures[future]
-                try:
-                    done[i] = future.result()
-                except Exception as err:  # noqa: BLE001 - a worker that died loses its run, not the sweep
-                    done[i] = {**done[i], "status": "error", "reason": f"{type(err).__name__}: {err}"}
-                bar.update()
-    return done
-
-
-def _first_of_truth(todo, settings, mode, versions) -> list[int]:
-    """Each run's rank among the runs of its ground truth (0 for the first of each)."""
-    seen, ranks = {}, []
-    for _, scene in todo:
-        key = truth_key(scene, settings, mode, versions)
-        ranks.append(seen.get(key, 0))
-        seen[key] = ranks[-1] + 1
-    return ranks
-
-
 def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, scheduler: str | None = None,
               workers: int | None = None) -> Path:
     """Run every run of a sweep (cached), write ``OUT/results.csv``, ``OUT/results.parquet``, ``OUT/provenance.json``.
@@ -284,7 +233,9 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
 
         done = run_distributed(pairs, settings, mode, cache, vers, scheduler, progress)
     else:
-        done = _run_local(pairs, settings, mode, cache, vers, progress, workers)
+        from .local import run_local
+
+        done = run_local(pairs, settings, mode, cache, vers, progress, workers)
     for (i, _, _), row in zip(todo, done, strict=True):
         rows[i] = row
     score_dispersion_pairs(rows, cache)

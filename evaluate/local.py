@@ -1,0 +1,65 @@
+"""Running a sweep on this machine: every extraction alone, then the scoring on every core.
+
+The acquisitions and mattes are made one after another (:func:`evaluate.sweep.extract_run`), so each
+extraction's seconds (Fig. 2b) are its own; the metrics and pictures (:func:`evaluate.sweep.score_run`),
+single-threaded numpy, then run in a process per core. :mod:`evaluate.distributed` is the same on a Dask
+cluster.
+"""
+
+from __future__ import annotations
+
+import os
+
+from .sweep import extract_run, score_run, truth_key
+
+
+def run_local(todo, settings, mode, cache, versions, progress, workers: int | None = None) -> list[dict]:
+    """Acquisitions and mattes one after another (the first acquisition of each ground truth is the donor of
+    the rest), then their metrics and pictures on ``workers`` processes (default: one per core).
+
+    Extraction runs alone, so its seconds (Fig. 2b) are not shared with scoring; scoring is single-threaded
+    numpy, so it runs a process per core.
+    """
+    from tqdm.auto import tqdm
+
+    donors, done = {}, []
+    for run, scene in tqdm(todo, desc="sweep: extracting", unit="run", disable=not progress):
+        key = truth_key(scene, settings, mode, versions)
+        row = extract_run(run, scene, settings, mode, cache, versions, reuse=donors.get(key))
+        if row["status"] == "ok":
+            donors.setdefault(key, cache / "acquisitions" / row["acquisition"])
+        done.append(row)
+    workers = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    # each truth's first run early: its oracle, computed once on disk, is then ready for the runs after it
+    order = sorted(range(len(done)), key=_first_of_truth(todo, settings, mode, versions).__getitem__)
+    order = [i for i in order if done[i]["status"] == "ok"]  # the others have nothing to score
+    with tqdm(total=len(order), desc="sweep: scoring", unit="run", disable=not progress) as bar:
+        if workers == 1 or len(order) < 2:  # a process of its own would cost more than it saves
+            for i in order:
+                done[i] = score_run(done[i], cache, versions)
+                bar.update()
+            return done
+        import concurrent.futures as cf
+        import multiprocessing
+
+        # spawn: the parent holds drjit's and numba's threads, which a fork would copy mid-flight
+        with cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(score_run, done[i], cache, versions): i for i in order}
+            for future in cf.as_completed(futures):
+                i = futures[future]
+                try:
+                    done[i] = future.result()
+                except Exception as err:  # noqa: BLE001 - a worker that died loses its run, not the sweep
+                    done[i] = {**done[i], "status": "error", "reason": f"{type(err).__name__}: {err}"}
+                bar.update()
+    return done
+
+
+def _first_of_truth(todo, settings, mode, versions) -> list[int]:
+    """Each run's rank among the runs of its ground truth (0 for the first of each)."""
+    seen, ranks = {}, []
+    for _, scene in todo:
+        key = truth_key(scene, settings, mode, versions)
+        ranks.append(seen.get(key, 0))
+        seen[key] = ranks[-1] + 1
+    return ranks
