@@ -183,26 +183,33 @@ class EnvironmentMatte:
         h, w, c = self.shape
         out = (_resize(B, h, w) if outside is None else np.asarray(outside, np.float32)).reshape(h * w, c).copy()
         F, rho = self.F.reshape(-1, c), self.rho.reshape(-1, c)
-        L, R = self.row_index.shape[-1], self.box_index.shape[-2]
-        # few lines per pixel: gather the L x L texels; many (an oracle): dense W_row^T B W_col
-        dense = L * L > 4 * self.n
-        chunk = max(1, budget // max(1, self.n if dense else L * L, 4 * R))
+        R = self.box_index.shape[-2]
         tables = [boxes.summed_area(B[..., ch]) for ch in range(c)] if R else None
-        for p0 in range(0, len(self.pixels), chunk):
-            sl = slice(p0, p0 + chunk)
-            px = self.pixels[sl]
-            for ch in range(c):
-                ri, rw = self.row_index[sl, ch], self.row_weight[sl, ch]
-                ci, cw = self.col_index[sl, ch], self.col_weight[sl, ch]
-                if dense:
-                    wr, wc = _dense_lines(ri, rw, self.n), _dense_lines(ci, cw, self.n)
-                    wb = np.einsum("pc,pc->p", wr @ B[..., ch], wc)
-                else:
-                    vals = B[np.maximum(ri, 0)[:, :, None], np.maximum(ci, 0)[:, None, :], ch]
-                    wb = np.einsum("pi,pj,pij->p", rw, cw, vals)
-                if R:  # only then: a matte without boxes composites exactly as before
-                    wb = wb + boxes.weighted_means(tables[ch], self.box_index[sl, ch], self.box_weight[sl, ch])
-                out[px, ch] = F[px, ch] + rho[px, ch] * wb
+        # the line arrays are padded to the pixel with most lines (64 slots, 5 used on a typical goblet pixel):
+        # pixels go in buckets of their own count (powers of two), each gathering only its slots
+        used = np.maximum(_slots_used(self.row_index), _slots_used(self.col_index))
+        bucket = np.where(used > 0, 2 ** np.ceil(np.log2(np.maximum(used, 1))), 0).astype(int)
+        for L in np.unique(bucket):
+            sel = np.flatnonzero(bucket == L)
+            L = min(int(L), self.row_index.shape[-1])
+            # few lines per pixel: gather the L x L texels; many (an oracle): dense W_row^T B W_col
+            dense = L * L > 4 * self.n
+            chunk = max(1, budget // max(1, self.n if dense else L * L, 4 * R))
+            for p0 in range(0, len(sel), chunk):
+                sl = sel[p0:p0 + chunk]
+                px = self.pixels[sl]
+                for ch in range(c):
+                    ri, rw = self.row_index[sl, ch, :L], self.row_weight[sl, ch, :L]
+                    ci, cw = self.col_index[sl, ch, :L], self.col_weight[sl, ch, :L]
+                    if dense:
+                        wr, wc = _dense_lines(ri, rw, self.n), _dense_lines(ci, cw, self.n)
+                        wb = np.einsum("pc,pc->p", wr @ B[..., ch], wc)
+                    else:
+                        vals = B[np.maximum(ri, 0)[:, :, None], np.maximum(ci, 0)[:, None, :], ch]
+                        wb = np.einsum("pi,pj,pij->p", rw, cw, vals)
+                    if R:  # only then: a matte without boxes composites exactly as before
+                        wb = wb + boxes.weighted_means(tables[ch], self.box_index[sl, ch], self.box_weight[sl, ch])
+                    out[px, ch] = F[px, ch] + rho[px, ch] * wb
         return out.reshape(h, w, c)
 
     def sources(self, y: int, x: int, channel: int = 0):
@@ -285,6 +292,15 @@ def load_matte(path: str | os.PathLike) -> EnvironmentMatte:
         raise MatteError(msg)
     arrays = {a: g[a][:] for a in wanted}  # older versions: the later parts stay empty
     return EnvironmentMatte(**arrays, n=int(attrs["n"]), channels=list(attrs["channels"]), meta=attrs.get("meta", {}))
+
+
+def _slots_used(index: np.ndarray) -> np.ndarray:
+    """``(P, c, L)`` line indices (-1: padding) -> ``(P,)``: one past each pixel's last used slot, any channel."""
+    if not index.size:  # no pixels, or no line slots (a matte of boxes)
+        return np.zeros(len(index), int)
+    valid = index >= 0
+    last = index.shape[-1] - np.argmax(valid[..., ::-1], axis=-1)
+    return np.where(valid.any(axis=-1), last, 0).max(axis=-1)
 
 
 def _dense_lines(index: np.ndarray, weight: np.ndarray, n: int) -> np.ndarray:

@@ -261,14 +261,23 @@ def test_cli_extract_and_composite(tmp_path, capsys):
 
 
 def test_composite_paths_agree(tmp_path, rng):
-    # few lines per pixel use a gather, many lines a dense product: same numbers
+    # pixels are composited in buckets of their own line counts: few lines by a gather of their texels,
+    # many (L^2 > 4n: 13 of 32 lines here) by a dense product; every bucket against Eq. (4) written out
     path, _ = planted_acquisition(tmp_path / "a", n=32, k=2, sigma=0.8, h=3, w=3)
-    m = extract(path, mask="all", threshold=0.0, max_lines=4, progress=False)  # planted blocks: <= 3 lines
-    assert m.row_index.shape[-1] ** 2 <= 4 * m.n  # the gather path
-    B = rng.random((32, 32))
-    sparse = m.composite(B)
-    wide = EnvironmentMatte(**{**m.__dict__, "row_index": np.pad(m.row_index, ((0, 0), (0, 0), (0, 40)), constant_values=-1),
-                               "row_weight": np.pad(m.row_weight, ((0, 0), (0, 0), (0, 40))),
-                               "col_index": np.pad(m.col_index, ((0, 0), (0, 0), (0, 40)), constant_values=-1),
-                               "col_weight": np.pad(m.col_weight, ((0, 0), (0, 0), (0, 40)))})
-    np.testing.assert_allclose(wide.composite(B), sparse, atol=1e-5)
+    m = extract(path, mask="all", threshold=0.0, progress=False)
+    P, n, L = len(m.pixels), m.n, 48
+    counts = [0, 1, 2, 3, 5, 8, 13, 20, 32][:P]
+    ri, ci = np.full((P, 1, L), -1, np.int32), np.full((P, 1, L), -1, np.int32)
+    rw, cw = np.zeros((P, 1, L), np.float32), np.zeros((P, 1, L), np.float32)
+    for p, k in enumerate(counts):
+        slots = np.sort(rng.choice(L, size=k, replace=False))  # used slots need not come first
+        ri[p, 0, slots], ci[p, 0, slots] = rng.choice(n, k, replace=False), rng.choice(n, k, replace=False)
+        rw[p, 0, slots], cw[p, 0, slots] = rng.random(k), rng.random(k)
+    lines = EnvironmentMatte(**{**m.__dict__, "row_index": ri, "row_weight": rw, "col_index": ci, "col_weight": cw})
+    B = rng.random((n, n))
+    F, rho = m.F.reshape(-1), m.rho.reshape(-1)
+    expected = [F[px] + rho[px] * sum(rw[p, 0, i] * cw[p, 0, j] * B[ri[p, 0, i], ci[p, 0, j]]
+                                      for i in range(L) if ri[p, 0, i] >= 0 for j in range(L) if ci[p, 0, j] >= 0)
+                for p, px in enumerate(m.pixels)]
+    assert max(counts) ** 2 > 4 * n >= 8 ** 2  # both paths taken
+    np.testing.assert_allclose(lines.composite(B).reshape(-1)[m.pixels], expected, rtol=1e-5)
