@@ -8,7 +8,10 @@ On the row family of ``n = 1024``, ``k = 2``, ``sigma = 0.1`` (``M = 102`` frame
   (``kernels.normal_solve``, ``m x m``) and on the frames' side (``kernels.frame_solve``, ``M x M``), with
   the largest difference of their solutions relative to its largest entry: where ``m > M`` the normal
   equations are singular but for the ridge, where ``m < M`` the frames' side is (which is why the kernel
-  takes each only on its own side of the crossover), so they differ by that side's rounding.
+  takes each only on its own side of the crossover), so they differ by that side's rounding;
+- the Cholesky solve itself: LAPACK's ``dpotrf`` and two ``dtrsv`` (what the kernels call) against a plain
+  compiled Cholesky (rows of the factor as dot products of contiguous rows), the alternative to OpenBLAS's
+  small-matrix overheads.
 
     .venv/bin/python benchmarks/dgs_kernel.py [--repeats 2000]
 """
@@ -53,6 +56,46 @@ def _frames(ctab, omega, AT, y, cols, m, ridge, repeats):
     return out
 
 
+@njit
+def _plain_cholesky(S, rhs, repeats):
+    """``S x = rhs`` by a row-major Cholesky-Banachiewicz factorisation and two triangular solves."""
+    n = len(rhs)
+    A, b = np.empty(n * n), np.empty(n)
+    for _ in range(repeats):
+        A[:] = S.ravel()
+        b[:] = rhs
+        for i in range(n):
+            for j in range(i + 1):
+                s = A[i * n + j]
+                for k in range(j):
+                    s -= A[i * n + k] * A[j * n + k]
+                A[i * n + j] = np.sqrt(s) if i == j else s / A[j * n + j]
+        for i in range(n):
+            s = b[i]
+            for k in range(i):
+                s -= A[i * n + k] * b[k]
+            b[i] = s / A[i * n + i]
+        for i in range(n - 1, -1, -1):
+            s = b[i]
+            for k in range(i + 1, n):
+                s -= A[k * n + i] * b[k]
+            b[i] = s / A[i * n + i]
+    return b.copy()
+
+
+@njit
+def _lapack_cholesky(S, rhs, repeats):
+    n = len(rhs)
+    work = kernels.workspace(n)
+    A, b, n_, one, info = work[0], work[2], work[5], work[6], work[7]
+    n_[0] = n
+    for _ in range(repeats):
+        A[:] = S.ravel()
+        b[:] = rhs
+        kernels._cholesky_solve(A, b, n_, one, info, kernels._CHARS)
+    return b.copy()
+
+
 def _us(fn, repeats):
     fn(2)  # compile
     t0 = time.perf_counter()
@@ -88,6 +131,15 @@ def main() -> None:
             t_n, a = _us(lambda r, c=cols, m=m: _normal(op.gram, Aty[0], c, m, ridge, r), args.repeats)
             t_f, b = _us(lambda r, c=cols, m=m: _frames(ctab, omega, AT, y[0], c, m, ridge, r), args.repeats)
             print(f"{m:>5} {t_n:11.1f} {t_f:12.1f} {np.abs(a - b).max() / np.abs(b).max():10.1e}")
+        print("\nCholesky solve of an n x n positive definite system (copy included), us per solve")
+        print(f"{'n':>5} {'dpotrf+dtrsv':>13} {'plain compiled':>15}")
+        for size in (50, 102, 150, 205):
+            X = rng.standard_normal((size, 3 * size))
+            S, rhs = X @ X.T + size * np.eye(size), rng.standard_normal(size)
+            t_l, a = _us(lambda r, S=S, rhs=rhs: _lapack_cholesky(S, rhs, r), args.repeats // 4)
+            t_p, b = _us(lambda r, S=S, rhs=rhs: _plain_cholesky(S, rhs, r), args.repeats // 4)
+            assert np.allclose(a, b, rtol=1e-8), "the two Cholesky solves disagree"
+            print(f"{size:>5} {t_l:13.1f} {t_p:15.1f}")
 
 
 if __name__ == "__main__":

@@ -22,17 +22,19 @@ def run_local(todo, settings, mode, cache, versions, progress, workers: int | No
     """
     from tqdm.auto import tqdm
 
-    donors, done = {}, []
+    donors, done, rank, seen = {}, [], [], {}
     for run, scene in tqdm(todo, desc="sweep: extracting", unit="run", disable=not progress):
         key = truth_key(scene, settings, mode, versions)
         row = extract_run(run, scene, settings, mode, cache, versions, reuse=donors.get(key))
         if row["status"] == "ok":
             donors.setdefault(key, cache / "acquisitions" / row["acquisition"])
         done.append(row)
+        rank.append(seen.get(key, 0))  # the run's place among its truth's runs
+        seen[key] = rank[-1] + 1
     workers = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
-    # each truth's first run early: its oracle, computed once on disk, is then ready for the runs after it
-    order = sorted(range(len(done)), key=_first_of_truth(todo, settings, mode, versions).__getitem__)
-    order = [i for i in order if done[i]["status"] == "ok"]  # the others have nothing to score
+    # each truth's first run early: its oracle, computed once on disk, is then ready for the runs after it;
+    # the runs not extracted have nothing to score
+    order = [i for i in sorted(range(len(done)), key=rank.__getitem__) if done[i]["status"] == "ok"]
     with tqdm(total=len(order), desc="sweep: scoring", unit="run", disable=not progress) as bar:
         if workers == 1 or len(order) < 2:  # a process of its own would cost more than it saves
             for i in order:
@@ -54,12 +56,3 @@ def run_local(todo, settings, mode, cache, versions, progress, workers: int | No
                 bar.update()
     return done
 
-
-def _first_of_truth(todo, settings, mode, versions) -> list[int]:
-    """Each run's rank among the runs of its ground truth (0 for the first of each)."""
-    seen, ranks = {}, []
-    for _, scene in todo:
-        key = truth_key(scene, settings, mode, versions)
-        ranks.append(seen.get(key, 0))
-        seen[key] = ranks[-1] + 1
-    return ranks

@@ -231,17 +231,16 @@ def _write_truth(scene, transports, path: Path, progress: bool):
     spp, seed = scene.render["truth_spp"], scene.render["seed"]
     # the ground truth is what an ideal display and camera would see
     renderer = modes.DirectMode(scene, True, spp=spp, devices=False)
-    halves = []
-    for i, half in enumerate(_halves(spp)):
-        renderer.spp, renderer.seed = half, seeds.derive(seed, "checker", i)  # independent halves
-        arr = np.empty((*shape, len(entries)), np.float32)
-        with _bar(len(entries), f"rendering ground truth (half {i + 1} of 2)", progress) as bar:
-            renderer.write(entries, arr, progress=bar.update)
-        halves.append(arr)
-    checker, floor = _combine(halves, _halves(spp), mask)
+
+    def checkerboards(arr, i, update):
+        renderer.seed = seeds.derive(seed, "checker", i)  # independent halves
+        renderer.write(entries, arr, progress=update)
+
+    checker, halves, floor = _render_halves(renderer, (*shape, len(entries)), checkerboards, mask,
+                                            "rendering ground truth", progress)
     chunks = (min(32, h), min(32, w), len(transports), len(entries))
     g.create_array("checker", data=checker, chunks=chunks)
-    g.create_array("checker_halves", data=np.stack(halves), chunks=(1, *chunks))
+    g.create_array("checker_halves", data=halves, chunks=(1, *chunks))
     # every scene gets the photograph-like test image (its fine lines show blocky or blurred transports, which
     # the aligned checkerboards cannot); scenes of several channels also the colour checkerboard
     names = testimages.NAMES if len(transports) > 1 else ("test-image",)
@@ -264,6 +263,22 @@ def _write_truth(scene, transports, path: Path, progress: bool):
             f"({cut_frac[mask].mean():.1%} of its samples); raise render.max_depth (--max-depth)",
             stacklevel=3)
     return g, info
+
+
+def _render_halves(renderer, shape, fill, mask, desc, progress):
+    """The ground truth as two independent halves of ``renderer.spp`` samples (:func:`_halves`):
+    ``fill(arr, i, update)`` renders half ``i`` into ``arr`` (``shape``, its last axis the backdrops).
+    Returns the full render, the halves stacked, and the noise floor per backdrop (:func:`_combine`)."""
+    spp, halves = _halves(renderer.spp), []
+    for i, half in enumerate(spp):
+        renderer.spp = half
+        arr = np.empty(shape, np.float32)
+        with _bar(shape[-1], f"{desc} (half {i + 1} of 2)", progress) as bar:
+            fill(arr, i, bar.update)
+        halves.append(arr)
+    renderer.spp = sum(spp)
+    total, floor = _combine(halves, spp, mask)
+    return total, np.stack(halves), floor
 
 
 def _halves(spp: int) -> tuple[int, int]:
@@ -294,18 +309,15 @@ def _write_colour_truth(scene, renderer, g, mask, progress, names) -> dict:
     display = scene.spectra["display"]
     entries = [{"name": name} for name in names]
     w, h = scene.resolution
-    spp = _halves(scene.render["truth_spp"])
-    halves = []
-    for i, half in enumerate(spp):
-        renderer.spp = half
-        arr = np.empty((h, w, len(mix), len(entries)), np.float32)
-        with _bar(len(entries), f"rendering colour ground truth (half {i + 1} of 2)", progress) as bar:
-            for j, e in enumerate(entries):
-                rgb = testimages.colour_backdrop(e["name"], scene.n, display)
-                arr[..., j] = renderer.render(rgb @ mix.T, seed=seeds.derive(scene.render["seed"], "colour", i, j))
-                bar.update(1)
-        halves.append(arr)
-    colour, floor = _combine(halves, spp, mask)
+
+    def colour_backdrops(arr, i, update):
+        for j, e in enumerate(entries):
+            rgb = testimages.colour_backdrop(e["name"], scene.n, display)
+            arr[..., j] = renderer.render(rgb @ mix.T, seed=seeds.derive(scene.render["seed"], "colour", i, j))
+            update(1)
+
+    colour, halves, floor = _render_halves(renderer, (h, w, len(mix), len(entries)), colour_backdrops, mask,
+                                           "rendering colour ground truth", progress)
     g.create_array("colour", data=colour)
-    g.create_array("colour_halves", data=np.stack(halves))
+    g.create_array("colour_halves", data=halves)
     return {"backdrops": entries, "mix": mix.tolist(), "display": display, "noise_floor_mse": floor}
