@@ -59,6 +59,25 @@ def _line_cells(index: np.ndarray, weight: np.ndarray, cells: int, block: int) -
     return out
 
 
+def _separable_cells(matte, sel, channel, cells, block):
+    """``(rows (B, q, cells), cols (B, q, cells), s (B, q, q))``: the separable part's line weights per backdrop
+    cell, by segment (:mod:`extract.cells`; one segment of ratio 1 for a pixel without cells)."""
+    ri, rw = matte.row_index[sel, channel], matte.row_weight[sel, channel].astype(float)
+    ci, cw = matte.col_index[sel, channel], matte.col_weight[sel, channel].astype(float)
+    q = matte.cell_ratio.shape[-1]
+    if not q:
+        return _line_cells(ri, rw, cells, block)[:, None], _line_cells(ci, cw, cells, block)[:, None], \
+            np.ones((len(sel), 1, 1))
+    rl, cl = matte.row_cell[sel, channel], matte.col_cell[sel, channel]
+    has = (rl >= 0).any(axis=1) & (cl >= 0).any(axis=1)
+    rl, cl = np.where(has[:, None], np.maximum(rl, 0), 0), np.where(has[:, None], np.maximum(cl, 0), 0)
+    S = np.where(has[:, None, None], matte.cell_ratio[sel, channel].astype(float), 0.0)
+    S[~has, 0, 0] = 1.0
+    rows = np.stack([_line_cells(ri, np.where(rl == a, rw, 0.0), cells, block) for a in range(q)], axis=1)
+    cols = np.stack([_line_cells(ci, np.where(cl == a, cw, 0.0), cells, block) for a in range(q)], axis=1)
+    return rows, cols, S
+
+
 def ghost_weights(matte, T, channel: int = 0, which: np.ndarray | None = None, block: int = BLOCK,
                   chunk: int = 4096) -> np.ndarray:
     """Each matte pixel's ghost weight (module docstring) against the true transport ``T`` of ``channel``
@@ -78,11 +97,10 @@ def ghost_weights(matte, T, channel: int = 0, which: np.ndarray | None = None, b
     for s in range(0, len(which), chunk):
         sel = which[s:s + chunk]
         B = len(sel)
-        rows = _line_cells(matte.row_index[sel, channel], matte.row_weight[sel, channel].astype(float), cells, block)
-        cols = _line_cells(matte.col_index[sel, channel], matte.col_weight[sel, channel].astype(float), cells, block)
-        total = rows.sum(axis=1) * cols.sum(axis=1)
+        rows, cols, S = _separable_cells(matte, sel, channel, cells, block)
+        total = np.einsum("ba,bac,bc->b", rows.sum(axis=2), S, cols.sum(axis=2))
         b, r, c = lit_cells(T, px[sel], n, block)
-        on_lit = np.bincount(b, rows[b, r] * cols[b, c], minlength=B)
+        on_lit = np.bincount(b, np.einsum("ta,tac,tc->t", rows[b, :, r], S[b], cols[b, :, c]), minlength=B)
         bi, bw = matte.box_index[sel, channel], matte.box_weight[sel, channel].astype(float)
         p, j = np.nonzero((bi[..., 0] >= 0) & (bw > 0))
         if len(p):

@@ -27,7 +27,8 @@ FAR_PX = 5.0
 def matte_marginals(matte, channel: int, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unnormalised row and column marginals ``(len(sel), n)`` of matte pixels ``sel`` (indices into
     ``matte.pixels``): separable lines ``W_row sum(W_col)`` and ``W_col sum(W_row)``, plus each box's weight
-    spread evenly over its rows and its columns."""
+    spread evenly over its rows and its columns. Cells (:mod:`extract.cells`) keep the marginals, so they
+    do not enter."""
     n, B = matte.n, len(sel)
     rows, cols = np.zeros((B, n)), np.zeros((B, n))
     rw, cw = matte.row_weight[sel, channel].astype(float), matte.col_weight[sel, channel].astype(float)

@@ -105,12 +105,12 @@ def pixel_panel(base, diagonal, T, n: int, width: int, label: str) -> tuple[byte
 
 
 def dense(matte, i: int, n: int, channel: int = 0) -> np.ndarray:
-    """Matte pixel ``i``'s transport ``(n, n)``: its rows times its columns plus its boxes, times ``rho``."""
+    """Matte pixel ``i``'s transport ``(n, n)``: its rows times its columns (cells applied) plus its boxes,
+    times ``rho``."""
     out = np.zeros((n, n))
-    ri, rw = matte.row_index[i, channel], matte.row_weight[i, channel].astype(float)
-    ci, cw = matte.col_index[i, channel], matte.col_weight[i, channel].astype(float)
+    ri, ci = matte.row_index[i, channel], matte.col_index[i, channel]
     r, c = ri >= 0, ci >= 0
-    np.add.at(out, (ri[r][:, None], ci[c][None, :]), rw[r][:, None] * cw[c][None, :])
+    np.add.at(out, (ri[r][:, None], ci[c][None, :]), matte.pair_weights(slice(i, i + 1), channel)[0][np.ix_(r, c)])
     for (r0, r1, c0, c1), wt in zip(matte.box_index[i, channel], matte.box_weight[i, channel], strict=True):
         if r0 >= 0 and wt > 0:
             out[r0:r1, c0:c1] += wt / ((r1 - r0) * (c1 - c0))

@@ -1,15 +1,25 @@
 """``qian-diagonal``: the paper's future work (Section 6), diagonal frequency backdrops for non-separable pixels.
 
-Row and column weights come from the row and column families exactly as ``qian`` recovers them (any
-solver of :mod:`extract.solvers`). Where they are ambiguous (:func:`extract.separability.ambiguous`: the
-rows and the columns both split into separate groups, so Eq. (4)'s product adds cross terms), the
-candidate texels are the cross product of the row and column supports, and their weights are fitted to
-every frequency frame of the pixel (rows, columns, diagonals ``r + c``, anti-diagonals ``r - c + n - 1``)
-by non-negative least squares (``scipy.optimize.nnls``): a cross term lights a diagonal line that a real
-pair does not, so the diagonal frames tell them apart. Such pixels' mattes are single-texel boxes
-(:mod:`extract.boxes`); every other pixel keeps its row and column weights (the fast path).
+Row and column weights come from the row and column families exactly as ``qian`` (or ``qian-coherent``)
+recovers them. Their product (Eq. (4)) is then reshaped by the diagonal frames, which see the lines
+``r + c`` (and/or the anti-diagonals ``r - c + n - 1``) that rows and columns cannot:
 
-Choices: supports are the lines of weight at least ``REL`` of the pixel's largest, at most
+- ``refit = "cells"`` (the default): every pixel's product is cut into ``q x q`` cells (``cells``
+  segments of equal weight per axis, :mod:`extract.cells`), and weight moves between cells, the marginals
+  kept, where the Bayesian information criterion prefers it. A tilted footprint loses its box's empty
+  corners, two regions their cross terms (their lines fall in different segments), and within each cell
+  the product's averaging of the paths stays.
+- ``refit = "texels"`` (the first version): on the ambiguous pixels (:func:`extract.separability.ambiguous`:
+  the rows and the columns both split into separate groups) the candidate texels are the cross product of
+  the row and column supports, fitted to every frequency frame (rows, columns, diagonals) by non-negative
+  least squares (``scipy.optimize.nnls``); such pixels' mattes are single-texel boxes (:mod:`extract.boxes`).
+  The other pixels get cells as above.
+
+Measured (docs/methods.md): cells everywhere beat texels on the ambiguous pixels on three of four scenes
+(the texel fit reproduces a 64-path capture's sampling noise, which the truth renders do not have), and
+equal them on the fourth within 2.5%.
+
+Choices (texels): supports are the lines of weight at least ``REL`` of the pixel's largest, at most
 ``max_candidates`` texels (the strongest rows and columns first); the fit is in units of ``(C - F) /
 rho`` (``F`` and ``rho`` from the black and solid frames, as ``qian``), its weights renormalised to sum
 to one, the ``max_boxes`` largest kept; a refit replaces the product only where the Bayesian information
@@ -27,6 +37,7 @@ from envmatte.simulate.backdrops import DEFAULT_O
 from envmatte.simulate.phases import CANDIDATES
 from envmatte.simulate.plan import make_plan
 
+from .cells import CELLS, pixel_cells
 from .separability import REL, ambiguous
 from .stream import stream_pixels
 
@@ -43,6 +54,11 @@ def diagonal_plan(n: int, seed: int = 0, k: int = 2, sigma: float = 0.1, o: int 
 def check_base(v):
     if v not in ("qian", "qian-coherent"):
         raise ValueError(f"base must be 'qian' or 'qian-coherent', got {v!r}")
+
+
+def check_refit(v):
+    if v not in ("cells", "texels"):
+        raise ValueError(f"refit must be 'cells' or 'texels', got {v!r}")
 
 
 def check_axes(v):
@@ -110,27 +126,42 @@ def fit_texels(y, ri, rw, ci, cw, axes, profiles, n, max_candidates, rel=REL):
     return R, C, (w / s if s > 0 else w), refit
 
 
-def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxes: int, progress: bool = True,
-                     workers: int | None = None, batch: int | None = None):
-    """``base`` (the row-and-column matte of ``fg``), refitted on its ambiguous pixels (module docstring)."""
+def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxes: int, cells: int = CELLS,
+                     refit: str = "cells", progress: bool = True, workers: int | None = None,
+                     batch: int | None = None):
+    """``base`` (the row-and-column matte of ``fg``) with its products cut into ``cells`` segments per axis
+    (``cells = 1``: products as they are); ``refit = "texels"`` refits the ambiguous pixels on texels
+    instead (module docstring)."""
+    check_refit(refit)
     n = int(acq.manifest["n"])
     idx, axes, profiles = frame_profiles(acq.entries, n)
+    diag = [j for j, a in enumerate(axes) if a in ("diag", "anti")]
     amb = ambiguous(base)
+    texels = amb if refit == "texels" else np.zeros_like(amb)
     where = {int(p): i for i, p in enumerate(base.pixels)}
-    c = base.F.shape[2]
+    c, L, q = base.F.shape[2], base.row_index.shape[-1], int(cells) if cells > 1 else 0
     R = int(max_boxes)
     F, rho = base.F.reshape(-1, c), base.rho.reshape(-1, c)
 
     def solve(sig, px):
         P = len(px)
         out = {"box_index": np.full((P, c, R, 4), -1, np.int32), "box_weight": np.zeros((P, c, R), np.float32),
-               "refit": np.zeros((P, c), bool)}
+               "refit": np.zeros((P, c), bool), "row_cell": np.full((P, c, L), -1, np.int8),
+               "col_cell": np.full((P, c, L), -1, np.int8), "cell_ratio": np.ones((P, c, q, q), np.float32)}
         for b, p in enumerate(px):
             i = where[int(p)]
             for ch in range(c):
-                if not amb[i, ch] or rho[p, ch] <= 0:
+                if rho[p, ch] <= 0:
                     continue
                 y = (sig[b, ch, idx] - F[p, ch]) / rho[p, ch]
+                if not texels[i, ch]:
+                    if q:
+                        rl, cl, ratio, used = pixel_cells(y[diag], base.row_index[i, ch], base.row_weight[i, ch],
+                                                          base.col_index[i, ch], base.col_weight[i, ch], q,
+                                                          [axes[j] for j in diag], [profiles[j] for j in diag], n)
+                        if used:
+                            out["row_cell"][b, ch], out["col_cell"][b, ch], out["cell_ratio"][b, ch] = rl, cl, ratio
+                    continue
                 r, cc, w, refit = fit_texels(y, base.row_index[i, ch], base.row_weight[i, ch],
                                              base.col_index[i, ch], base.col_weight[i, ch], axes, profiles, n,
                                              max_candidates)
@@ -145,7 +176,8 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
 
     h, w, _ = acq.shape
     refit = np.zeros(h * w, bool)
-    refit[base.pixels[amb.any(axis=1)]] = True
+    # every pixel when cutting cells (any pixel may be tilted), else only those refitted on texels
+    refit[base.pixels[texels.any(axis=1) | bool(q)]] = True
     extra = {} if batch is None else {"batch": batch}
     _, _, px, parts = stream_pixels(acq, refit.reshape(h, w), solve, desc="refitting (qian-diagonal)",
                                     progress=progress, workers=workers, with_pixels=True, processes=True, **extra)
@@ -154,14 +186,20 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
     box_weight = np.zeros((P, c, R), np.float32)
     rows = np.array([where[int(p)] for p in px], dtype=np.int64)
     refit = np.zeros_like(amb)
+    row_cell, col_cell = np.full((P, c, L if q else 0), -1, np.int8), np.full((P, c, L if q else 0), -1, np.int8)
+    cell_ratio = np.ones((P, c, q, q), np.float32)
     if len(rows):
         box_index[rows], box_weight[rows], refit[rows] = parts["box_index"], parts["box_weight"], parts["refit"]
+        if q:
+            row_cell[rows], col_cell[rows], cell_ratio[rows] = parts["row_cell"], parts["col_cell"], parts["cell_ratio"]
+    cut = (row_cell >= 0).any(axis=-1) & (col_cell >= 0).any(axis=-1) if q else np.zeros_like(amb)
     # a refitted pixel's transport is its boxes alone: its lines would add the cross terms back
     row_weight, col_weight = base.row_weight.copy(), base.col_weight.copy()
     row_weight[refit], col_weight[refit] = 0.0, 0.0
     meta = dict(base.meta, ambiguous=float(amb.mean()) if amb.size else 0.0,
-                refit=float(refit.mean()) if refit.size else 0.0, m=len(idx))
+                refit=float(refit.mean()) if refit.size else 0.0, cells=q, cut=float(cut.mean()) if cut.size else 0.0,
+                m=len(idx))
     return type(base)(mask=base.mask, F=base.F, rho=base.rho, pixels=base.pixels, row_index=base.row_index,
                       row_weight=row_weight, col_index=base.col_index, col_weight=col_weight,
                       residual=base.residual, capped=base.capped, box_index=box_index, box_weight=box_weight,
-                      n=base.n, channels=base.channels, meta=meta)
+                      row_cell=row_cell, col_cell=col_cell, cell_ratio=cell_ratio, n=base.n, channels=base.channels, meta=meta)

@@ -9,6 +9,10 @@ fills one of them per pixel):
 - boxes (:mod:`extract.boxes`), the other methods': weighted axis-aligned
   backdrop boxes, each filled evenly (a rectangle, a block, one texel).
 
+A separable part may be cut into cells (:mod:`extract.cells`, ``qian-diagonal``): each line slot has a
+segment, and the pair ``(r, c)`` of segments ``(a, b)`` holds ``s_ab W_row(r) W_col(c)``; the ratios keep
+the marginals, so everything that reads ``W_row`` and ``W_col`` alone stays exact.
+
 File format (``docs/matte-format.md``): a zarr group, no pickle.
 """
 
@@ -25,17 +29,17 @@ import zarr
 from envmatte.errors import MatteError
 from envmatte.registry import check_format
 
-from . import boxes
+from . import boxes, cells
 
 FORMAT = "envmatte-matte"
-VERSION = 2
-#: Versions this envmatte reads: version 1 had no boxes.
-READS = (1, 2)
+VERSION = 3
+#: Versions this envmatte reads: version 1 had no boxes, version 2 no cells.
+READS = (1, 2, 3)
 #: A pixel whose frequency fit leaves more than this relative residual is low-confidence.
 LOW_CONFIDENCE = 0.5
 _ARRAYS = ("mask", "F", "rho", "pixels", "row_index", "row_weight", "col_index", "col_weight", "residual", "capped",
-           "box_index", "box_weight")
-_ADDED = {"box_index": 2, "box_weight": 2}  # array -> the version that added it
+           "box_index", "box_weight", "row_cell", "col_cell", "cell_ratio")
+_ADDED = {"box_index": 2, "box_weight": 2, "row_cell": 3, "col_cell": 3, "cell_ratio": 3}  # array -> version
 
 
 
@@ -60,6 +64,10 @@ class EnvironmentMatte:
         ``(r0, r1, c0, c1)`` of each box, ``r0 = -1`` for unused slots (``R = 0``: none).
     box_weight : (P, c, R) float32
         The weight each box holds, spread evenly over its texels.
+    row_cell, col_cell : (P, c, L) int8
+        Each line slot's segment, -1 for unused slots and pixels without cells (``L = 0``: no cells).
+    cell_ratio : (P, c, q, q) float32
+        ``s_ab`` of the cell of row segment ``a`` and column segment ``b`` (``q = 0``: no cells).
     residual : (P, c, 2) float32
         Relative residual of the method's two fits (rows and columns, coarse and fine, ...).
     capped : (P, c, 2) bool
@@ -80,6 +88,9 @@ class EnvironmentMatte:
     capped: np.ndarray | None = None
     box_index: np.ndarray | None = None
     box_weight: np.ndarray | None = None
+    row_cell: np.ndarray | None = None
+    col_cell: np.ndarray | None = None
+    cell_ratio: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -90,6 +101,9 @@ class EnvironmentMatte:
                 setattr(self, name, np.zeros((P, c, 0), dt))
         if self.box_index is None or self.box_weight is None:
             self.box_index, self.box_weight = boxes.empty(P, c)
+        if self.row_cell is None or self.col_cell is None or self.cell_ratio is None:
+            self.row_cell, self.col_cell = np.zeros((P, c, 0), np.int8), np.zeros((P, c, 0), np.int8)
+            self.cell_ratio = np.zeros((P, c, 0, 0), np.float32)
         if self.residual is None:
             self.residual = np.zeros((P, c, 2), np.float32)
         if self.capped is None:
@@ -125,7 +139,18 @@ class EnvironmentMatte:
             for idx, wgt, table in ((self.row_index, self.row_weight, row_in), (self.col_index, self.col_weight, col_in)):
                 p, j = np.nonzero((idx[:, channel] >= 0) & (wgt[:, channel] > 0))
                 table[p, idx[p, channel, j]] = True
-            out |= row_in[pixel, row] & col_in[pixel, col]
+            lines = row_in[pixel, row] & col_in[pixel, col]
+            if self.cell_ratio.shape[-1]:  # a cell of ratio 0 holds nothing
+                labs = []
+                for idx, seg in ((self.row_index, self.row_cell), (self.col_index, self.col_cell)):
+                    table = np.full((P, self.n), -1, np.int8)
+                    p, j = np.nonzero(seg[:, channel] >= 0)
+                    table[p, idx[p, channel, j]] = seg[p, channel, j]
+                    labs.append(table[pixel, row] if not labs else table[pixel, col])
+                cut = (labs[0] >= 0) & (labs[1] >= 0)
+                ratio = self.cell_ratio[pixel, channel, np.maximum(labs[0], 0), np.maximum(labs[1], 0)]
+                lines &= ~cut | (ratio > 0)
+            out |= lines
         if self.box_index.shape[-2]:
             step = max(1, chunk // self.box_index.shape[-2])
             for i in range(0, len(pixel), step):
@@ -133,6 +158,16 @@ class EnvironmentMatte:
                 out[sl] |= boxes.covers(self.box_index[:, channel], self.box_weight[:, channel], pixel[sl], row[sl],
                                         col[sl])
         return out
+
+    def pair_weights(self, sel, channel: int, L: int | None = None) -> np.ndarray:
+        """``(p, L, L)``: ``W_row W_col`` of pixels ``sel`` over their first ``L`` slots, cells' ratios applied."""
+        L = self.row_index.shape[-1] if L is None else L
+        rw, cw = self.row_weight[sel, channel, :L], self.col_weight[sel, channel, :L]
+        w = rw[:, :, None] * cw[:, None, :]
+        if self.cell_ratio.shape[-1]:
+            w = w * cells.pair_ratios(self.row_cell[sel, channel, :L], self.col_cell[sel, channel, :L],
+                                      self.cell_ratio[sel, channel])
+        return w
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -193,7 +228,7 @@ class EnvironmentMatte:
             sel = np.flatnonzero(bucket == L)
             L = min(int(L), self.row_index.shape[-1])
             # few lines per pixel: gather the L x L texels; many (an oracle): dense W_row^T B W_col
-            dense = L * L > 4 * self.n
+            dense = L * L > 4 * self.n and not self.cell_ratio.shape[-1]
             chunk = max(1, budget // max(1, self.n if dense else L * L, 4 * R))
             for p0 in range(0, len(sel), chunk):
                 sl = sel[p0:p0 + chunk]
@@ -206,7 +241,7 @@ class EnvironmentMatte:
                         wb = np.einsum("pc,pc->p", wr @ B[..., ch], wc)
                     else:
                         vals = B[np.maximum(ri, 0)[:, :, None], np.maximum(ci, 0)[:, None, :], ch]
-                        wb = np.einsum("pi,pj,pij->p", rw, cw, vals)
+                        wb = np.einsum("pij,pij->p", self.pair_weights(sl, ch, L), vals)
                     if R:  # only then: a matte without boxes composites exactly as before
                         wb = wb + boxes.weighted_means(tables[ch], self.box_index[sl, ch], self.box_weight[sl, ch])
                     out[px, ch] = F[px, ch] + rho[px, ch] * wb
@@ -225,7 +260,7 @@ class EnvironmentMatte:
         ri, rw = self.row_index[p, channel], self.row_weight[p, channel]
         ci, cw = self.col_index[p, channel], self.col_weight[p, channel]
         r, c = np.meshgrid(ri[ri >= 0], ci[ci >= 0], indexing="ij")
-        wgt = np.outer(rw[ri >= 0], cw[ci >= 0])
+        wgt = self.pair_weights(slice(p, p + 1), channel)[0][np.ix_(ri >= 0, ci >= 0)]
         _, tex, bw = boxes.texels(self.box_index[p:p + 1, channel], self.box_weight[p:p + 1, channel], self.n)
         rows, cols = np.concatenate([r.ravel(), tex // self.n]), np.concatenate([c.ravel(), tex % self.n])
         return rows, cols, np.concatenate([wgt.ravel(), bw]) * self.rho[y, x, channel]
@@ -235,9 +270,8 @@ class EnvironmentMatte:
         import scipy.sparse as sp
 
         h, w, _ = self.shape
-        ri, rw = self.row_index[:, channel], self.row_weight[:, channel]
-        ci, cw = self.col_index[:, channel], self.col_weight[:, channel]
-        wgt = (rw[:, :, None] * cw[:, None, :]) * self.rho.reshape(-1, self.shape[2])[self.pixels, channel][:, None, None]
+        ri, ci = self.row_index[:, channel], self.col_index[:, channel]
+        wgt = self.pair_weights(slice(None), channel) * self.rho.reshape(-1, self.shape[2])[self.pixels, channel][:, None, None]
         tex = np.maximum(ri, 0)[:, :, None] * self.n + np.maximum(ci, 0)[:, None, :]
         rows = np.broadcast_to(self.pixels[:, None, None], tex.shape)
         keep = wgt > 0

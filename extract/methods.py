@@ -30,10 +30,11 @@ from envmatte.simulate import backdrops, phases
 from envmatte.simulate.plan import (make_block_plan, make_haar_plan, make_plan, make_ramp_plan, make_stripe_plan,
                                     make_sweep_plan)
 
+from .cells import CELLS
 from .chuang import extract_gaussians, sweep_frames
 from .chuang_single import extract_single, ramp_frame
 from .coherent import extract_coherent
-from .diagonal import check_axes, check_base, diagonal_plan, extract_diagonal, frame_profiles
+from .diagonal import check_axes, check_base, check_refit, diagonal_plan, extract_diagonal, frame_profiles
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
 from .peers import extract_wavelets, haar_frames
@@ -244,15 +245,15 @@ PEERS = Method(
     assumes="a sparse Haar wavelet transport, piecewise constant on the finest cells measured (adaptive)",
     refine=refine_haar)
 
-def _diagonal(acq, fg, *, base, max_candidates, max_boxes, progress=True, workers=None, batch=None,
+def _diagonal(acq, fg, *, base, max_candidates, max_boxes, cells, refit, progress=True, workers=None, batch=None,
               **qian_options):
     run = {"progress": progress, "workers": workers, "batch": batch}
     if base == "qian-coherent":  # its supports, not qian's solver and threshold
         base = _coherent(acq, fg, max_lines=qian_options["max_lines"], noise_model=qian_options["noise_model"], **run)
     else:
         base = _qian(acq, fg, **run, **qian_options)
-    return extract_diagonal(acq, fg, base, max_candidates=max_candidates, max_boxes=max_boxes, progress=progress,
-                            workers=workers, batch=batch)
+    return extract_diagonal(acq, fg, base, max_candidates=max_candidates, max_boxes=max_boxes, cells=cells,
+                            refit=refit, progress=progress, workers=workers, batch=batch)
 
 
 QIAN_DIAGONAL = Method(
@@ -267,13 +268,18 @@ QIAN_DIAGONAL = Method(
                 Parameter("max_candidates", 256, "candidate texels (rows x columns) per ambiguous pixel",
                           check=check_positive("max_candidates")),
                 Parameter("max_boxes", 64, "texels kept per ambiguous pixel", check=check_positive("max_boxes")),
+                Parameter("cells", CELLS, "segments per axis of each product's cells (1: products as they are)",
+                          check=check_positive("cells")),
+                Parameter("refit", "cells", "the ambiguous pixels: cells like the others, or texels (the first "
+                          "version)", check=check_refit),
                 Parameter("base", "qian", "row and column weights from: qian or qian-coherent",
                           check=check_base)),
     plan=diagonal_plan,
     needs=lambda acq: (check_families(acq, method="qian-diagonal"), frame_profiles(acq.entries, int(acq.manifest["n"]))),
     extract=_diagonal,
-    assumes="qian's, except that a pixel whose rows and columns both split is any non-negative texel set on "
-            "their cross product")
+    assumes="qian's marginals; a pixel's transport is its product with weight moved between q x q cells "
+            "(refit = texels: a pixel whose rows and columns both split, any non-negative texel set on their "
+            "cross product)")
 
 METHODS = Registry("method", {"qian": QIAN, "qian-coherent": QIAN_COHERENT, "qian-diagonal": QIAN_DIAGONAL, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
                               "chuang": CHUANG, "chuang-single": CHUANG_SINGLE, "peers": PEERS},

@@ -74,15 +74,18 @@ def test_qian_diagonal_recovers_both_spots_where_qian_makes_cross_terms(tmp_path
     T, _ = two_spot_transport(12, N, rng)
     path = composed_acquisition(tmp_path / "a", p.frames, N, T, np.full(12, 0.02), width=6)
     q = extract(path, method="qian", mask="all", threshold=0.1, progress=False)
-    d = extract(path, method="qian-diagonal", mask="all", progress=False)
     truth = T.toarray()
-    tq, td = q.transport().toarray()[q.pixels], d.transport().toarray()[d.pixels]
+    tq = q.transport().toarray()[q.pixels]
     # qian: the product of the two rows and two columns, 4/9 of the weight on the two ghosts (derived in
-    # tests/test_separability.py); qian-diagonal: the truth, to the float32 matte's precision
+    # tests/test_separability.py); qian-diagonal: the truth, to the float32 matte's precision, by cells (the
+    # two rows, weights 2/3 and 1/3, fall in segments 1 and 3 of 4, the columns too) and by texels
     ghost = np.abs(tq - truth).sum(axis=1) / (2 * truth.sum(axis=1))
     assert np.median(ghost) == pytest.approx(4 / 9, abs=0.02)
-    np.testing.assert_allclose(td, truth, atol=1e-4)
-    assert d.meta["ambiguous"] == 1.0
+    for refit in ("cells", "texels"):
+        d = extract(path, method="qian-diagonal", mask="all", refit=refit, progress=False)
+        np.testing.assert_allclose(d.transport().toarray()[d.pixels], truth, atol=1e-4)
+        assert d.meta["ambiguous"] == 1.0
+        assert (d.meta["cut"], d.meta["refit"]) == ((1.0, 0.0) if refit == "cells" else (0.0, 1.0))
 
 
 def test_qian_diagonal_on_coherent_supports(tmp_path, rng):

@@ -1,0 +1,160 @@
+"""Cells: a tilted or bent footprint as ``q x q`` rescaled pieces of its product (``qian-diagonal``).
+
+Eq. (4) rebuilds a pixel's transport as the product ``W_row W_col`` of its marginals: an axis-aligned
+box, whatever the footprint's shape (a glossy lobe tilted across the backdrop is smeared into its bounding
+box). Cut the row lines into ``q`` segments of equal weight (``R_a``, in line order) and the columns
+likewise (``C_b``); the transport
+
+    W(r, c) = s_ab W_row(r) W_col(c),   r in R_a, c in C_b,                       (cells)
+
+keeps the product's shape within each cell (its averaging of the paths that made the marginals) and moves
+weight between cells with ``q^2`` ratios ``s_ab``. The cell masses ``M_ab = s_ab W_row(R_a) W_col(C_b)``
+are kept on the marginals (rows of ``M`` sum to ``W_row(R_a)``, columns to ``W_col(C_b)``), so the row and
+column frames are fitted exactly as before and only the diagonal frames, which see ``r + c`` (or
+``r - c``), decide the ratios: a tilted lobe lights fewer diagonal lines than its box. ``s = 1`` is the
+product.
+
+Choices (the paper has none: this is its future work): segments by equal weight (quantiles of the
+cumulative marginal), so that neighbouring pixels' cells line up; the masses by non-negative least squares
+with the marginals as heavily weighted equations, then made exact by iterative proportional fitting; the
+cells replace the product only where the Bayesian information criterion prefers them (``(q - 1)^2`` extra
+parameters: the marginal-preserving directions), since most pixels' frames cannot tell a tilt from noise.
+Measured on `pie-pan` at 128 x 128, n = 1024, sigma 0.1 on the true marginals: q = 3 / 4 / 5 give 0.84x /
+0.77x / 0.76x the separable oracle's MSE at 1024 spp and 0.98x / 0.97x / 0.97x at 64 spp (docs/methods.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import nnls
+
+#: Segments per axis (``q``): 4 measured best on the pie pan (5 no better, 3 a little worse).
+CELLS = 4
+#: Weight of the marginal equations against the frames' (relative: both are in units of the pixel's weight).
+_MARGINAL_WEIGHT = 1e3
+
+
+def segments(weight: np.ndarray, q: int) -> np.ndarray:
+    """Segment ``0 .. q - 1`` of each line (by its weight's midpoint in the cumulative marginal), -1 where zero.
+
+    ``weight`` ``(L,)`` are the line weights in line order; the segments are contiguous runs of lines
+    holding about ``1/q`` of the weight each.
+    """
+    lab = np.full(len(weight), -1, np.int8)
+    nz = np.flatnonzero(weight > 0)
+    if not len(nz):
+        return lab
+    w = weight[nz].astype(float)
+    mid = (np.cumsum(w) - 0.5 * w) / w.sum()
+    lab[nz] = np.clip((mid * q).astype(int), 0, q - 1)
+    return lab
+
+
+def _line_response(ra, cb, axis: str, r0: int, c0: int, n: int):
+    """``(first line, weights)``: the diagonal (or anti-diagonal) lines that ``ra`` x ``cb`` lights.
+
+    ``ra`` covers rows ``r0 ..``, ``cb`` columns ``c0 ..`` (dense runs); a texel ``(r, c)`` lies on line
+    ``r + c`` (``diag``) or ``r - c + n - 1`` (``anti``).
+    """
+    if axis == "diag":
+        return r0 + c0, np.convolve(ra, cb)
+    return r0 - (c0 + len(cb) - 1) + n - 1, np.convolve(ra, cb[::-1])
+
+
+def design(rows: np.ndarray, rw: np.ndarray, rlab: np.ndarray, cols: np.ndarray, cw: np.ndarray,
+           clab: np.ndarray, q: int, axes, profiles, n: int) -> np.ndarray:
+    """``X[j, a q + b]``: frame ``j``'s mean pattern over cell ``(a, b)``'s product (its weight normalised to 1).
+
+    ``rows``, ``rw``, ``rlab``: a pixel's row lines (ascending), weights and segments; the same for columns;
+    ``axes`` and ``profiles`` the diagonal frames' (:func:`extract.diagonal.frame_profiles`).
+    """
+    r0, c0 = int(rows[0]), int(cols[0])
+    X = np.zeros((len(axes), q * q))
+    for a in range(q):
+        ra = np.zeros(int(rows[-1]) - r0 + 1)
+        ra[rows - r0] = np.where(rlab == a, rw, 0.0)
+        for b in range(q):
+            cb = np.zeros(int(cols[-1]) - c0 + 1)
+            cb[cols - c0] = np.where(clab == b, cw, 0.0)
+            mass = ra.sum() * cb.sum()
+            if mass <= 0:
+                continue
+            for axis in set(axes):
+                lo, resp = _line_response(ra, cb, axis, r0, c0, n)
+                on = [j for j, ax in enumerate(axes) if ax == axis]
+                X[on, a * q + b] = np.stack([profiles[j][lo:lo + len(resp)] for j in on]) @ resp / mass
+    return X
+
+
+def proportional_fit(M: np.ndarray, row_sums: np.ndarray, col_sums: np.ndarray, sweeps: int = 100) -> np.ndarray:
+    """``M`` (non-negative) rescaled to the given row and column sums (iterative proportional fitting)."""
+    M = M.astype(float).copy()
+    for _ in range(sweeps):
+        s = M.sum(axis=1)
+        M *= np.where(s > 0, row_sums / np.maximum(s, 1e-300), 0.0)[:, None]
+        s = M.sum(axis=0)
+        M *= np.where(s > 0, col_sums / np.maximum(s, 1e-300), 0.0)[None, :]
+        if np.abs(M.sum(axis=1) - row_sums).max() < 1e-12:
+            break
+    return M
+
+
+def _bic(rss: float, frames: int, params: int) -> float:
+    return frames * np.log(max(rss, 1e-300) / frames) + params * np.log(frames)
+
+
+def fit_cells(y: np.ndarray, X: np.ndarray, row_mass: np.ndarray, col_mass: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Cell ratios ``s`` ``(q, q)`` from the diagonal frames ``y = X vec(M)``, and whether they beat the product.
+
+    ``row_mass``, ``col_mass``: the segments' weights (``W_row(R_a)``, ``W_col(C_b)``, each summing to 1).
+    Returns ``s = 1`` where the cells are empty or the Bayesian information criterion prefers the product.
+    """
+    q = len(row_mass)
+    P = np.outer(row_mass, col_mass)
+    ones = (P > 0).astype(float)
+    E = np.zeros((2 * q, q * q))
+    for a in range(q):
+        E[a, a * q:(a + 1) * q] = 1.0
+        E[q + a, a::q] = 1.0
+    A = np.vstack([X, _MARGINAL_WEIGHT * E])
+    b = np.concatenate([y, _MARGINAL_WEIGHT * np.concatenate([row_mass, col_mass])])
+    M, _ = nnls(A, b, maxiter=50 * q * q)
+    M = proportional_fit(M.reshape(q, q), row_mass, col_mass)
+    rss_cells = float(((X @ M.ravel() - y) ** 2).sum())
+    rss_product = float(((X @ P.ravel() - y) ** 2).sum())
+    if _bic(rss_cells, len(y), (q - 1) ** 2) >= _bic(rss_product, len(y), 0):
+        return ones, False
+    return np.where(P > 0, M / np.maximum(P, 1e-300), 0.0), True
+
+
+def pixel_cells(y, ri, rw, ci, cw, q: int, axes, profiles, n: int):
+    """One pixel's cells from its line slots: ``(row segments (L,), column segments (L,), s (q, q), used)``.
+
+    ``ri``, ``rw`` (``(L,)``, -1 for unused slots) are the matte's row lines and weights, likewise ``ci``,
+    ``cw``; segments are -1 on unused slots. ``y``: the diagonal frames in units of ``(C - F) / rho``.
+    """
+    rlab_out, clab_out = np.full(len(ri), -1, np.int8), np.full(len(ci), -1, np.int8)
+    rok, cok = (ri >= 0) & (rw > 0), (ci >= 0) & (cw > 0)
+    if rok.sum() < 2 or cok.sum() < 2:
+        return rlab_out, clab_out, np.ones((q, q)), False
+    ro, co = np.flatnonzero(rok)[np.argsort(ri[rok])], np.flatnonzero(cok)[np.argsort(ci[cok])]
+    rws, cws = rw[ro] / rw[ro].sum(), cw[co] / cw[co].sum()
+    rlab, clab = segments(rws, q), segments(cws, q)
+    X = design(ri[ro], rws, rlab, ci[co], cws, clab, q, axes, profiles, n)
+    rmass = np.bincount(rlab, rws, minlength=q)
+    cmass = np.bincount(clab, cws, minlength=q)
+    s, used = fit_cells(y, X, rmass, cmass)
+    rlab_out[ro], clab_out[co] = rlab, clab
+    return rlab_out, clab_out, s, used
+
+
+def pair_ratios(row_cell: np.ndarray, col_cell: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """``(p, L, L')``: the ratio ``s`` of each (row slot, column slot) pair, 1 where a pixel has no cells.
+
+    ``row_cell`` ``(p, L)`` and ``col_cell`` ``(p, L')`` are the slots' segments (-1: unused, or no cells),
+    ``ratio`` ``(p, q, q)`` the pixels' ``s``.
+    """
+    has = (row_cell >= 0).any(axis=1) & (col_cell >= 0).any(axis=1)
+    p = np.arange(len(row_cell))[:, None, None]
+    s = ratio[p, np.maximum(row_cell, 0)[:, :, None], np.maximum(col_cell, 0)[:, None, :]]
+    return np.where(has[:, None, None], s, 1.0).astype(np.float32)
