@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envmatte.extract import boxes, weights
+from envmatte.extract import boxes, cells, weights
 from envmatte.extract.matte import EnvironmentMatte
 from envmatte.simulate.acquisition import Acquisition, open_acquisition
 from envmatte.simulate.compose import block_sums, marginal_operators
@@ -78,3 +78,42 @@ def block_oracle_matte(acquisition, blocks: int, mask=None) -> EnvironmentMatte:
     return EnvironmentMatte(mask=fg, F=truth["F"][:], rho=truth["rho"][:], pixels=px.astype(np.int64), n=n,
                             channels=list(acq.manifest["channels"]), box_index=index, box_weight=weight,
                             meta={"method": "block-oracle", "blocks": blocks})
+
+
+def cell_oracle_matte(acquisition, q: int, mask=None) -> EnvironmentMatte:
+    """The separable oracle cut into ``q x q`` cells holding the true transport's own mass: the ceiling of
+    ``qian-diagonal``'s cells (:mod:`extract.cells`).
+
+    Segments are those :func:`extract.cells.segments` makes of the true marginals; each cell's ratio is the
+    true mass in it over the product's, so its composite is what perfect cell weights give.
+    """
+    matte = oracle_matte(acquisition, 0.0, mask)
+    acq = acquisition if isinstance(acquisition, Acquisition) else open_acquisition(acquisition)
+    P, c, L = matte.row_index.shape
+    n = matte.n
+    row_cell, col_cell = np.full((P, c, L), -1, np.int8), np.full((P, c, L), -1, np.int8)
+    ratio = np.zeros((P, c, q, q), np.float32)
+    for ch in range(c):
+        tables = []
+        for idx, wgt, seg in ((matte.row_index, matte.row_weight, row_cell),
+                              (matte.col_index, matte.col_weight, col_cell)):
+            table = np.full((P, n), -1, np.int8)
+            for p in range(P):  # segments in line order (the oracle's slots are by weight)
+                ok = idx[p, ch] >= 0
+                order = np.flatnonzero(ok)[np.argsort(idx[p, ch][ok])]
+                seg[p, ch, order] = cells.segments(wgt[p, ch, order].astype(float), q)
+                table[p, idx[p, ch, order]] = seg[p, ch, order]
+            tables.append(table)
+        T = acq.transport(ch)[matte.pixels].tocoo()
+        a, b = tables[0][T.row, T.col // n], tables[1][T.row, T.col % n]
+        on = (a >= 0) & (b >= 0)
+        mass = np.zeros((P, q, q))
+        np.add.at(mass, (T.row[on], a[on], b[on]), T.data[on])
+        total = np.maximum(mass.sum(axis=(1, 2), keepdims=True), 1e-300)
+        rmass = np.stack([np.where(row_cell[:, ch] == k, matte.row_weight[:, ch], 0).sum(1) for k in range(q)], 1)
+        cmass = np.stack([np.where(col_cell[:, ch] == k, matte.col_weight[:, ch], 0).sum(1) for k in range(q)], 1)
+        product = rmass[:, :, None] * cmass[:, None, :]
+        ratio[:, ch] = np.where(product > 0, (mass / total) / np.maximum(product, 1e-300), 0.0)
+    matte.row_cell, matte.col_cell, matte.cell_ratio = row_cell, col_cell, ratio
+    matte.meta = {"method": "cell-oracle", "cells": q}
+    return matte

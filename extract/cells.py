@@ -19,8 +19,8 @@ cumulative marginal), so that neighbouring pixels' cells line up; the masses by 
 with the marginals as heavily weighted equations, then made exact by iterative proportional fitting; the
 cells replace the product only where the Bayesian information criterion prefers them (``(q - 1)^2`` extra
 parameters: the marginal-preserving directions), since most pixels' frames cannot tell a tilt from noise.
-Measured on `pie-pan` at 128 x 128, n = 1024, sigma 0.1 on the true marginals: q = 3 / 4 / 5 give 0.84x /
-0.77x / 0.76x the separable oracle's MSE at 1024 spp and 0.98x / 0.97x / 0.97x at 64 spp (docs/methods.md).
+Measured against texels and the separable oracle on four scenes by ``experiments/diagonal_cells.py``
+(docs/methods.md).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import nnls
 
-#: Segments per axis (``q``): 4 measured best on the pie pan (5 no better, 3 a little worse).
+#: Segments per axis (``q``): 4 measured best of 3, 4 and 6 on the pie pan and the goblet on the pan.
 CELLS = 4
 #: Weight of the marginal equations against the frames' (relative: both are in units of the pixel's weight).
 _MARGINAL_WEIGHT = 1e3
@@ -158,3 +158,12 @@ def pair_ratios(row_cell: np.ndarray, col_cell: np.ndarray, ratio: np.ndarray) -
     p = np.arange(len(row_cell))[:, None, None]
     s = ratio[p, np.maximum(row_cell, 0)[:, :, None], np.maximum(col_cell, 0)[:, None, :]]
     return np.where(has[:, None, None], s, 1.0).astype(np.float32)
+
+
+def ratios_or_one(row_cell: np.ndarray, col_cell: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """``(p, q, q)``: each pixel's ``s``, and for a pixel without cells (every slot -1, so every line counts
+    as segment 0) 1 at ``(0, 0)`` and 0 elsewhere: the product."""
+    has = (row_cell >= 0).any(axis=1) & (col_cell >= 0).any(axis=1)
+    one = np.zeros(ratio.shape[1:])
+    one[0, 0] = 1.0
+    return np.where(has[:, None, None], ratio, one)

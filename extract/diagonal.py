@@ -202,4 +202,5 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
     return type(base)(mask=base.mask, F=base.F, rho=base.rho, pixels=base.pixels, row_index=base.row_index,
                       row_weight=row_weight, col_index=base.col_index, col_weight=col_weight,
                       residual=base.residual, capped=base.capped, box_index=box_index, box_weight=box_weight,
-                      row_cell=row_cell, col_cell=col_cell, cell_ratio=cell_ratio, n=base.n, channels=base.channels, meta=meta)
+                      row_cell=row_cell, col_cell=col_cell, cell_ratio=cell_ratio, n=base.n, channels=base.channels,
+                      meta=meta)

@@ -29,7 +29,7 @@ import zarr
 from envmatte.errors import MatteError
 from envmatte.registry import check_format
 
-from . import boxes, cells
+from . import boxes, cells, compositing
 
 FORMAT = "envmatte-matte"
 VERSION = 3
@@ -179,24 +179,6 @@ class EnvironmentMatte:
         unknowns than the frames determine (``M`` below the sparsity)."""
         return (self.residual.max(axis=-1) > LOW_CONFIDENCE) | self.capped.any(axis=-1)
 
-    def _background(self, background) -> np.ndarray:
-        B = np.asarray(background, dtype=np.float32)
-        c = self.shape[2]
-        if B.ndim == 2:
-            B = np.repeat(B[..., None], c, axis=-1)
-        if B.shape[:2] != (self.n, self.n):
-            B = _resize(B, self.n, self.n)
-        if B.shape[2] != c:
-            if B.shape[2] == 3 and c == 1:
-                B = B.mean(axis=-1, keepdims=True)
-            else:
-                msg = f"background has {B.shape[2]} channels, the matte {c}"
-                raise MatteError(msg)
-        if not np.all(np.isfinite(B)):
-            msg = "background holds NaN or Inf"
-            raise MatteError(msg)
-        return B
-
     def composite(self, background, outside=None, budget: int = 1 << 24) -> np.ndarray:
         """The object in front of a new background, Eq. (1) with Eq. (4).
 
@@ -214,38 +196,7 @@ class EnvironmentMatte:
         -------
         ndarray, shape (h, w, c), float32
         """
-        B = self._background(background)
-        h, w, c = self.shape
-        out = (_resize(B, h, w) if outside is None else np.asarray(outside, np.float32)).reshape(h * w, c).copy()
-        F, rho = self.F.reshape(-1, c), self.rho.reshape(-1, c)
-        R = self.box_index.shape[-2]
-        tables = [boxes.summed_area(B[..., ch]) for ch in range(c)] if R else None
-        # the line arrays are padded to the pixel with most lines (64 slots, 5 used on a typical goblet pixel):
-        # pixels go in buckets of their own count (powers of two), each gathering only its slots
-        used = np.maximum(_slots_used(self.row_index), _slots_used(self.col_index))
-        bucket = np.where(used > 0, 2 ** np.ceil(np.log2(np.maximum(used, 1))), 0).astype(int)
-        for L in np.unique(bucket):
-            sel = np.flatnonzero(bucket == L)
-            L = min(int(L), self.row_index.shape[-1])
-            # few lines per pixel: gather the L x L texels; many (an oracle): dense W_row^T B W_col
-            dense = L * L > 4 * self.n and not self.cell_ratio.shape[-1]
-            chunk = max(1, budget // max(1, self.n if dense else L * L, 4 * R))
-            for p0 in range(0, len(sel), chunk):
-                sl = sel[p0:p0 + chunk]
-                px = self.pixels[sl]
-                for ch in range(c):
-                    ri, rw = self.row_index[sl, ch, :L], self.row_weight[sl, ch, :L]
-                    ci, cw = self.col_index[sl, ch, :L], self.col_weight[sl, ch, :L]
-                    if dense:
-                        wr, wc = _dense_lines(ri, rw, self.n), _dense_lines(ci, cw, self.n)
-                        wb = np.einsum("pc,pc->p", wr @ B[..., ch], wc)
-                    else:
-                        vals = B[np.maximum(ri, 0)[:, :, None], np.maximum(ci, 0)[:, None, :], ch]
-                        wb = np.einsum("pij,pij->p", self.pair_weights(sl, ch, L), vals)
-                    if R:  # only then: a matte without boxes composites exactly as before
-                        wb = wb + boxes.weighted_means(tables[ch], self.box_index[sl, ch], self.box_weight[sl, ch])
-                    out[px, ch] = F[px, ch] + rho[px, ch] * wb
-        return out.reshape(h, w, c)
+        return compositing.composite(self, background, outside, budget)
 
     def sources(self, y: int, x: int, channel: int = 0):
         """Contributing backdrop texels of pixel ``(y, x)``: ``(rows, cols, weights)`` of ``rho W``.
@@ -271,13 +222,13 @@ class EnvironmentMatte:
 
         h, w, _ = self.shape
         ri, ci = self.row_index[:, channel], self.col_index[:, channel]
-        wgt = self.pair_weights(slice(None), channel) * self.rho.reshape(-1, self.shape[2])[self.pixels, channel][:, None, None]
+        rho = self.rho.reshape(-1, self.shape[2])[self.pixels, channel]
+        wgt = self.pair_weights(slice(None), channel) * rho[:, None, None]
         tex = np.maximum(ri, 0)[:, :, None] * self.n + np.maximum(ci, 0)[:, None, :]
         rows = np.broadcast_to(self.pixels[:, None, None], tex.shape)
         keep = wgt > 0
         bp, btex, bw = boxes.texels(self.box_index[:, channel], self.box_weight[:, channel], self.n)
-        rho_p = self.rho.reshape(-1, self.shape[2])[self.pixels, channel]
-        data = np.concatenate([wgt[keep], bw * rho_p[bp]]).astype(wgt.dtype)
+        data = np.concatenate([wgt[keep], bw * rho[bp]]).astype(wgt.dtype)
         ij = (np.concatenate([rows[keep], self.pixels[bp]]), np.concatenate([tex[keep], btex]))
         return sp.csr_matrix((data, ij), shape=(h * w, self.n * self.n))
 
@@ -326,28 +277,3 @@ def load_matte(path: str | os.PathLike) -> EnvironmentMatte:
         raise MatteError(msg)
     arrays = {a: g[a][:] for a in wanted}  # older versions: the later parts stay empty
     return EnvironmentMatte(**arrays, n=int(attrs["n"]), channels=list(attrs["channels"]), meta=attrs.get("meta", {}))
-
-
-def _slots_used(index: np.ndarray) -> np.ndarray:
-    """``(P, c, L)`` line indices (-1: padding) -> ``(P,)``: one past each pixel's last used slot, any channel."""
-    if not index.size:  # no pixels, or no line slots (a matte of boxes)
-        return np.zeros(len(index), int)
-    valid = index >= 0
-    last = index.shape[-1] - np.argmax(valid[..., ::-1], axis=-1)
-    return np.where(valid.any(axis=-1), last, 0).max(axis=-1)
-
-
-def _dense_lines(index: np.ndarray, weight: np.ndarray, n: int) -> np.ndarray:
-    """``(P, L)`` sparse line weights to dense ``(P, n)``."""
-    out = np.zeros((len(index), n), np.float32)
-    p, j = np.nonzero(index >= 0)
-    out[p, index[p, j]] = weight[p, j]
-    return out
-
-
-def _resize(img: np.ndarray, h: int, w: int) -> np.ndarray:
-    """Nearest-neighbour resampling of ``(H, W, c)`` to ``(h, w, c)``."""
-    H, W = img.shape[:2]
-    ys = np.minimum((np.arange(h) + 0.5) * H / h, H - 1).astype(int)
-    xs = np.minimum((np.arange(w) + 0.5) * W / w, W - 1).astype(int)
-    return img[ys][:, xs]

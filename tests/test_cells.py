@@ -106,9 +106,10 @@ def _dense(m, p, n):
     return W
 
 
-def test_a_matte_with_cells_composites_transports_and_covers_as_its_texels(tmp_path, rng):
-    m = _cell_matte(rng)
-    n, P = m.n, len(m.pixels)
+@pytest.mark.parametrize("n", [16, 8])  # 6 x 6 slots gathered; against 4 n = 32, the dense path by segments
+def test_a_matte_with_cells_composites_transports_and_covers_as_its_texels(tmp_path, rng, n):
+    m = _cell_matte(rng, n=n)
+    P = len(m.pixels)
     W = np.stack([_dense(m, p, n) for p in range(P)])
     B = rng.uniform(size=(n, n))
     ref = m.F.reshape(-1) + m.rho.reshape(-1) * np.einsum("prc,rc->p", W, B)

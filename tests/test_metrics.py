@@ -73,3 +73,38 @@ def test_mask_iou_and_psnr():
     assert mask_iou(a, b) == pytest.approx(4 / 12)
     assert mask_iou(np.zeros(3, bool), np.zeros(3, bool)) == 1.0
     assert psnr(0.01) == pytest.approx(20.0) and psnr(0.0) == float("inf")
+
+
+def test_cell_oracle_holds_the_true_mass_of_every_cell_and_the_true_marginals(scene_acq):
+    from envmatte.evaluate.oracle import cell_oracle_matte
+
+    fg = scene_acq.truth["mask"][:]
+    sep = oracle_matte(scene_acq, threshold=0.0)
+    assert np.abs(cell_oracle_matte(scene_acq, 1).composite(np.eye(64)) - sep.composite(np.eye(64))).max() < 1e-5
+    m = cell_oracle_matte(scene_acq, 3)
+    n, P = m.n, len(m.pixels)
+    W = m.transport(0).toarray()[m.pixels].reshape(P, n, n)
+    T = scene_acq.transport(0).toarray()[m.pixels].reshape(P, n, n)
+    np.testing.assert_allclose(W.sum(axis=2), T.sum(axis=2), atol=1e-5)  # the row marginals kept
+    np.testing.assert_allclose(W.sum(axis=1), T.sum(axis=1), atol=1e-5)
+    cut = 0
+    for p in range(P):  # each cell's mass: the truth's
+        ok = (m.row_index[p, 0] >= 0) & (m.row_cell[p, 0] >= 0)
+        seg_r = np.full(n, -1)
+        seg_r[m.row_index[p, 0, ok]] = m.row_cell[p, 0, ok]
+        ok = (m.col_index[p, 0] >= 0) & (m.col_cell[p, 0] >= 0)
+        seg_c = np.full(n, -1)
+        seg_c[m.col_index[p, 0, ok]] = m.col_cell[p, 0, ok]
+        for a in range(3):
+            for b in range(3):
+                cell = np.ix_(seg_r == a, seg_c == b)
+                assert W[p][cell].sum() == pytest.approx(T[p][cell].sum(), abs=1e-5)
+        cut += len(set(seg_r[seg_r >= 0])) > 1
+    assert cut > P // 2  # most pixels really have several segments
+    # closer to the capture's own composite than the product, on the truth's checkerboards
+    from envmatte.evaluate.separability import _capture_composites
+
+    for B, exact in _capture_composites(scene_acq):
+        e_cells = float(((m.composite(B) - exact) ** 2)[fg].mean())
+        e_sep = float(((sep.composite(B) - exact) ** 2)[fg].mean())
+        assert e_cells < e_sep
