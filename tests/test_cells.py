@@ -164,3 +164,22 @@ def test_pair_ratios_is_one_without_cells():
     assert out.shape == (2, 3, 3) and np.all(out == 1.0)
     with pytest.raises(IndexError):
         cells.pair_ratios(np.full((1, 2), 5, np.int8), np.zeros((1, 2), np.int8), np.zeros((1, 2, 2)))
+
+
+@pytest.mark.parametrize("axis", ["diag", "anti"])
+def test_design_is_each_cells_mean_pattern_texel_by_texel(axis):
+    rng = np.random.default_rng(4)
+    n, q = 16, 3
+    rows, cols = np.sort(rng.choice(n, 6, replace=False)), np.sort(rng.choice(n, 5, replace=False))
+    rw, cw = rng.uniform(0.1, 1, 6), rng.uniform(0.1, 1, 5)
+    rw, cw = rw / rw.sum(), cw / cw.sum()
+    rlab, clab = cells.segments(rw, q), cells.segments(cw, q)
+    profiles = [rng.uniform(size=2 * n) for _ in range(4)]
+    X = cells.design(rows, rw, rlab, cols, cw, clab, q, [axis] * 4, profiles, n)
+    line = (lambda r, c: r + c) if axis == "diag" else (lambda r, c: r - c + n - 1)
+    for j, prof in enumerate(profiles):
+        for a in range(q):
+            for b in range(q):
+                w = np.outer(np.where(rlab == a, rw, 0), np.where(clab == b, cw, 0))
+                ref = sum(w[i, k] * prof[line(rows[i], cols[k])] for i in range(6) for k in range(5)) / w.sum()
+                assert X[j, a * q + b] == pytest.approx(ref, rel=1e-12)
