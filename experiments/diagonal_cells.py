@@ -75,7 +75,7 @@ def main() -> None:
             r = evaluate(matte, acq)
             print(f"| {scene} | {args.spp} | {name} | {r['mse']:.6f} | {r['mse'] / r['oracle_mse']:.3f} | "
                   f"{r['oracle_mse']:.6f} | {r.get('image_mse', float('nan')):.5f} | {r['ghost_weight']:.3f} | "
-                  f"{matte.meta.get('refit', 0.0):.3f} | {matte.meta.get('cut', 0.0):.3f} | {seconds:.0f} |",
+                  f"{matte.meta.get('refitted', 0.0):.3f} | {matte.meta.get('cut', 0.0):.3f} | {seconds:.0f} |",
                   flush=True)
 
 

@@ -31,8 +31,9 @@ def main() -> None:
     print("| scene | run | sigma | images | MSE | / oracle | separable oracle | capture_mse | test-image MSE "
           "| ghost weight | W1 px | extraction s |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['scene']} | {label(r)} | {r.get('sigma_requested', r['sigma']):g} | {r['images']} | {r['mse']:.5f} | {r['mse'] / r['oracle_mse']:.3f} | "
-              f"{r['oracle_mse']:.5f} | {r['capture_mse']:.5f} | {r['image_mse']:.5f} | {r['ghost_weight']:.3f} | "
+        sigma = r.get("sigma_requested", r["sigma"])
+        print(f"| {r['scene']} | {label(r)} | {sigma:g} | {r['images']} | {r['mse']:.5f} | "
+              f"{r['mse'] / r['oracle_mse']:.3f} | {r['oracle_mse']:.5f} | {r['capture_mse']:.5f} | {r['image_mse']:.5f} | {r['ghost_weight']:.3f} | "
               f"{r['transport_w1_px']:.2f} | {r['extract_seconds']:.0f} |")
 
 

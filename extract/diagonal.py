@@ -162,11 +162,11 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
                         if used:
                             out["row_cell"][b, ch], out["col_cell"][b, ch], out["cell_ratio"][b, ch] = rl, cl, ratio
                     continue
-                r, cc, w, refit = fit_texels(y, base.row_index[i, ch], base.row_weight[i, ch],
-                                             base.col_index[i, ch], base.col_weight[i, ch], axes, profiles, n,
-                                             max_candidates)
-                out["refit"][b, ch] = refit
-                if not refit:
+                r, cc, w, kept = fit_texels(y, base.row_index[i, ch], base.row_weight[i, ch],
+                                            base.col_index[i, ch], base.col_weight[i, ch], axes, profiles, n,
+                                            max_candidates)
+                out["refit"][b, ch] = kept
+                if not kept:
                     continue  # the product explains the frames: the lines stay
                 top = np.argsort(-w)[:R]
                 top = top[w[top] > 0]
@@ -175,30 +175,31 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
         return out
 
     h, w, _ = acq.shape
-    refit = np.zeros(h * w, bool)
+    todo = np.zeros(h * w, bool)
     # every pixel when cutting cells (any pixel may be tilted), else only those refitted on texels
-    refit[base.pixels[texels.any(axis=1) | bool(q)]] = True
+    todo[base.pixels[texels.any(axis=1) | bool(q)]] = True
     extra = {} if batch is None else {"batch": batch}
-    _, _, px, parts = stream_pixels(acq, refit.reshape(h, w), solve, desc="refitting (qian-diagonal)",
+    _, _, px, parts = stream_pixels(acq, todo.reshape(h, w), solve, desc="refitting (qian-diagonal)",
                                     progress=progress, workers=workers, with_pixels=True, processes=True, **extra)
     P = len(base.pixels)
     box_index = np.full((P, c, R, 4), -1, np.int32)
     box_weight = np.zeros((P, c, R), np.float32)
     rows = np.array([where[int(p)] for p in px], dtype=np.int64)
-    refit = np.zeros_like(amb)
+    refitted = np.zeros_like(amb)
     row_cell, col_cell = np.full((P, c, L if q else 0), -1, np.int8), np.full((P, c, L if q else 0), -1, np.int8)
     cell_ratio = np.ones((P, c, q, q), np.float32)
     if len(rows):
-        box_index[rows], box_weight[rows], refit[rows] = parts["box_index"], parts["box_weight"], parts["refit"]
+        box_index[rows], box_weight[rows], refitted[rows] = parts["box_index"], parts["box_weight"], parts["refit"]
         if q:
             row_cell[rows], col_cell[rows], cell_ratio[rows] = parts["row_cell"], parts["col_cell"], parts["cell_ratio"]
     cut = (row_cell >= 0).any(axis=-1) & (col_cell >= 0).any(axis=-1) if q else np.zeros_like(amb)
     # a refitted pixel's transport is its boxes alone: its lines would add the cross terms back
     row_weight, col_weight = base.row_weight.copy(), base.col_weight.copy()
-    row_weight[refit], col_weight[refit] = 0.0, 0.0
+    row_weight[refitted], col_weight[refitted] = 0.0, 0.0
+    # fractions of the pixels (the options refit and cells stay as given in the extraction's meta)
     meta = dict(base.meta, ambiguous=float(amb.mean()) if amb.size else 0.0,
-                refit=float(refit.mean()) if refit.size else 0.0, cells=q, cut=float(cut.mean()) if cut.size else 0.0,
-                m=len(idx))
+                refitted=float(refitted.mean()) if refitted.size else 0.0,
+                cut=float(cut.mean()) if cut.size else 0.0, m=len(idx))
     return type(base)(mask=base.mask, F=base.F, rho=base.rho, pixels=base.pixels, row_index=base.row_index,
                       row_weight=row_weight, col_index=base.col_index, col_weight=col_weight,
                       residual=base.residual, capped=base.capped, box_index=box_index, box_weight=box_weight,

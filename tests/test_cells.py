@@ -69,7 +69,7 @@ def test_qian_diagonal_recovers_a_tilted_footprint_that_qian_smears_into_its_box
     off = np.abs(tq - truth).sum(axis=1) / (2 * truth.sum(axis=1))
     np.testing.assert_allclose(off, 3 / 4, atol=1e-3)
     np.testing.assert_allclose(td, truth, atol=1e-4)  # the cells: the truth (float32 matte)
-    assert d.meta["cut"] == 1.0 and d.meta["cells"] == 4
+    assert d.meta["cut"] == 1.0 and d.meta["cells"] == 4 and d.meta["refit"] == "cells"
     # the marginals the cells keep are the product's
     np.testing.assert_array_equal(d.row_weight, q.row_weight)
     off = extract(path, method="qian-diagonal", mask="all", base="qian-coherent", cells=1, progress=False)

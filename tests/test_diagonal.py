@@ -85,7 +85,8 @@ def test_qian_diagonal_recovers_both_spots_where_qian_makes_cross_terms(tmp_path
         d = extract(path, method="qian-diagonal", mask="all", refit=refit, progress=False)
         np.testing.assert_allclose(d.transport().toarray()[d.pixels], truth, atol=1e-4)
         assert d.meta["ambiguous"] == 1.0
-        assert (d.meta["cut"], d.meta["refit"]) == ((1.0, 0.0) if refit == "cells" else (0.0, 1.0))
+        assert (d.meta["cut"], d.meta["refitted"]) == ((1.0, 0.0) if refit == "cells" else (0.0, 1.0))
+        assert d.meta["refit"] == refit
 
 
 def test_qian_diagonal_on_coherent_supports(tmp_path, rng):
