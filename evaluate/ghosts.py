@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from envmatte.extract.cells import ratios_or_one
+
 from .separability import BLOCK
 
 
@@ -69,10 +71,8 @@ def _separable_cells(matte, sel, channel, cells, block):
         return _line_cells(ri, rw, cells, block)[:, None], _line_cells(ci, cw, cells, block)[:, None], \
             np.ones((len(sel), 1, 1))
     rl, cl = matte.row_cell[sel, channel], matte.col_cell[sel, channel]
-    has = (rl >= 0).any(axis=1) & (cl >= 0).any(axis=1)
-    rl, cl = np.where(has[:, None], np.maximum(rl, 0), 0), np.where(has[:, None], np.maximum(cl, 0), 0)
-    S = np.where(has[:, None, None], matte.cell_ratio[sel, channel].astype(float), 0.0)
-    S[~has, 0, 0] = 1.0
+    S = ratios_or_one(rl, cl, matte.cell_ratio[sel, channel].astype(float))
+    rl, cl = np.maximum(rl, 0), np.maximum(cl, 0)  # unused slots (and pixels without cells): segment 0
     rows = np.stack([_line_cells(ri, np.where(rl == a, rw, 0.0), cells, block) for a in range(q)], axis=1)
     cols = np.stack([_line_cells(ci, np.where(cl == a, cw, 0.0), cells, block) for a in range(q)], axis=1)
     return rows, cols, S

@@ -113,7 +113,7 @@ def cell_oracle_matte(acquisition, q: int, mask=None) -> EnvironmentMatte:
         rmass = np.stack([np.where(row_cell[:, ch] == k, matte.row_weight[:, ch], 0).sum(1) for k in range(q)], 1)
         cmass = np.stack([np.where(col_cell[:, ch] == k, matte.col_weight[:, ch], 0).sum(1) for k in range(q)], 1)
         product = rmass[:, :, None] * cmass[:, None, :]
-        ratio[:, ch] = np.where(product > 0, (mass / total) / np.maximum(product, 1e-300), 0.0)
+        ratio[:, ch] = np.divide(mass / total, product, out=np.zeros_like(mass), where=product > 0)
     matte.row_cell, matte.col_cell, matte.cell_ratio = row_cell, col_cell, ratio
     matte.meta = {"method": "cell-oracle", "cells": q}
     return matte

@@ -61,15 +61,25 @@ def _line_response(ra, cb, axis: str, r0: int, c0: int, n: int):
     return r0 - (c0 + len(cb) - 1) + n - 1, np.convolve(ra, cb[::-1])
 
 
+def frame_tables(axes, profiles) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """The diagonal frames by axis, once per extraction: ``(axis, frame positions, profiles (m, lines))``.
+
+    ``axes`` and ``profiles`` are the diagonal frames' (:func:`extract.diagonal.frame_profiles`).
+    """
+    return [(axis, np.array([j for j, a in enumerate(axes) if a == axis]),
+             np.stack([np.asarray(p, float) for a, p in zip(axes, profiles, strict=True) if a == axis]))
+            for axis in sorted(set(axes))]
+
+
 def design(rows: np.ndarray, rw: np.ndarray, rlab: np.ndarray, cols: np.ndarray, cw: np.ndarray,
-           clab: np.ndarray, q: int, axes, profiles, n: int) -> np.ndarray:
+           clab: np.ndarray, q: int, tables, n: int) -> np.ndarray:
     """``X[j, a q + b]``: frame ``j``'s mean pattern over cell ``(a, b)``'s product (its weight normalised to 1).
 
     ``rows``, ``rw``, ``rlab``: a pixel's row lines (ascending), weights and segments; the same for columns;
-    ``axes`` and ``profiles`` the diagonal frames' (:func:`extract.diagonal.frame_profiles`).
+    ``tables``: :func:`frame_tables` of the diagonal frames.
     """
     r0, c0 = int(rows[0]), int(cols[0])
-    X = np.zeros((len(axes), q * q))
+    X = np.zeros((sum(len(on) for _, on, _ in tables), q * q))
     for a in range(q):
         ra = np.zeros(int(rows[-1]) - r0 + 1)
         ra[rows - r0] = np.where(rlab == a, rw, 0.0)
@@ -79,10 +89,10 @@ def design(rows: np.ndarray, rw: np.ndarray, rlab: np.ndarray, cols: np.ndarray,
             mass = ra.sum() * cb.sum()
             if mass <= 0:
                 continue
-            for axis in set(axes):
+            for axis, on, prof in tables:
                 lo, resp = _line_response(ra, cb, axis, r0, c0, n)
-                on = [j for j, ax in enumerate(axes) if ax == axis]
-                X[on, a * q + b] = np.stack([profiles[j][lo:lo + len(resp)] for j in on]) @ resp / mass
+                # a contiguous copy: the same product, to the bit, as the one the measurements were made with
+                X[on, a * q + b] = np.ascontiguousarray(prof[:, lo:lo + len(resp)]) @ resp / mass
     return X
 
 
@@ -127,11 +137,12 @@ def fit_cells(y: np.ndarray, X: np.ndarray, row_mass: np.ndarray, col_mass: np.n
     return np.where(P > 0, M / np.maximum(P, 1e-300), 0.0), True
 
 
-def pixel_cells(y, ri, rw, ci, cw, q: int, axes, profiles, n: int):
+def pixel_cells(y, ri, rw, ci, cw, q: int, tables, n: int):
     """One pixel's cells from its line slots: ``(row segments (L,), column segments (L,), s (q, q), used)``.
 
     ``ri``, ``rw`` (``(L,)``, -1 for unused slots) are the matte's row lines and weights, likewise ``ci``,
-    ``cw``; segments are -1 on unused slots. ``y``: the diagonal frames in units of ``(C - F) / rho``.
+    ``cw``; segments are -1 on unused slots. ``y``: the diagonal frames in units of ``(C - F) / rho``, in the
+    order of ``tables`` (:func:`frame_tables`).
     """
     rlab_out, clab_out = np.full(len(ri), -1, np.int8), np.full(len(ci), -1, np.int8)
     rok, cok = (ri >= 0) & (rw > 0), (ci >= 0) & (cw > 0)
@@ -140,10 +151,8 @@ def pixel_cells(y, ri, rw, ci, cw, q: int, axes, profiles, n: int):
     ro, co = np.flatnonzero(rok)[np.argsort(ri[rok])], np.flatnonzero(cok)[np.argsort(ci[cok])]
     rws, cws = rw[ro] / rw[ro].sum(), cw[co] / cw[co].sum()
     rlab, clab = segments(rws, q), segments(cws, q)
-    X = design(ri[ro], rws, rlab, ci[co], cws, clab, q, axes, profiles, n)
-    rmass = np.bincount(rlab, rws, minlength=q)
-    cmass = np.bincount(clab, cws, minlength=q)
-    s, used = fit_cells(y, X, rmass, cmass)
+    X = design(ri[ro], rws, rlab, ci[co], cws, clab, q, tables, n)
+    s, used = fit_cells(y, X, np.bincount(rlab, rws, minlength=q), np.bincount(clab, cws, minlength=q))
     rlab_out[ro], clab_out[co] = rlab, clab
     return rlab_out, clab_out, s, used
 
@@ -154,10 +163,10 @@ def pair_ratios(row_cell: np.ndarray, col_cell: np.ndarray, ratio: np.ndarray) -
     ``row_cell`` ``(p, L)`` and ``col_cell`` ``(p, L')`` are the slots' segments (-1: unused, or no cells),
     ``ratio`` ``(p, q, q)`` the pixels' ``s``.
     """
-    has = (row_cell >= 0).any(axis=1) & (col_cell >= 0).any(axis=1)
+    # a pixel without cells has every slot in segment 0, whose ratio ratios_or_one makes 1
+    S = ratios_or_one(row_cell, col_cell, ratio)
     p = np.arange(len(row_cell))[:, None, None]
-    s = ratio[p, np.maximum(row_cell, 0)[:, :, None], np.maximum(col_cell, 0)[:, None, :]]
-    return np.where(has[:, None, None], s, 1.0).astype(np.float32)
+    return S[p, np.maximum(row_cell, 0)[:, :, None], np.maximum(col_cell, 0)[:, None, :]].astype(np.float32)
 
 
 def ratios_or_one(row_cell: np.ndarray, col_cell: np.ndarray, ratio: np.ndarray) -> np.ndarray:

@@ -37,7 +37,7 @@ from envmatte.simulate.backdrops import DEFAULT_O
 from envmatte.simulate.phases import CANDIDATES
 from envmatte.simulate.plan import make_plan
 
-from .cells import CELLS, pixel_cells
+from .cells import CELLS, frame_tables, pixel_cells
 from .separability import REL, ambiguous
 from .stream import stream_pixels
 
@@ -136,6 +136,7 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
     n = int(acq.manifest["n"])
     idx, axes, profiles = frame_profiles(acq.entries, n)
     diag = [j for j, a in enumerate(axes) if a in ("diag", "anti")]
+    tables = frame_tables([axes[j] for j in diag], [profiles[j] for j in diag])
     amb = ambiguous(base)
     texels = amb if refit == "texels" else np.zeros_like(amb)
     where = {int(p): i for i, p in enumerate(base.pixels)}
@@ -157,8 +158,7 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
                 if not texels[i, ch]:
                     if q:
                         rl, cl, ratio, used = pixel_cells(y[diag], base.row_index[i, ch], base.row_weight[i, ch],
-                                                          base.col_index[i, ch], base.col_weight[i, ch], q,
-                                                          [axes[j] for j in diag], [profiles[j] for j in diag], n)
+                                                          base.col_index[i, ch], base.col_weight[i, ch], q, tables, n)
                         if used:
                             out["row_cell"][b, ch], out["col_cell"][b, ch], out["cell_ratio"][b, ch] = rl, cl, ratio
                     continue

@@ -141,15 +141,10 @@ class EnvironmentMatte:
                 table[p, idx[p, channel, j]] = True
             lines = row_in[pixel, row] & col_in[pixel, col]
             if self.cell_ratio.shape[-1]:  # a cell of ratio 0 holds nothing
-                labs = []
-                for idx, seg in ((self.row_index, self.row_cell), (self.col_index, self.col_cell)):
-                    table = np.full((P, self.n), -1, np.int8)
-                    p, j = np.nonzero(seg[:, channel] >= 0)
-                    table[p, idx[p, channel, j]] = seg[p, channel, j]
-                    labs.append(table[pixel, row] if not labs else table[pixel, col])
-                cut = (labs[0] >= 0) & (labs[1] >= 0)
-                ratio = self.cell_ratio[pixel, channel, np.maximum(labs[0], 0), np.maximum(labs[1], 0)]
-                lines &= ~cut | (ratio > 0)
+                a, b = (self._segment_of(idx, seg, channel, pixel, at) for idx, seg, at in
+                        ((self.row_index, self.row_cell, row), (self.col_index, self.col_cell, col)))
+                ratio = self.cell_ratio[pixel, channel, np.maximum(a, 0), np.maximum(b, 0)]
+                lines &= (a < 0) | (b < 0) | (ratio > 0)
             out |= lines
         if self.box_index.shape[-2]:
             step = max(1, chunk // self.box_index.shape[-2])
@@ -158,6 +153,13 @@ class EnvironmentMatte:
                 out[sl] |= boxes.covers(self.box_index[:, channel], self.box_weight[:, channel], pixel[sl], row[sl],
                                         col[sl])
         return out
+
+    def _segment_of(self, index, segment, channel, pixel, line):
+        """The cell segment of line ``line[i]`` of matte pixel ``pixel[i]`` (-1: none)."""
+        table = np.full((len(self.pixels), self.n), -1, np.int8)
+        p, j = np.nonzero(segment[:, channel] >= 0)
+        table[p, index[p, channel, j]] = segment[p, channel, j]
+        return table[pixel, line]
 
     def pair_weights(self, sel, channel: int, L: int | None = None) -> np.ndarray:
         """``(p, L, L)``: ``W_row W_col`` of pixels ``sel`` over their first ``L`` slots, cells' ratios applied."""

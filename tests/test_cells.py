@@ -175,7 +175,7 @@ def test_design_is_each_cells_mean_pattern_texel_by_texel(axis):
     rw, cw = rw / rw.sum(), cw / cw.sum()
     rlab, clab = cells.segments(rw, q), cells.segments(cw, q)
     profiles = [rng.uniform(size=2 * n) for _ in range(4)]
-    X = cells.design(rows, rw, rlab, cols, cw, clab, q, [axis] * 4, profiles, n)
+    X = cells.design(rows, rw, rlab, cols, cw, clab, q, cells.frame_tables([axis] * 4, profiles), n)
     line = (lambda r, c: r + c) if axis == "diag" else (lambda r, c: r - c + n - 1)
     for j, prof in enumerate(profiles):
         for a in range(q):
