@@ -6,8 +6,10 @@ of :func:`extract.solvers.dgs_compiled.adadgs_pixels` (at the paper's scale, 7 b
 problems); a replay times the kernel on them and prints its iterations, mean ``K`` and residual; with
 ``--save NAME`` it keeps the outputs, and with ``--against NAME`` compares its own to them (supports equal,
 largest relative difference of ``X``, residual ratios). ``--levels`` times the ``K`` schedule's prefixes, so
-the cost of each level shows. The replay is deterministic, so alternating old and new code (``git stash``)
-and replaying each a few times separates a change from the machine's drift. Kernel shares by function:
+the cost of each level shows; ``--scan 0`` / ``--scan 1`` replays without / with AdaDGS's ``scan_order``
+whatever the capture ran with (problems captured before it existed ran without). The replay is
+deterministic, so alternating old and new code (``git stash``) and replaying each a few times separates a
+change from the machine's drift. Kernel shares by function:
 ``perf record`` on a replay.
 
     .venv/bin/python benchmarks/paper_scale.py --keep /tmp/ps            # the paper-scale acquisition
@@ -52,12 +54,14 @@ def capture(acq_path: str, problems: Path, every: int = 4) -> None:
     print(f"{len(kept)} of {calls[0]} batches, {sum(len(c['Aty']) for c in kept)} pixel problems -> {problems}")
 
 
-def replay(batches: list[dict], schedule_steps: int | None = None) -> tuple[float, list]:
-    """Seconds and outputs of the kernel on every batch (the first compiled beforehand on a few pixels)."""
+def replay(batches: list[dict], schedule_steps: int | None = None, scan: bool | None = None) -> tuple[float, list]:
+    """Seconds and outputs of the kernel on every batch (the first compiled beforehand on a few pixels);
+    ``scan`` overrides the captured ``scan`` (problems captured before it existed ran without)."""
     from envmatte.extract.solvers import dgs_compiled
 
     def cut(c, rows):
         few = {k: (v[:rows] if k in ("Aty", "yy", "y", "tol", "rows") else v) for k, v in c.items()}
+        few["scan"] = bool(c.get("scan", False) if scan is None else scan)
         if c["allowed"].shape[0]:
             few["allowed"] = c["allowed"][:rows]
         if schedule_steps is not None:
@@ -95,6 +99,8 @@ def main() -> None:
     ap.add_argument("--save", metavar="NAME", help="keep this replay's outputs as NAME (beside --problems)")
     ap.add_argument("--against", metavar="NAME", help="compare to the outputs kept as NAME")
     ap.add_argument("--levels", action="store_true", help="time each prefix of the K schedule")
+    ap.add_argument("--scan", type=int, choices=(0, 1), default=None,
+                    help="run with (1) or without (0) adadgs's scan order, whatever was captured")
     args = ap.parse_args()
     if args.capture:
         capture(args.capture, args.problems)
@@ -102,11 +108,11 @@ def main() -> None:
     if args.levels:
         schedule, before = batches[0]["schedule"], 0.0
         for steps in range(1, len(schedule) + 1):
-            seconds, out = replay(batches, steps)
+            seconds, out = replay(batches, steps, args.scan)
             print(f"K up to {schedule[steps - 1]}: {summary(seconds, out)} (+{seconds - before:.2f} s)")
             before = seconds
         return
-    seconds, out = replay(batches)
+    seconds, out = replay(batches, scan=args.scan)
     print(summary(seconds, out))
     kept = str(args.problems.with_name(f"{args.problems.stem}.{{}}.out.pkl"))
     if args.save:

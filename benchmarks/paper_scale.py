@@ -6,7 +6,8 @@ only its frames are new), and extracts each method in its own child process (so 
 its own), alternating the methods ``--repeats`` times so a slow spell of the machine falls on all of them.
 Prints the simulation's stages (trace, frames, references, ground truth) and, per method: mask, solve and
 write seconds, pixels per second, peak memory (RSS), the checkerboard
-MSE (so no speed-up hides a change of result), and each round's ratio of every method's solve to the DFT
+MSE, the low-confidence fraction and the mean relative residual (so no speed-up hides a change of result),
+and each round's ratio of every method's solve to the DFT
 method's. The number issue 12 quotes; ``extract_throughput.py`` keeps the per-pixel solver comparison.
 
     .venv/bin/python benchmarks/paper_scale.py [--scene goblet] [--resolution 512] [--repeats 1] [METHOD ...]
@@ -44,6 +45,8 @@ def child(method: str, acq_path: str, out: str, workers: int | None) -> None:
     sec = matte.meta["seconds"]
     print(json.dumps({"mask": sec["mask"], "solve": sec["solve"], "write": t2 - t1, "total": t2 - t0,
                       "pixels": len(matte.pixels), "images": int(matte.meta.get("m", 0)), "mse": mse,
+                      "low": float(matte.low_confidence.mean()) if len(matte.pixels) else 0.0,
+                      "residual": float(matte.residual.mean()) if len(matte.pixels) else 0.0,
                       "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}))
 
 
@@ -105,7 +108,7 @@ def main() -> None:
         print(f"{args.scene} {args.resolution} x {args.resolution}, n = {args.n}, k = {args.k}, "
               f"sigma = {args.sigma}, {args.spp} spp\n")
         print(f"{'round':>5} {'method':<14} {'images':>6} {'mask s':>7} {'solve s':>8} {'write s':>7} {'px/s':>7} "
-              f"{'peak GB':>7} {'MSE':>8}  solve / dft")
+              f"{'peak GB':>7} {'MSE':>8} {'low conf':>8} {'residual':>8}  solve / dft")
         for r in range(args.repeats):
             rows = {}
             for name in methods:
@@ -118,7 +121,8 @@ def main() -> None:
             for name, x in rows.items():
                 ratio = f"{x['solve'] / base:.2f}x" if base else "-"
                 print(f"{r + 1:>5} {name:<14} {x['images']:>6} {x['mask']:7.1f} {x['solve']:8.1f} {x['write']:7.1f} "
-                      f"{x['pixels'] / x['solve']:7.0f} {x['peak_gb']:7.2f} {x['mse']:8.5f}  {ratio}", flush=True)
+                      f"{x['pixels'] / x['solve']:7.0f} {x['peak_gb']:7.2f} {x['mse']:8.5f} {x['low']:8.3f} "
+                      f"{x['residual']:8.5f}  {ratio}", flush=True)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ join through the ``envmatte.methods`` entry-point group or a ``module:ATTR``
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
 from envmatte.registry import Method, Parameter, Registry
@@ -49,6 +51,9 @@ from .stripes import extract_correspondences, extract_rectangles, stripe_frames
 def qian_transform(solver: str = "dgs", **options):
     """Eq. (3) by a named solver, any ``M <= N`` frames: a ``(y, family, noise) -> (X, residual, capped)``."""
     solve = SOLVERS.lookup(solver)
+    if "scan_order" in inspect.signature(solve).parameters:
+        # a batch's pixels come in scan order (stream_pixels): a solver that can use the neighbour before is told
+        options = {"scan_order": True} | options
 
     def transform(y: np.ndarray, fam, noise=None):
         r = solve(fam.operator, y, noise=noise, **options)

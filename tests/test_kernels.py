@@ -205,3 +205,30 @@ def test_frames_side_solve_equals_the_normal_equations():
     out = np.empty(50)
     kernels.frame_solve(ctab, omega, AT, y, cols, 50, ridge, out, kernels.frame_workspace(30, op.N), kernels.workspace(50))
     np.testing.assert_allclose(out, want, rtol=1e-8, atol=1e-10)
+
+
+def test_scan_order_starts_below_the_neighbours_k_and_falls_back_where_fewer_fit():
+    # pixels in scan order: a run of wide supports (they need the largest K), then sparse ones (3 groups). With
+    # scan_order each pixel first follows AdaDGS's rule from one schedule step below the K its predecessor used:
+    # the wide run's pixels skip the small K (fewer iterations, the same K and residual as the whole schedule);
+    # the first sparse pixel chooses that first step (14 before 22: no larger K is worth it) and so runs the
+    # rule again from K = 1, reusing the steps it has: exactly the whole schedule's K and X (without that
+    # fallback it would keep the neighbour's K). tol 1e-6 is below the ridge's floor (1.4e-6 here), so the
+    # sparse pixels stop by the stall rule, not the tolerance
+    op = _op(M=90)
+    wide = _planted(op, 8, 14, seed=7) + _planted(op, 8, 8, seed=8)
+    X = np.concatenate([wide, _planted(op, 8, 3, seed=9)])
+    y = op.forward(X)
+    full = dgs_mod.adadgs(op, y, tol=1e-6)
+    scan = dgs_mod.adadgs(op, y, tol=1e-6, scan_order=True)
+    K_max = 90 // 4
+    np.testing.assert_array_equal(full.info["K"], [K_max] * 8 + [3] * 8)
+    np.testing.assert_array_equal(scan.info["K"], full.info["K"])
+    np.testing.assert_array_equal(scan.X[8:], full.X[8:])
+    np.testing.assert_array_equal(scan.residual[8:], full.residual[8:])
+    np.testing.assert_allclose(scan.residual, full.residual, rtol=1e-6)
+    np.testing.assert_array_equal(scan.capped, full.capped)
+    assert scan.iterations[1:8].sum() < 0.8 * full.iterations[1:8].sum()
+    assert np.all(scan.iterations[9:] <= full.iterations[9:])
+    # the first sparse pixel: the neighbour's steps tried, then the smaller ones
+    assert scan.iterations[8] > full.iterations[8]

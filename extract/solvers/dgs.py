@@ -198,7 +198,7 @@ def k_schedule(k_max: int, growth: float = 1.5) -> list[int]:
 
 def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, tol: float = 1e-5,
            stall: float = 0.9, patience: int = 3, growth: float = 1.5, inner_patience: int = 1,
-           noise: np.ndarray | None = None, **kw) -> SolverResult:
+           noise: np.ndarray | None = None, scan_order: bool = False, **kw) -> SolverResult:
     """DGS with adaptive sparsity (AdaDGS) when ``K`` is None.
 
     ``K`` grows along :func:`k_schedule` (``growth`` per step) for every
@@ -210,6 +210,15 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     improvement. ``noise`` (per pixel, relative to ``||y||``): the residual the
     camera's noise alone leaves; a pixel whose residual reaches it stops
     growing (the discrepancy principle: more groups would fit noise).
+
+    ``scan_order``: ``y``'s rows are pixels in scan order (neighbours mostly
+    follow each other), so a pixel starts its schedule one step below the
+    ``K`` the pixel before it used instead of at 1; where that first step
+    already reaches ``tol`` it runs the whole schedule (it may need fewer
+    groups). A spread pixel beside spread pixels skips the small ``K`` it
+    would outgrow. Measured at the paper's scale (26 031 goblet problems,
+    ``benchmarks/dgs_replay.py``): 16% less solving, the same ``K`` on 99.9%
+    of the problems. Operators without Gram rows run the whole schedule.
 
     Returns
     -------
@@ -242,7 +251,8 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
                 Aty=np.ascontiguousarray(op.real_adjoint(y), dtype=float), yy=np.einsum("bm,bm->b", y, y),
                 schedule=np.array(k_schedule(K_max, growth), np.int64), stall=float(stall), patience=int(patience),
                 tol=np.ascontiguousarray(tol, dtype=float), max_iter=int(max_iter),
-                inner_patience=int(inner_patience), inner_tol=float(_DGS_DEFAULTS["tol"]), **args)
+                inner_patience=int(inner_patience), inner_tol=float(_DGS_DEFAULTS["tol"]), scan=bool(scan_order),
+                **args)
         X = _complex(Xr, op.group_size)
         return SolverResult.of(X, res, iters, _capped(used, res, tol, stale, patience, K_max, M, op.group_size),
                                K=used)

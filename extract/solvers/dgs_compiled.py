@@ -206,17 +206,41 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max
 
 
 @njit(nogil=True, cache=True)
+def _schedule_path(start, schedule, stall, patience, tol_b, have, rlev):
+    """AdaDGS's rule over the schedule's steps from ``start`` (the best residual from 1): each step's residual
+    ``rlev[s]`` where ``have[s]``. Returns ``(chosen step, its residual, stale steps, -1)``, or ``(.., s)``
+    with ``s`` the first step it needs that is not computed yet."""
+    res, chosen, stale = 1.0, -1, 0
+    for s in range(start, len(schedule)):
+        if not have[s]:
+            return chosen, res, stale, s
+        if rlev[s] < stall * res:
+            res, chosen, stale = rlev[s], s, 0
+        else:
+            stale += 1
+        if res <= tol_b or stale >= patience:
+            break
+    return chosen, res, stale, -1
+
+
+@njit(nogil=True, cache=True)
 def adadgs_pixels(gram, rows, Aty, yy, schedule, stall, patience, tol, w2, radius, grid_rows, grid_cols,
-                  max_iter, inner_patience, inner_tol, allowed, prune_w2, g, ridge, y, ctab, omega, AT):
+                  max_iter, inner_patience, inner_tol, allowed, prune_w2, g, ridge, y, ctab, omega, AT, scan):
     """AdaDGS (:func:`extract.solvers.dgs.adadgs`) for every pixel, all its ``K`` in compiled code.
 
     Each pixel runs DGS from a cold start (``inner_tol``: :func:`~extract.solvers.dgs.dgs`'s default)
     at every ``K`` of ``schedule`` until its residual reaches ``tol`` or ``patience`` steps bring no
     residual below ``stall`` times its best: the same steps as the batched loop, without its per-step
-    gathers of every active pixel's rows. Returns ``(X (B, R), residual, iterations, K used, stale steps)``.
+    gathers of every active pixel's rows. ``scan``: the problems are pixels in scan order, so each first
+    follows the rule from one step below the ``K`` its predecessor used; where that first step is the one
+    chosen (no larger ``K`` was worth its groups, so a smaller one may be enough), the rule runs again from
+    ``K = 1``, computing only the steps not yet computed (each step is a cold start: the same result
+    whenever it is computed), so such a pixel gets exactly what it gets without ``scan``. Returns ``(X (B,
+    R), residual, iterations, K used, stale steps)``.
     """
     B, R = Aty.shape
     band = R // g
+    L = len(schedule)
     X = np.zeros((B, R))
     res = np.zeros(B)
     iters = np.zeros(B, np.int64)
@@ -224,24 +248,36 @@ def adadgs_pixels(gram, rows, Aty, yy, schedule, stall, patience, tol, w2, radiu
     stale = np.zeros(B, np.int64)
     ws = _workspace(R, band, 3 * schedule.max() * g, len(omega), ctab.shape[1])
     cold = np.zeros(R)
-    xk = np.empty(R)
+    xlev = np.zeros((L, R))  # each computed step's iterate, its residual, whether computed
+    rlev = np.ones(L)
+    have = np.zeros(L, np.bool_)
     every = np.zeros(0, np.bool_)
+    level = 0  # the step of the K the previous problem used
     for b in range(B):
         res[b] = 1.0 if yy[b] > 0 else 0.0
         if not res[b] > tol[b]:
+            level = 0
             continue
-        for k in schedule:
-            xk[:] = 0.0
-            rk, it = _dgs_pixel(gram[rows[b]], Aty[b], yy[b], y[b], cold, k, w2, radius, grid_rows, grid_cols,
-                                max_iter, inner_tol, inner_patience, allowed[b] if allowed.shape[0] > 0 else every,
-                                prune_w2, g, ridge, ctab, omega, AT, ws, xk)
-            iters[b] += it
-            if rk < stall * res[b]:
-                for j in range(R):
-                    X[b, j] = xk[j]
-                res[b], used[b], stale[b] = rk, k, 0
+        have[:] = False
+        start = max(level - 1, 0) if scan else 0
+        while True:
+            chosen, rb, st, missing = _schedule_path(start, schedule, stall, patience, tol[b], have, rlev)
+            if missing >= 0:
+                xlev[missing, :] = 0.0
+                rlev[missing], it = _dgs_pixel(gram[rows[b]], Aty[b], yy[b], y[b], cold, schedule[missing], w2,
+                                               radius, grid_rows, grid_cols, max_iter, inner_tol, inner_patience,
+                                               allowed[b] if allowed.shape[0] > 0 else every, prune_w2, g, ridge,
+                                               ctab, omega, AT, ws, xlev[missing])
+                have[missing] = True
+                iters[b] += it
+            elif start > 0 and chosen == start:
+                start = 0
             else:
-                stale[b] += 1
-            if res[b] <= tol[b] or stale[b] >= patience:
                 break
+        if chosen >= 0:
+            for j in range(R):
+                X[b, j] = xlev[chosen, j]
+            res[b], used[b] = rb, schedule[chosen]
+        stale[b] = st
+        level = max(chosen, 0)
     return X, res, iters, used, stale
