@@ -15,8 +15,12 @@ frames see only its row marginal), so the recovery does not need the frequency d
    can miss a frequency another found. A free offset, fitted with the weights, absorbs the error of ``F``
    (a noisy black frame): the DC is fitted, not taken from one black and one solid frame.
 2. **Support by what it explains, not by a fixed fraction.** Each weight kept must lower the residual by
-   more than the Bayesian information criterion's price, ``sigma^2 log M`` (``sigma^2`` the residual
-   variance, at least the camera noise's); the others are dropped and the fit repeated. No threshold.
+   more than the extended Bayesian information criterion's price (Chen & Chen 2008, ``gamma = 1``),
+   ``sigma^2 (log M + 2 log J)`` (``sigma^2`` the residual variance, at least the camera noise's; ``J``
+   the candidate lines, every row of the monitor): the weights are chosen among ``J >> M`` candidates, and
+   under camera noise the plain BIC's ``log M`` let the best-correlated of them fit noise, a haze of weight
+   over far rows (noise 0.02, 128 x 128, n = 1024: W1 29 / 37 / 75 px on the sphere, goblet, pie pan, with
+   EBIC 8.5 / 15 / 27 px, docs/methods.md). The others are dropped and the fit repeated. No threshold.
 3. **Spatial coherence.** Neighbouring pixels see neighbouring rows. Where a pixel's marginal lies farther
    (1-D Wasserstein, median over its 8 neighbours) than ``FAR_PX`` texels plus twice as far as the
    neighbours lie from each other, it is solved again on the union of their supports, widened by that
@@ -46,6 +50,8 @@ AXES = ("row", "col")
 FAR_PX = 5.0
 #: The neighbours' solution replaces a pixel's where its relative residual is at most this much larger.
 ACCEPT = 0.005
+#: The extended BIC's ``gamma`` (0: the plain BIC): each weight's price is ``var (log M + 2 gamma log J)``.
+GAMMA = 1.0
 
 
 def line_patterns(fams: list, entries: list[dict]) -> tuple[np.ndarray, np.ndarray]:
@@ -93,10 +99,13 @@ def nnls_working_set(X: np.ndarray, y: np.ndarray, fixed=(), start: int | None =
         ws[viol[np.argsort(-g[viol])[:grow]]] = True
 
 
-def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray | None = None):
+def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray | None = None,
+        gamma: float = GAMMA):
     """Non-negative ``y ~ c + A v`` (offset ``c`` free) on columns ``cols`` (default all), pruned by the BIC.
 
-    Returns ``(v, relative residual)`` with ``v`` over every column of ``A``.
+    Returns ``(v, relative residual)`` with ``v`` over every column of ``A``. A weight stays where it explains
+    more than ``var (log M + 2 gamma log J)`` of the residual (the extended BIC, ``J`` the candidate columns;
+    ``gamma = 0``: the plain BIC).
     """
     M = len(y)
     cols = np.arange(A.shape[1]) if cols is None else np.asarray(cols)
@@ -111,7 +120,7 @@ def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray |
     live = v_c > 0
     var = max(noise_var, r**2 / max(M - live.sum() - 1, 1))
     saves = v_c**2 * np.einsum("mj,mj->j", A[:, cols], A[:, cols])  # to first order, what each weight explains
-    keep = live & (saves > var * np.log(M))
+    keep = live & (saves > var * (np.log(M) + 2 * gamma * np.log(len(cols))))
     if keep.sum() < live.sum():
         v_c = np.zeros(len(cols))
         if keep.any():

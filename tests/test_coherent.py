@@ -11,7 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from envmatte.evaluate.transport_metrics import matte_marginals, wasserstein_1d
-from envmatte.extract.coherent import first_batch, line_patterns
+from envmatte.extract.coherent import first_batch, fit, line_patterns
 from envmatte.extract.families import families
 from envmatte.extract.pipeline import extract
 from envmatte.simulate import acquisition, compose, plan
@@ -110,3 +110,29 @@ def test_forked_workers_give_what_one_thread_gives(tmp_path, rng, monkeypatch):
     for key in ("pixels", "row_index", "row_weight", "col_index", "col_weight", "residual"):
         np.testing.assert_array_equal(getattr(two, key), getattr(one, key))
     assert (_row_w1(two, Wr) < 1e-3).mean() == 1.0
+
+
+def test_the_extended_bic_keeps_camera_noise_out_of_the_marginal(tmp_path, rng):
+    # the row system of the planted acquisition (46 frames, 128 candidate rows), each pixel's true marginal
+    # plus camera noise of known std: the plain BIC (gamma = 0, price log M) lets the best-correlated of the
+    # 128 rows fit the noise, the extended BIC (the default gamma = 1, log M + 2 log J) keeps far less of it.
+    # Measured (this draw): misplaced weight (total-variation distance to the truth) at std 0.01 0.071 -> 0.031,
+    # at 0.02 0.119 -> 0.060; without noise both exact
+    path, Wr, _ = spread_acquisition(tmp_path / "a", rng)
+    acq = open_acquisition(path)
+    _, tab = line_patterns(families(acq.entries)["row"], acq.entries)
+
+    def misplaced(v, w):
+        return 0.5 * np.abs(v / max(v.sum(), 1e-300) - w).sum()
+
+    for std in (0.0, 0.01, 0.02):
+        plain, extended = [], []
+        for w in Wr:
+            y = tab @ (0.6 * w) + std * rng.standard_normal(len(tab))
+            plain.append(misplaced(fit(tab, y, std**2, gamma=0.0)[0], w))
+            extended.append(misplaced(fit(tab, y, std**2)[0], w))
+        if std == 0.0:
+            assert max(plain) < 1e-9 and max(extended) < 1e-9
+        else:
+            assert np.mean(extended) < 0.6 * np.mean(plain)
+            assert np.mean(extended) < 0.08
