@@ -139,7 +139,7 @@ def _lines(v: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray]:
     return order, v[order] / max(v[order].sum(), 1e-300)
 
 
-def first_batch(sig, patterns, ambient, max_lines, noise) -> dict:
+def first_batch(sig, patterns, ambient, max_lines, noise, gamma: float = GAMMA) -> dict:
     """Steps 1-2 for a batch of pixels ``(P, c, frames)``: each axis's marginal on its own."""
     black, solid, b = ambient
     P, C, _ = sig.shape
@@ -150,7 +150,7 @@ def first_batch(sig, patterns, ambient, max_lines, noise) -> dict:
             idx, tab = patterns[axis]
             for i in np.flatnonzero(rho > 0):
                 var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i])) ** 2
-                v, res = fit(tab, sig[i, ch, idx] - F[i], var)
+                v, res = fit(tab, sig[i, ch, idx] - F[i], var, gamma=gamma)
                 order, wts = _lines(v, max_lines)
                 out[f"{axis}_index"][i, ch, :len(order)], out[f"{axis}_weight"][i, ch, :len(order)] = order, wts
                 out["residual"][i, ch, a] = res
@@ -163,7 +163,7 @@ def _dense(index, weight, n):
     return d
 
 
-def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise) -> dict:
+def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise, gamma: float = GAMMA) -> dict:
     """Step 3: pixels at odds with most of their neighbours solved again on the neighbours' supports."""
     black, solid, b = ambient
     lookup = first["lookup"]
@@ -196,7 +196,7 @@ def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise) -> d
                 found = np.unique(index[near][weight[near] > 0])
                 support = np.unique(np.clip(found[:, None] + np.arange(-reach, reach + 1), 0, n - 1))
                 var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i])) ** 2
-                v, res = fit(tab, sig[i, ch, idx] - F[i], var, cols=support)
+                v, res = fit(tab, sig[i, ch, idx] - F[i], var, cols=support, gamma=gamma)
                 if res <= first["residual"][rows[i], ch, a] + ACCEPT:
                     order, wts = _lines(v, max_lines)
                     out[f"{axis}_index"][i, ch] = 0
@@ -208,8 +208,9 @@ def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise) -> d
 
 
 def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progress: bool = True,
-                     workers: int | None = None, batch: int | None = None) -> EnvironmentMatte:
-    """``qian-coherent``'s matte (module docstring): two passes over the foreground pixels."""
+                     workers: int | None = None, batch: int | None = None, gamma: float = GAMMA) -> EnvironmentMatte:
+    """``qian-coherent``'s matte (module docstring): two passes over the foreground pixels; ``gamma``: the
+    extended BIC's (:func:`fit`)."""
     from .families import families
 
     fams = families(acq.entries)
@@ -220,20 +221,20 @@ def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progres
     extra = {} if batch is None else {"batch": batch}
     # per-pixel SciPy NNLS holds the GIL: forked processes, not threads, use every core (both passes)
     F, rho, px, lines = stream_pixels(
-        acq, fg, lambda sig: first_batch(sig, patterns, ambient, max_lines, noise),
+        acq, fg, lambda sig: first_batch(sig, patterns, ambient, max_lines, noise, gamma),
         desc="extracting (qian-coherent, pass 1)", progress=progress, workers=workers, processes=True, **extra)
     lines = lines or empty_lines(0, c, max_lines)
     lookup = np.full((h, w), -1, np.int64)
     lookup.ravel()[px] = np.arange(len(px))
     first = {**lines, "lookup": lookup}
     _, _, px2, lines2 = stream_pixels(
-        acq, fg, lambda sig, p: second_batch(sig, p, first, patterns, ambient, w, n, max_lines, noise),
+        acq, fg, lambda sig, p: second_batch(sig, p, first, patterns, ambient, w, n, max_lines, noise, gamma),
         desc="extracting (qian-coherent, pass 2)", progress=progress, workers=workers, with_pixels=True,
         processes=True, **extra)
     resolved = lines2.pop("resolved") if lines2 else np.zeros((0, c, 2), bool)
     lines = lines2 or lines
     meta = {"k": k, "N": fams["row"][0].N, "M": [f.M for f in fams["row"]],
-            "m": sum(f.M for fl in fams.values() for f in fl), "threshold": 0.0,
+            "m": sum(f.M for fl in fams.values() for f in fl), "threshold": 0.0, "gamma": float(gamma),
             "resolved_fraction": float(resolved.any(axis=(1, 2)).mean()) if len(resolved) else 0.0}
     return EnvironmentMatte(mask=fg, F=F, rho=rho, pixels=px, **lines, n=n, channels=list(acq.manifest["channels"]),
                             meta=meta)

@@ -32,6 +32,7 @@ from envmatte.simulate import backdrops, phases
 from envmatte.simulate.plan import (make_block_plan, make_haar_plan, make_plan, make_ramp_plan, make_stripe_plan,
                                     make_sweep_plan)
 
+from . import coherent
 from .cells import CELLS
 from .chuang import extract_gaussians, sweep_frames
 from .chuang_single import extract_single, ramp_frame
@@ -120,21 +121,32 @@ DFT = Method(
     assumes="row times column (separable) transport; every frame captured")
 
 
-def _coherent(acq, fg, *, max_lines, noise_model, progress=True, workers=None, batch=None):
+def _coherent(acq, fg, *, max_lines, noise_model, ebic_gamma=coherent.GAMMA, progress=True, workers=None,
+              batch=None):
     model = sensor_model(acq, noise_model, fg)
     stop = noise_stop(model)
     matte = extract_coherent(acq, fg, max_lines=max_lines, noise=stop, progress=progress, workers=workers,
-                             batch=batch)
+                             batch=batch, gamma=ebic_gamma)
     matte.meta["noise_model"] = None if model is None else model.record()
     return matte
 
+
+def _check_gamma(value) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0 <= value < float("inf"):
+        msg = f"ebic_gamma must be a number >= 0 (the extended BIC's gamma; 0: the plain BIC), got {value!r}"
+        raise ValueError(msg)
+
+
+EBIC_GAMMA = Parameter("ebic_gamma", coherent.GAMMA, "the extended BIC's gamma: a weight stays where it explains "
+                       "more than sigma^2 (log M + 2 gamma log J) of the residual, J candidate lines (0: the plain BIC)",
+                       check=_check_gamma)
 
 QIAN_COHERENT = Method(
     name="qian-coherent", paper="Qian, Gong & Yang's acquisition (ICCV 2015), recovered beyond its heuristics "
                                 "(envmatte)",
     captures=QIAN.captures,
     parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
-                LINES, NOISE_MODEL),
+                LINES, NOISE_MODEL, EBIC_GAMMA),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian-coherent"), extract=_coherent,
     assumes="row times column (separable) transport, non-negative and sparse, continuing the neighbours'")
 

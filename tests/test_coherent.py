@@ -8,6 +8,7 @@ internal reflections), each pixel shifted by a row or so, as the goblet's pixels
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
 
 from envmatte.evaluate.transport_metrics import matte_marginals, wasserstein_1d
@@ -136,3 +137,13 @@ def test_the_extended_bic_keeps_camera_noise_out_of_the_marginal(tmp_path, rng):
         else:
             assert np.mean(extended) < 0.6 * np.mean(plain)
             assert np.mean(extended) < 0.08
+
+
+def test_ebic_gamma_is_a_parameter_and_a_bad_one_is_named(tmp_path, rng):
+    # ebic_gamma = 0 is the plain BIC (the matte records it); a negative price is refused by name
+    path, Wr, _ = spread_acquisition(tmp_path / "a", rng)
+    plain = extract(path, method="qian-coherent", mask="all", progress=False, ebic_gamma=0)
+    assert plain.meta["gamma"] == 0.0
+    assert (_row_w1(plain, Wr) < 1e-3).mean() == 1.0  # noise-free: the plain BIC is exact here too
+    with pytest.raises(ValueError, match="ebic_gamma"):
+        extract(path, method="qian-coherent", mask="all", progress=False, ebic_gamma=-1.0)
