@@ -42,8 +42,8 @@ from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
 from .peers import extract_wavelets, haar_frames
 from .peers import refine as refine_haar
-from .params import (CANDIDATES, LINES, NOISE_MODEL, SOLVER, SOLVER_OPTIONS, THRESHOLD, K, O, check_fraction,
-                     check_positive, noise_stop, sensor_model)
+from .params import (CANDIDATES, EBIC_GAMMA, LINES, NOISE_MODEL, SOLVER, SOLVER_OPTIONS, THRESHOLD, K, O,
+                     check_fraction, check_positive, noise_stop, sensor_model)
 from .solvers import SOLVERS
 from .stream import ambient_frames
 from .stripes import extract_correspondences, extract_rectangles, stripe_frames
@@ -130,16 +130,6 @@ def _coherent(acq, fg, *, max_lines, noise_model, ebic_gamma=coherent.GAMMA, pro
     matte.meta["noise_model"] = None if model is None else model.record()
     return matte
 
-
-def _check_gamma(value) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0 <= value < float("inf"):
-        msg = f"ebic_gamma must be a number >= 0 (the extended BIC's gamma; 0: the plain BIC), got {value!r}"
-        raise ValueError(msg)
-
-
-EBIC_GAMMA = Parameter("ebic_gamma", coherent.GAMMA, "the extended BIC's gamma: a weight stays where it explains "
-                       "more than sigma^2 (log M + 2 gamma log J) of the residual, J candidate lines (0: the plain BIC)",
-                       check=_check_gamma)
 
 QIAN_COHERENT = Method(
     name="qian-coherent", paper="Qian, Gong & Yang's acquisition (ICCV 2015), recovered beyond its heuristics "

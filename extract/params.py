@@ -10,7 +10,7 @@ from envmatte.simulate import backdrops, phases
 from envmatte.errors import AcquisitionError
 from envmatte.registry import Parameter
 
-from . import weights
+from . import coherent, weights
 from .frequency import MAX_LINES
 from .noise import NoiseModel, estimate_noise
 from .solvers import SOLVERS
@@ -106,3 +106,14 @@ NOISE_MODEL = Parameter("noise_model", "estimate", "camera noise that stops the 
                         "'estimate' (from the frames), its standard deviation, a sensor table, 'auto' (a "
                         "simulation's recorded sensor), or None", check=_check_noise)
 SOLVER = Parameter("solver", "dgs", f"solver of Eq. (3): one of {sorted(SOLVERS)}", check=lambda v: SOLVERS.lookup(v))
+
+
+def _check_gamma(value) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0 <= value < float("inf"):
+        msg = f"ebic_gamma must be a number >= 0 (the extended BIC's gamma; 0: the plain BIC), got {value!r}"
+        raise ValueError(msg)
+
+
+EBIC_GAMMA = Parameter("ebic_gamma", coherent.GAMMA, "the extended BIC's gamma: a weight stays where it explains "
+                       "more than sigma^2 (log M + 2 gamma log J) of the residual, J candidate lines (0: the plain BIC)",
+                       check=_check_gamma)
