@@ -101,7 +101,8 @@ def nnls_working_set(X: np.ndarray, y: np.ndarray, fixed=(), start: int | None =
 
 def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray | None = None,
         gamma: float = GAMMA):
-    """Non-negative ``y ~ c + A v`` (offset ``c`` free) on columns ``cols`` (default all), pruned by the BIC.
+    """Non-negative ``y ~ c + A v`` (offset ``c`` free) on columns ``cols`` (default all), pruned by the
+    extended BIC.
 
     Returns ``(v, relative residual)`` with ``v`` over every column of ``A``. A weight stays where it explains
     more than ``var (log M + 2 gamma log J)`` of the residual (the extended BIC, ``J`` the candidate columns;
@@ -234,7 +235,7 @@ def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progres
     resolved = lines2.pop("resolved") if lines2 else np.zeros((0, c, 2), bool)
     lines = lines2 or lines
     meta = {"k": k, "N": fams["row"][0].N, "M": [f.M for f in fams["row"]],
-            "m": sum(f.M for fl in fams.values() for f in fl), "threshold": 0.0, "gamma": float(gamma),
+            "m": sum(f.M for fl in fams.values() for f in fl), "threshold": 0.0, "ebic_gamma": float(gamma),
             "resolved_fraction": float(resolved.any(axis=(1, 2)).mean()) if len(resolved) else 0.0}
     return EnvironmentMatte(mask=fg, F=F, rho=rho, pixels=px, **lines, n=n, channels=list(acq.manifest["channels"]),
                             meta=meta)

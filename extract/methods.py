@@ -32,11 +32,10 @@ from envmatte.simulate import backdrops, phases
 from envmatte.simulate.plan import (make_block_plan, make_haar_plan, make_plan, make_ramp_plan, make_stripe_plan,
                                     make_sweep_plan)
 
-from . import coherent
 from .cells import CELLS
 from .chuang import extract_gaussians, sweep_frames
 from .chuang_single import extract_single, ramp_frame
-from .coherent import extract_coherent
+from .coherent import GAMMA, extract_coherent
 from .diagonal import check_axes, check_base, check_refit, diagonal_plan, extract_diagonal, frame_profiles
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
@@ -121,7 +120,7 @@ DFT = Method(
     assumes="row times column (separable) transport; every frame captured")
 
 
-def _coherent(acq, fg, *, max_lines, noise_model, ebic_gamma=coherent.GAMMA, progress=True, workers=None,
+def _coherent(acq, fg, *, max_lines, noise_model, ebic_gamma=GAMMA, progress=True, workers=None,
               batch=None):
     model = sensor_model(acq, noise_model, fg)
     stop = noise_stop(model)

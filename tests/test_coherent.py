@@ -143,7 +143,7 @@ def test_ebic_gamma_is_a_parameter_and_a_bad_one_is_named(tmp_path, rng):
     # ebic_gamma = 0 is the plain BIC (the matte records it); a negative price is refused by name
     path, Wr, _ = spread_acquisition(tmp_path / "a", rng)
     plain = extract(path, method="qian-coherent", mask="all", progress=False, ebic_gamma=0)
-    assert plain.meta["gamma"] == 0.0
+    assert plain.meta["ebic_gamma"] == 0.0
     assert (_row_w1(plain, Wr) < 1e-3).mean() == 1.0  # noise-free: the plain BIC is exact here too
     with pytest.raises(ValueError, match="ebic_gamma"):
         extract(path, method="qian-coherent", mask="all", progress=False, ebic_gamma=-1.0)

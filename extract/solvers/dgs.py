@@ -212,13 +212,14 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     growing (the discrepancy principle: more groups would fit noise).
 
     ``scan_order``: ``y``'s rows are pixels in scan order (neighbours mostly
-    follow each other), so a pixel starts its schedule one step below the
-    ``K`` the pixel before it used instead of at 1; where that first step
-    already reaches ``tol`` it runs the whole schedule (it may need fewer
-    groups). A spread pixel beside spread pixels skips the small ``K`` it
-    would outgrow. Measured at the paper's scale (26 031 goblet problems,
-    ``benchmarks/dgs_replay.py``): 16% less solving, the same ``K`` on 99.9%
-    of the problems. Operators without Gram rows run the whole schedule.
+    follow each other), so a pixel follows the rule from one schedule step
+    below the ``K`` the pixel before it used instead of from 1; where that
+    first step is the one chosen (a smaller ``K`` may be enough) it runs the
+    whole schedule, reusing the steps computed, and gets what it gets without
+    ``scan_order``. A spread pixel beside spread pixels skips the small ``K``
+    it would outgrow. Measured at the paper's scale (26 031 goblet problems,
+    ``benchmarks/dgs_replay.py``): 16% less solving, the same support on
+    99.97% of the problems. Operators without Gram rows run the whole schedule.
 
     Returns
     -------
