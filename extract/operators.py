@@ -77,6 +77,16 @@ class FrequencyOperator:
         return self.real.T @ self.real
 
     @cached_property
+    def gram_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(T (2, 3N), freqs)``: ``T[0, d + N] = sum_t cos(2 pi d t / N)`` over the frames and ``T[1, d + N]``
+        the sines, ``d`` in ``[-N, 2N)``; each entry of :attr:`gram` is half a sum or difference of two of them
+        (at the frequencies' difference and sum), which the compiled least squares read instead of the matrix
+        (:func:`extract.solvers.kernels.normal_solve`)."""
+        d = np.arange(-self.N, 2 * self.N, dtype=np.int64)
+        angle = 2 * np.pi * ((d[:, None] * np.asarray(self.omega, np.int64)[None, :]) % self.N) / self.N
+        return np.stack([np.cos(angle).sum(axis=1), np.sin(angle).sum(axis=1)]), np.asarray(self.freqs, np.int64)
+
+    @cached_property
     def frame_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(cos table (K, N), frame ids (M,), real matrix transposed (2K, M))``: what the compiled DGS needs to
         solve a support on the frames' side (``A_S A_S^T`` is a sum of the table's rows, at the frames' differences).

@@ -70,7 +70,10 @@ def test_compiled_dgs_with_merged_supports_wider_than_m_follows_the_numpy_form()
     # K = 8 at M = 40: CoSaMP's merged supports (3K groups, 48 reals) are wider than M, so the compiled form
     # solves them on the frames' side (frame_solve) where the numpy form solves the ridge normal equations;
     # the ridge makes those ill-conditioned (cond ~ ||G|| / ridge ~ 1e11), so rounding may part them on a few
-    # pixels, not on most (measured: on none); noise-free likewise (16 of 40 reals: both recover a third)
+    # pixels, not on most (measured: on none); noise-free likewise (16 of 40 reals: both recover a third). The
+    # compiled form reads the Gram matrix's entries from its tables (kernels._gather_tables), which differ from
+    # the product's in the last bits: at cond 1e11 that moves the noise-free residuals (~1e-6) by up to 7e-9
+    # (measured; 1.5e-10 with the product's entries), so atol is 1e-8
     op = _op(M=40)
     m, N = 48, op.N
     assert m**3 > 40**3 + 3 * (m // 2) * N  # the kernel's rule for the frames' side holds for these supports
@@ -81,7 +84,7 @@ def test_compiled_dgs_with_merged_supports_wider_than_m_follows_the_numpy_form()
         a, c = dgs_mod._dgs_batched(*args), dgs_mod._dgs_compiled(*args)
         same = np.all((a.X != 0) == (c.X != 0), axis=1) & (a.iterations == c.iterations)
         assert same.mean() >= 0.95
-        np.testing.assert_allclose(c.residual[same], a.residual[same], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(c.residual[same], a.residual[same], rtol=1e-6, atol=1e-8)
     exact = np.linalg.norm(c.X - X, axis=1) / np.linalg.norm(X, axis=1) < 1e-6
     assert 0.2 < exact.mean() < 0.6
 
@@ -205,6 +208,37 @@ def test_frames_side_solve_equals_the_normal_equations():
     out = np.empty(50)
     kernels.frame_solve(ctab, omega, AT, y, cols, 50, ridge, out, kernels.frame_workspace(30, op.N), kernels.workspace(50))
     np.testing.assert_allclose(out, want, rtol=1e-8, atol=1e-10)
+
+
+def test_normal_solve_from_the_gram_tables_is_the_products_solve():
+    # a frequency operator's Gram entries are half sums of two tables (gram_tables); the least squares that
+    # reads them (whole groups, the lower triangle only) must solve what the dense product gives, to rounding:
+    # the reference is numpy's solve on op.real's columns, independent of both kernels
+    op = _op(M=60)
+    T, fr = op.gram_tables
+    assert T.shape == (2, 3 * op.N)
+    rng = np.random.default_rng(3)
+    groups = np.sort(rng.choice(op.shape[1], 12, replace=False))
+    cols = np.stack([2 * groups, 2 * groups + 1], axis=1).ravel()
+    y = rng.standard_normal(60)
+    Aty, ridge = op.real.T @ y, 1e-6
+    A = op.real[:, cols]
+    want = np.linalg.solve(A.T @ A + ridge * np.eye(24), A.T @ y)
+    got = {}
+    for name, tables in (("tables", (T, fr)), ("dense", (np.zeros((2, 0)), np.zeros(0, np.int64)))):
+        work = kernels.workspace(24)
+        fit = kernels.normal_solve(op.gram, *tables, Aty, cols, 24, ridge, work)
+        got[name] = work[2][:24].copy()
+        np.testing.assert_allclose(got[name], want, rtol=1e-9, atol=1e-12)
+        assert fit == pytest.approx(want @ (A.T @ y), rel=1e-10)
+    # the tables alone hold every entry: rebuilt from them, the whole matrix is the product's
+    f1, f2 = np.meshgrid(fr, fr, indexing="ij")
+    C, S = T[0], T[1]
+    dm, dp = f1 - f2 + op.N, f1 + f2 + op.N
+    G = np.empty_like(op.gram)
+    G[0::2, 0::2], G[1::2, 1::2] = 0.5 * (C[dm] + C[dp]), 0.5 * (C[dm] - C[dp])
+    G[0::2, 1::2], G[1::2, 0::2] = 0.5 * (S[dm] - S[dp]), -0.5 * (S[dm] + S[dp])
+    np.testing.assert_allclose(G, op.gram, atol=1e-11 * np.abs(op.gram).max())
 
 
 def test_scan_order_starts_below_the_neighbours_k_and_falls_back_where_fewer_fit():

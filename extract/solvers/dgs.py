@@ -117,7 +117,9 @@ def _compiled_args(op, y, neighbor_weight, radius, prune_neighbors, allowed):
     prune_w2 = neighbor_weight**2 if prune_neighbors else 0.0
     # frequency operators also offer the frames' side of a least squares (cheaper for a support wider than M)
     ctab, omega, AT = getattr(op, "frame_parts", (np.zeros((0, 0)), np.zeros(0, np.int64), np.zeros((0, 0))))
-    return dict(gram=gram, rows=rows, w2=float(neighbor_weight**2), radius=int(radius), grid_rows=int(grid[0]),
+    # and the Gram matrix's entries from two short tables (the least squares' gathers read those)
+    T, fr = getattr(op, "gram_tables", (np.zeros((2, 0)), np.zeros(0, np.int64)))
+    return dict(gram=gram, rows=rows, T=T, fr=fr, w2=float(neighbor_weight**2), radius=int(radius), grid_rows=int(grid[0]),
                 grid_cols=int(grid[1]), allowed=allowed, prune_w2=float(prune_w2), g=op.group_size,
                 ridge=RIDGE * y.shape[1], y=np.ascontiguousarray(y, dtype=float), ctab=ctab, omega=omega, AT=AT)
 

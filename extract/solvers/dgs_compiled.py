@@ -19,6 +19,17 @@ def _scores(e, w2, radius, rows, cols, z):
     """DGS's scores, as :func:`extract.solvers.dgs.group_scores` (same summation order): the groups laid out
     as planes of ``rows x cols`` (``rows = 1``: a line), neighbours along a row, then along a column."""
     n = len(e)
+    if rows == 1 and cols == n:
+        # a line: the same sums as below (each score adds its neighbours in the same order), as whole shifted
+        # passes the compiler vectorises instead of a branch per neighbour
+        for f in range(n):
+            z[f] = e[f]
+        for t in range(1, radius + 1):
+            for f in range(t, n):
+                z[f] += w2 * e[f - t]
+            for f in range(n - t):
+                z[f] += w2 * e[f + t]
+        return
     for f in range(n):
         v = e[f]
         c = f % cols
@@ -60,7 +71,7 @@ def _workspace(R, band, cap, M, N):
 
 
 @njit(nogil=True, cache=True)
-def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max_iter, tol_b, patience,
+def _dgs_pixel(G, T, fr, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max_iter, tol_b, patience,
                allowed_b, prune_w2, g, ridge, ctab, omega, AT, ws, best_b):
     """One pixel's DGS to the end (the body of :func:`dgs_pixels`); the best iterate into ``best_b``.
     Returns ``(residual, iterations)``."""
@@ -107,7 +118,7 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
         if m and use_frames and m ** 3 > M ** 3 + 3 * (m // 2) * N:
             frame_solve(ctab, omega, AT, y_b, cols, m, ridge, work[2], fw, work)
         elif m:
-            normal_solve(G, Aty_b, cols, m, ridge, work)
+            normal_solve(G, T, fr, Aty_b, cols, m, ridge, work)
         # prune to the K strongest, least squares on them
         if prune_w2 == 0.0:
             # CoSaMP's rule: the scores are the merged groups' own energies, so select among those m / g
@@ -137,7 +148,7 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
             sel[:] = False
             mark_largest(z, band, K, sel, buf)
             m = _columns(sel, g, cols)
-        fit = normal_solve(G, Aty_b, cols, m, ridge, work) if m else 0.0
+        fit = normal_solve(G, T, fr, Aty_b, cols, m, ridge, work) if m else 0.0
         for t in range(nnz):
             x[nz[t]] = 0.0
         nnz = 0
@@ -161,7 +172,7 @@ def _dgs_pixel(G, Aty_b, yy_b, y_b, x0, K, w2, radius, grid_rows, grid_cols, max
 
 
 @njit(nogil=True, cache=True)
-def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max_iter, tol, patience,
+def dgs_pixels(gram, rows, T, fr, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max_iter, tol, patience,
                allowed, prune_w2, g, ridge, y, ctab, omega, AT):
     """DGS (CoSaMP with the group prior) for every pixel to the end, in the real layout.
 
@@ -198,7 +209,7 @@ def dgs_pixels(gram, rows, Aty, yy, X0, K, w2, radius, grid_rows, grid_cols, max
     ws = _workspace(R, band, cap, len(omega), ctab.shape[1])
     every = np.zeros(0, np.bool_)
     for b in range(B):
-        res[b], iters[b] = _dgs_pixel(gram[rows[b]], Aty[b], yy[b], y[b], X0[b], K, w2, radius, grid_rows,
+        res[b], iters[b] = _dgs_pixel(gram[rows[b]], T, fr, Aty[b], yy[b], y[b], X0[b], K, w2, radius, grid_rows,
                                       grid_cols, max_iter, tol[b], patience,
                                       allowed[b] if allowed.shape[0] > 0 else every, prune_w2, g, ridge, ctab,
                                       omega, AT, ws, best[b])
@@ -224,7 +235,7 @@ def _schedule_path(start, schedule, stall, patience, tol_b, have, rlev):
 
 
 @njit(nogil=True, cache=True)
-def adadgs_pixels(gram, rows, Aty, yy, schedule, stall, patience, tol, w2, radius, grid_rows, grid_cols,
+def adadgs_pixels(gram, rows, T, fr, Aty, yy, schedule, stall, patience, tol, w2, radius, grid_rows, grid_cols,
                   max_iter, inner_patience, inner_tol, allowed, prune_w2, g, ridge, y, ctab, omega, AT, scan):
     """AdaDGS (:func:`extract.solvers.dgs.adadgs`) for every pixel, all its ``K`` in compiled code.
 
@@ -264,8 +275,8 @@ def adadgs_pixels(gram, rows, Aty, yy, schedule, stall, patience, tol, w2, radiu
             chosen, rb, st, missing = _schedule_path(start, schedule, stall, patience, tol[b], have, rlev)
             if missing >= 0:
                 xlev[missing, :] = 0.0
-                rlev[missing], it = _dgs_pixel(gram[rows[b]], Aty[b], yy[b], y[b], cold, schedule[missing], w2,
-                                               radius, grid_rows, grid_cols, max_iter, inner_tol, inner_patience,
+                rlev[missing], it = _dgs_pixel(gram[rows[b]], T, fr, Aty[b], yy[b], y[b], cold, schedule[missing], w2,
+                                               radius, grid_rows, grid_cols, max_iter, max(inner_tol, tol[b]), inner_patience,
                                                allowed[b] if allowed.shape[0] > 0 else every, prune_w2, g, ridge,
                                                ctab, omega, AT, ws, xlev[missing])
                 have[missing] = True

@@ -55,13 +55,44 @@ def _lu_solve(A, rhs, ipiv, n_, one, info):
 
 
 @njit(nogil=True, cache=True)
-def _gather(G, cols, m, ridge, A, rhs, Aty_b):
+def _gather(G, cols, m, ridge, A, rhs, Aty_b, lower):
+    """``G[cols, cols] + ridge I`` into ``A`` (row-major) and ``Aty_b[cols]`` into ``rhs``; ``lower``: only the
+    entries ``dpotrf('L')`` and ``dtrsv('L')`` read (``A[i, j]``, ``j >= i``: the column-major lower triangle),
+    half the scattered reads of ``G``."""
     for i in range(m):
         ci = cols[i]
         rhs[i] = Aty_b[ci]
-        for j in range(m):
+        for j in range(i if lower else 0, m):
             A[i * m + j] = G[ci, cols[j]]
         A[i * m + i] += ridge
+
+
+@njit(nogil=True, cache=True)
+def _gather_tables(T, fr, cols, m, ridge, A, rhs, Aty_b):
+    """:func:`_gather`'s lower triangle for a frequency operator's support of whole groups (``cols`` pairs
+    ``2f, 2f + 1``), from its tables ``T`` (:attr:`extract.operators.FrequencyOperator.gram_tables`).
+
+    A frequency's two columns are ``cos`` and ``-sin`` of ``2 pi f t / N``, so each 2 x 2 block of two
+    frequencies is half a sum or difference of ``C(d) = sum_t cos(2 pi d t / N)`` and ``S(d)`` at ``d = f1 -+
+    f2``: four reads of a table of ``6N`` doubles (in the core's cache) instead of four scattered reads of the
+    ``(2K)^2`` matrix (8 MB at n = 1024, 32 MB at 2048), which the gathers spent most of their time waiting on.
+    """
+    off = T.shape[1] // 3
+    C, S = T[0], T[1]
+    for i in range(0, m, 2):
+        f1 = fr[cols[i] >> 1]
+        rhs[i], rhs[i + 1] = Aty_b[cols[i]], Aty_b[cols[i + 1]]
+        for j in range(i, m, 2):
+            f2 = fr[cols[j] >> 1]
+            dm, dp = f1 - f2 + off, f1 + f2 + off
+            cm, cp, sm, sp = C[dm], C[dp], S[dm], S[dp]
+            A[i * m + j] = 0.5 * (cm + cp)  # cos f1 . cos f2
+            A[i * m + j + 1] = 0.5 * (sm - sp)  # cos f1 . -sin f2
+            A[(i + 1) * m + j + 1] = 0.5 * (cm - cp)  # sin f1 . sin f2
+            if j > i:
+                A[(i + 1) * m + j] = -0.5 * (sm + sp)  # -sin f1 . cos f2
+        A[i * m + i] += ridge
+        A[(i + 1) * m + i + 1] += ridge
 
 
 @njit(nogil=True, cache=True)
@@ -74,17 +105,21 @@ def workspace(size):
 
 
 @njit(nogil=True, cache=True)
-def normal_solve(G, Aty_b, cols, m, ridge, work):
+def normal_solve(G, T, fr, Aty_b, cols, m, ridge, work):
     """Solve ``(G[cols, cols] + ridge I) c = Aty_b[cols]`` (Cholesky, LU if that fails); ``c`` is left in
-    ``work[2][:m]``. Returns ``c^T Aty_b[cols]``."""
+    ``work[2][:m]``. Returns ``c^T Aty_b[cols]``. ``T`` with columns: ``G``'s tables, where ``cols`` are whole
+    groups of a frequency operator (:func:`_gather_tables`); ``T`` of shape ``(2, 0)``: ``G`` alone."""
     A, A2, rhs, rhs2, ipiv, n_, one, info = work
-    _gather(G, cols, m, ridge, A, rhs, Aty_b)
+    if T.shape[1] > 0:
+        _gather_tables(T, fr, cols, m, ridge, A, rhs, Aty_b)
+    else:
+        _gather(G, cols, m, ridge, A, rhs, Aty_b, True)
     for i in range(m):
         rhs2[i] = rhs[i]
     n_[0] = m
     _cholesky_solve(A, rhs, n_, one, info, _CHARS)
     if info[0] != 0:
-        _gather(G, cols, m, ridge, A2, rhs, Aty_b)
+        _gather(G, cols, m, ridge, A2, rhs, Aty_b, False)
         _lu_solve(A2, rhs, ipiv, n_, one, info)
     f = 0.0
     for i in range(m):
@@ -100,24 +135,27 @@ def frame_workspace(M, N):
 
 
 @njit(nogil=True, cache=True)
-def _frame_gram(ctab, omega, cols, m, ridge, h, D):
+def _frame_gram(ctab, omega, cols, m, ridge, h, D, lower):
     """``A_S A_S^T + ridge I`` (``M x M``) of a support of whole frequency groups (``cols`` pairs ``2f, 2f + 1``).
 
     A frequency's two columns are ``cos`` and ``-sin`` of ``2 pi f t / N``, so their part of ``A_S A_S^T`` at
     frames ``t_p, t_q`` is ``cos(2 pi f (t_p - t_q) / N)``: the whole matrix is ``h(t_p - t_q mod N)`` with
-    ``h(d) = sum_{f in S} cos(2 pi f d / N)``, summed from the table ``ctab[f, d]`` in ``|S| N`` additions
+    ``h(d) = sum_{f in S} cos(2 pi f d / N)``, summed from the table ``ctab[f, d]`` in ``|S| N / 2`` additions
     instead of the ``M^2 |S|`` of the product.
     """
     N, M = ctab.shape[1], len(omega)
-    h[:] = 0.0
+    half = N // 2 + 1  # h(N - d) = h(d): half the table's columns are all of h
+    h[:half] = 0.0
     for i in range(0, m, 2):
         row = ctab[cols[i] // 2]
-        for d in range(N):
+        for d in range(half):
             h[d] += row[d]
     for p in range(M):
-        for q in range(M):
+        # Cholesky reads one triangle (see _gather); LU (the fallback) the whole matrix
+        for q in range(p if lower else 0, M):
             d = omega[p] - omega[q]
-            D[p * M + q] = h[d + N if d < 0 else d]
+            d = d + N if d < 0 else d
+            D[p * M + q] = h[min(d, N - d)]
         D[p * M + p] += ridge
 
 
@@ -135,13 +173,13 @@ def frame_solve(ctab, omega, AT, y_b, cols, m, ridge, out, fw, work):
     h, D, D2, u, ipiv = fw
     n_, one, info = work[5], work[6], work[7]
     M = len(omega)
-    _frame_gram(ctab, omega, cols, m, ridge, h, D)
+    _frame_gram(ctab, omega, cols, m, ridge, h, D, True)
     for p in range(M):
         u[p] = y_b[p]
     n_[0] = M
     _cholesky_solve(D, u, n_, one, info, _CHARS)
     if info[0] != 0:
-        _frame_gram(ctab, omega, cols, m, ridge, h, D2)
+        _frame_gram(ctab, omega, cols, m, ridge, h, D2, False)
         for p in range(M):
             u[p] = y_b[p]
         _lu_solve(D2, u, ipiv, n_, one, info)
@@ -185,6 +223,7 @@ def support_normal_solve(gram, rows, Aty, S, valid, g, ridge):
     work = workspace(size)
     cols = np.empty(size, np.int64)
     where = np.empty(size, np.int64)
+    dense, freqs = np.zeros((2, 0)), np.zeros(0, np.int64)
     for b in range(B):
         m = 0
         for j in range(s):
@@ -195,7 +234,7 @@ def support_normal_solve(gram, rows, Aty, S, valid, g, ridge):
                     m += 1
         if m == 0:
             continue
-        fit[b] = normal_solve(gram[rows[b]], Aty[b], cols, m, ridge, work)
+        fit[b] = normal_solve(gram[rows[b]], dense, freqs, Aty[b], cols, m, ridge, work)
         for i in range(m):
             coef[b, where[i]] = work[2][i]
     return coef, fit
