@@ -62,6 +62,8 @@ def replay(batches: list[dict], schedule_steps: int | None = None, scan: bool | 
     def cut(c, rows):
         few = {k: (v[:rows] if k in ("Aty", "yy", "y", "tol", "rows") else v) for k, v in c.items()}
         few["scan"] = bool(c.get("scan", False) if scan is None else scan)
+        if "T" not in c:  # captured before the Gram tables: the dense Gram matrix's gathers
+            few["T"], few["fr"] = np.zeros((2, 0)), np.zeros(0, np.int64)
         if c["allowed"].shape[0]:
             few["allowed"] = c["allowed"][:rows]
         if schedule_steps is not None:

@@ -5,7 +5,8 @@ then the DFT method's full-sampling acquisition from the same traced transport (
 only its frames are new), and extracts each method in its own child process (so each one's peak memory is
 its own), alternating the methods ``--repeats`` times so a slow spell of the machine falls on all of them.
 Prints the simulation's stages (trace, frames, references, ground truth) and, per method: mask, solve and
-write seconds, pixels per second, peak memory (RSS), the checkerboard
+write seconds (and ``load``: the compiled kernels' start-up, once per process, apart from the
+solve), pixels per second, peak memory (RSS), the checkerboard
 MSE, the low-confidence fraction and the mean relative residual (so no speed-up hides a change of result),
 and each round's ratio of every method's solve to the DFT
 method's. The number issue 12 quotes; ``extract_throughput.py`` keeps the per-pixel solver comparison.
@@ -43,7 +44,8 @@ def child(method: str, acq_path: str, out: str, workers: int | None) -> None:
     t2 = time.perf_counter()
     mse = float(sum(composite_errors(matte, acq, acq.truth["mask"][:])) / len(acq.manifest["truth"]["checkerboards"]))
     sec = matte.meta["seconds"]
-    print(json.dumps({"mask": sec["mask"], "solve": sec["solve"], "write": t2 - t1, "total": t2 - t0,
+    print(json.dumps({"mask": sec["mask"], "load": sec.get("load", 0.0), "solve": sec["solve"], "write": t2 - t1,
+                      "total": t2 - t0,
                       "pixels": len(matte.pixels), "images": int(matte.meta.get("m", 0)), "mse": mse,
                       "low": float(matte.low_confidence.mean()) if len(matte.pixels) else 0.0,
                       "residual": float(matte.residual.mean()) if len(matte.pixels) else 0.0,
@@ -107,7 +109,7 @@ def main() -> None:
         paths = simulate_all(args, root, methods)
         print(f"{args.scene} {args.resolution} x {args.resolution}, n = {args.n}, k = {args.k}, "
               f"sigma = {args.sigma}, {args.spp} spp\n")
-        print(f"{'round':>5} {'method':<14} {'images':>6} {'mask s':>7} {'solve s':>8} {'write s':>7} {'px/s':>7} "
+        print(f"{'round':>5} {'method':<14} {'images':>6} {'mask s':>7} {'load s':>6} {'solve s':>8} {'write s':>7} {'px/s':>7} "
               f"{'peak GB':>7} {'MSE':>8} {'low conf':>8} {'residual':>8}  solve / dft")
         for r in range(args.repeats):
             rows = {}
@@ -120,7 +122,7 @@ def main() -> None:
             base = rows.get("dft", {}).get("solve")
             for name, x in rows.items():
                 ratio = f"{x['solve'] / base:.2f}x" if base else "-"
-                print(f"{r + 1:>5} {name:<14} {x['images']:>6} {x['mask']:7.1f} {x['solve']:8.1f} {x['write']:7.1f} "
+                print(f"{r + 1:>5} {name:<14} {x['images']:>6} {x['mask']:7.1f} {x['load']:6.2f} {x['solve']:8.1f} {x['write']:7.1f} "
                       f"{x['pixels'] / x['solve']:7.0f} {x['peak_gb']:7.2f} {x['mse']:8.5f} {x['low']:8.3f} "
                       f"{x['residual']:8.5f}  {ratio}", flush=True)
 

@@ -230,6 +230,10 @@ class Method:
         -> ``EnvironmentMatte``, ``params`` being every extract-stage parameter
         (defaults filled in, checked). Capture-stage parameters are not
         passed: the acquisition's frame entries say what was captured.
+    load : callable, optional
+        ``load()`` readies what its extraction runs on once per process (compiled kernels: numba's
+        start-up, 0.3-0.5 s); :func:`extract.pipeline.extract` times it apart from the solve
+        (``meta['seconds']['load']``), so the solve's time is the pixels' own.
     """
 
     name: str
@@ -241,6 +245,7 @@ class Method:
     extract: Callable = field(compare=False)
     assumes: str = ""
     refine: Callable | None = field(default=None, compare=False)
+    load: Callable | None = field(default=None, compare=False)
 
     @property
     def adaptive(self) -> bool:

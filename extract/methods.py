@@ -44,6 +44,7 @@ from .peers import refine as refine_haar
 from .params import (CANDIDATES, EBIC_GAMMA, LINES, NOISE_MODEL, SOLVER, SOLVER_OPTIONS, THRESHOLD, K, O,
                      check_fraction, check_positive, noise_stop, sensor_model)
 from .solvers import SOLVERS
+from .solvers.dgs import load_kernels
 from .stream import ambient_frames
 from .stripes import extract_correspondences, extract_rectangles, stripe_frames
 
@@ -110,7 +111,8 @@ QIAN = Method(
     parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
                 SOLVER, THRESHOLD, LINES, SOLVER_OPTIONS, NOISE_MODEL),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian"), extract=_qian,
-    assumes="row times column (separable) transport, each sparse in frequency; k phase regions")
+    assumes="row times column (separable) transport, each sparse in frequency; k phase regions",
+    load=load_kernels)
 
 DFT = Method(
     name="dft", paper="Zhu & Yang, Pacific Graphics 2004 (frequency-based environment matting)",
@@ -137,7 +139,8 @@ QIAN_COHERENT = Method(
     parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
                 LINES, NOISE_MODEL, EBIC_GAMMA),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian-coherent"), extract=_coherent,
-    assumes="row times column (separable) transport, non-negative and sparse, continuing the neighbours'")
+    assumes="row times column (separable) transport, non-negative and sparse, continuing the neighbours'",
+    load=load_kernels)
 
 
 def frames_needed(*checks):
@@ -182,7 +185,8 @@ DUAN = Method(
     plan=lambda n, seed=0, coarse=16, fine=8, coarse_images=40, fine_images=300: make_block_plan(
         n, coarse, fine, coarse_images, fine_images, seed=seed),
     needs=frames_needed(block_families), extract=_duan,
-    assumes="multi-region transport, constant over fine blocks (block assumption), sparse in blocks")
+    assumes="multi-region transport, constant over fine blocks (block assumption), sparse in blocks",
+    load=load_kernels)
 
 ZONGKER = Method(
     name="zongker", paper="Zongker, Werner, Curless & Salesin, SIGGRAPH 1999 (environment matting and compositing)",
@@ -285,7 +289,8 @@ QIAN_DIAGONAL = Method(
     extract=_diagonal,
     assumes="qian's marginals; a pixel's transport is its product with weight moved between q x q cells "
             "(refit = texels: a pixel whose rows and columns both split, any non-negative texel set on their "
-            "cross product)")
+            "cross product)",
+    load=load_kernels)
 
 METHODS = Registry("method", {"qian": QIAN, "qian-coherent": QIAN_COHERENT, "qian-diagonal": QIAN_DIAGONAL, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
                               "chuang": CHUANG, "chuang-single": CHUANG_SINGLE, "peers": PEERS},

@@ -87,9 +87,13 @@ def extract(acquisition, method: str = "qian", mask: str | np.ndarray = "stripes
     entry.needs(acq)
     fg = foreground(acq, mask, mask_threshold)
     t_mask = time.perf_counter()
+    if entry.load is not None:
+        entry.load()
+    t_load = time.perf_counter()
     matte = entry.extract(acq, fg, progress=progress, workers=workers, batch=batch, **options)
     t_end = time.perf_counter()
     matte.meta = {"method": entry.name, **options, **matte.meta, "acquisition": str(acq.path),
                   "foreground_pixels": int(fg.sum()),
-                  "seconds": {"mask": t_mask - t_start, "solve": t_end - t_mask, "total": t_end - t_start}}
+                  "seconds": {"mask": t_mask - t_start, "load": t_load - t_mask, "solve": t_end - t_load,
+                              "total": t_end - t_start}}
     return matte

@@ -36,6 +36,27 @@ def test_planted_transport_is_recovered_exactly(tmp_path, k):
     assert not m.low_confidence.any()
 
 
+def test_the_kernels_start_up_is_timed_apart_from_the_solve(tmp_path, monkeypatch):
+    # a registry entry's load runs once, before the solve's clock starts: numba's start-up (0.3-0.5 s a process)
+    # is not the pixels' cost, and the benchmark prints it beside the solve
+    import dataclasses
+
+    from envmatte.extract import methods, pipeline
+    from envmatte.extract.solvers import dgs_compiled
+    from envmatte.extract.solvers.dgs import load_kernels
+
+    assert methods.get_method("qian").load is load_kernels and methods.get_method("dft").load is None
+    load_kernels()
+    assert dgs_compiled.adadgs_pixels.signatures and dgs_compiled.dgs_pixels.signatures  # what it loads
+    path, _ = planted_acquisition(tmp_path / "a", n=64, k=2, sigma=0.4, h=3, w=3)
+    calls = []
+    entry = dataclasses.replace(methods.QIAN, load=lambda: calls.append(1))
+    monkeypatch.setattr(pipeline, "get_method", lambda name: entry)
+    sec = extract(path, mask="all", progress=False).meta["seconds"]
+    assert calls == [1] and list(sec) == ["mask", "load", "solve", "total"]
+    assert sec["total"] == pytest.approx(sec["mask"] + sec["load"] + sec["solve"])
+
+
 @pytest.mark.parametrize("k", [1, 2, 4])
 def test_dft_and_cs_agree_at_full_sampling(tmp_path, k):
     n = 32

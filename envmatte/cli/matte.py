@@ -55,6 +55,7 @@ def _extract(args) -> int:
     print(f"wrote {args.output}: {matte.pixels.size} foreground px, method={method.name}"
           + "".join(f", {x}" for x in shown) + "; "
           f"{s['solve']:.2f} s solving ({matte.pixels.size / max(s['solve'], 1e-9):.0f} px/s), "
+          + (f"{s['load']:.2f} s loading its compiled kernels, " if s.get("load", 0) >= 0.01 else "") +
           f"{low:.1%} low-confidence pixels")
     return 0
 

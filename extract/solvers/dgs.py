@@ -262,6 +262,18 @@ def adadgs(op, y: np.ndarray, K: int | None = None, K_max: int | None = None, to
     return _adadgs_loop(op, y, K_max, tol, stall, patience, growth, inner_patience, **kw)
 
 
+def load_kernels() -> None:
+    """Load the compiled kernels (numba's start-up, then each kernel from its cache): 0.3-0.5 s once per
+    process, which a registry entry's ``load`` lets the pipeline time apart from the solve."""
+    from ..operators import FrequencyOperator
+
+    op = FrequencyOperator(np.arange(8), np.arange(1, 3), 8)
+    y = op.forward(np.array([[1.0 + 0.5j, 0.0]]))
+    adadgs(op, y, scan_order=True)
+    dgs(op, y, 1)
+    lstsq_support(op, y, np.array([[True, False]]))
+
+
 def _adadgs_loop(op, y, K_max, tol, stall, patience, growth, inner_patience, **kw) -> SolverResult:
     """:func:`adadgs` as a loop over ``K`` of :func:`dgs` on every active pixel: for operators without Gram
     rows, and the reference the compiled form is tested against."""
