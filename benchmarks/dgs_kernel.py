@@ -6,6 +6,7 @@ On the row family of ``n = 1024``, ``k = 2``, ``sigma = 0.1`` (``M = 102`` frame
   numba's ``np.partition``, which it replaced;
 - the least squares of a support of ``m`` unknowns (whole frequency groups) by its normal equations
   (``kernels.normal_solve``, ``m x m``) and on the frames' side (``kernels.frame_solve``, ``M x M``), with
+  the normal equations' entries gathered from the Gram matrix and from its tables (``gram_tables``); with
   the largest difference of their solutions relative to its largest entry: where ``m > M`` the normal
   equations are singular but for the ridge, where ``m < M`` the frames' side is (which is why the kernel
   takes each only on its own side of the crossover), so they differ by that side's rounding;
@@ -41,10 +42,10 @@ def _selections(Z, k, repeats, ours):
 
 
 @njit
-def _normal(G, Aty, cols, m, ridge, repeats):
+def _normal(G, T, fr, Aty, cols, m, ridge, repeats):
     work = kernels.workspace(m)
     for _ in range(repeats):
-        kernels.normal_solve(G, Aty, cols, m, ridge, work)
+        kernels.normal_solve(G, T, fr, Aty, cols, m, ridge, work)
     return work[2][:m].copy()
 
 
@@ -124,13 +125,16 @@ def main() -> None:
             print(f"{kk:>5} {ours:8.2f} {theirs:13.2f}")
         ctab, omega, AT = op.frame_parts
         print(f"\nleast squares of m unknowns from M = {M} frames, us per solve")
-        print(f"{'m':>5} {'normal eq.':>11} {'frames side':>12} {'rel. diff':>10}")
-        for m in (50, 100, 150, 200):
+        print(f"{'m':>5} {'normal eq.':>11} {'from tables':>12} {'frames side':>12} {'rel. diff':>10}")
+        T, fr = op.gram_tables
+        dense = np.zeros((2, 0)), np.zeros(0, np.int64)
+        for m in (50, 80, 100, 120, 150, 200):
             groups = np.sort(rng.choice(op.shape[1], m // 2, replace=False))
             cols = np.sort(np.r_[2 * groups, 2 * groups + 1]).astype(np.int64)
-            t_n, a = _us(lambda r, c=cols, m=m: _normal(op.gram, Aty[0], c, m, ridge, r), args.repeats)
+            t_n, a = _us(lambda r, c=cols, m=m: _normal(op.gram, *dense, Aty[0], c, m, ridge, r), args.repeats)
+            t_t, _ = _us(lambda r, c=cols, m=m: _normal(op.gram, T, fr, Aty[0], c, m, ridge, r), args.repeats)
             t_f, b = _us(lambda r, c=cols, m=m: _frames(ctab, omega, AT, y[0], c, m, ridge, r), args.repeats)
-            print(f"{m:>5} {t_n:11.1f} {t_f:12.1f} {np.abs(a - b).max() / np.abs(b).max():10.1e}")
+            print(f"{m:>5} {t_n:11.1f} {t_t:12.1f} {t_f:12.1f} {np.abs(a - b).max() / np.abs(b).max():10.1e}")
         print("\nCholesky solve of an n x n positive definite system (copy included), us per solve")
         print(f"{'n':>5} {'dpotrf+dtrsv':>13} {'plain compiled':>15}")
         for size in (50, 102, 150, 205):
