@@ -151,7 +151,7 @@ def _expected_skip(run: dict, seen: set) -> str | None:
 
 @pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma",
                                   "methods", "single-image", "duan-images", "fidelity", "fidelity-extra", "diagonal", "diagonal-families",
-                                  "diagonal-families-goblet", "fidelity-noise", "coherent-price"])
+                                  "diagonal-families-goblet", "fidelity-noise", "coherent-price", "fidelity-extra-noise"])
 def test_shipped_sweeps_are_valid(name):
     from math import prod
 
