@@ -239,7 +239,8 @@ def adadgs_pixels(gram, rows, T, fr, Aty, yy, schedule, stall, patience, tol, w2
                   max_iter, inner_patience, inner_tol, allowed, prune_w2, g, ridge, y, ctab, omega, AT, scan):
     """AdaDGS (:func:`extract.solvers.dgs.adadgs`) for every pixel, all its ``K`` in compiled code.
 
-    Each pixel runs DGS from a cold start (``inner_tol``: :func:`~extract.solvers.dgs.dgs`'s default)
+    Each pixel runs DGS from a cold start (to ``inner_tol``, :func:`~extract.solvers.dgs.dgs`'s default, or to
+    the pixel's ``tol`` where that is larger: the schedule stops there, so more iterations only fit the noise)
     at every ``K`` of ``schedule`` until its residual reaches ``tol`` or ``patience`` steps bring no
     residual below ``stall`` times its best: the same steps as the batched loop, without its per-step
     gathers of every active pixel's rows. ``scan``: the problems are pixels in scan order, so each first
@@ -275,8 +276,10 @@ def adadgs_pixels(gram, rows, T, fr, Aty, yy, schedule, stall, patience, tol, w2
             chosen, rb, st, missing = _schedule_path(start, schedule, stall, patience, tol[b], have, rlev)
             if missing >= 0:
                 xlev[missing, :] = 0.0
+                # a step stops at the pixel's own target too: the schedule stops there, more would fit noise
                 rlev[missing], it = _dgs_pixel(gram[rows[b]], T, fr, Aty[b], yy[b], y[b], cold, schedule[missing], w2,
-                                               radius, grid_rows, grid_cols, max_iter, max(inner_tol, tol[b]), inner_patience,
+                                               radius, grid_rows, grid_cols, max_iter, max(inner_tol, tol[b]),
+                                               inner_patience,
                                                allowed[b] if allowed.shape[0] > 0 else every, prune_w2, g, ridge,
                                                ctab, omega, AT, ws, xlev[missing])
                 have[missing] = True
