@@ -295,7 +295,8 @@ def _adadgs_loop(op, y, K_max, tol, stall, patience, growth, inner_patience, **k
         idx = np.nonzero(active)[0]
         # cold start: a wrong smaller-K support can trap a warm one
         sub = {**kw, "allowed": allowed[idx]} if allowed is not None else kw
-        r = dgs(op.take(idx), y[idx], k, patience=inner_patience, Aty=Aty[idx], **sub)
+        # each step stops at the pixel's target too, as the compiled form's (noise_target's max with dgs's tol)
+        r = dgs(op.take(idx), y[idx], k, patience=inner_patience, Aty=Aty[idx], noise=tol[idx], **sub)
         Xk, rk = r.X, r.residual
         iters[idx] += r.iterations
         gain = rk < stall * res[idx]
