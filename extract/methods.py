@@ -139,8 +139,7 @@ QIAN_COHERENT = Method(
     parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
                 LINES, NOISE_MODEL, EBIC_GAMMA),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian-coherent"), extract=_coherent,
-    assumes="row times column (separable) transport, non-negative and sparse, continuing the neighbours'",
-    load=load_kernels)
+    assumes="row times column (separable) transport, non-negative and sparse, continuing the neighbours'")
 
 
 def frames_needed(*checks):

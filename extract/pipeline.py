@@ -63,9 +63,10 @@ def extract(acquisition, method: str = "qian", mask: str | np.ndarray = "stripes
     **params
         The method's extract parameters (``envmatte methods --long``): for
         ``qian`` ``solver`` (``'dgs'``), ``threshold`` (the paper's 0.5),
-        ``max_lines``, ``solver_options`` and ``noise_model`` (``'auto'``:
-        the manifest's camera noise model stops the solver at the noise
-        level; None fits until the residual stops falling). A parameter the method does not
+        ``max_lines``, ``solver_options`` and ``noise_model`` (``'estimate'``,
+        the default: the camera noise estimated from the frames stops the
+        solver at the noise level; ``'auto'`` reads a simulation's recorded
+        sensor, only when asked; None fits until the residual stops falling). A parameter the method does not
         take is an error, never ignored.
 
     Returns

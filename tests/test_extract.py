@@ -40,14 +40,19 @@ def test_the_kernels_start_up_is_timed_apart_from_the_solve(tmp_path, monkeypatc
     # a registry entry's load runs once, before the solve's clock starts: numba's start-up (0.3-0.5 s a process)
     # is not the pixels' cost, and the benchmark prints it beside the solve
     import dataclasses
+    import subprocess
+    import sys
 
     from envmatte.extract import methods, pipeline
-    from envmatte.extract.solvers import dgs_compiled
     from envmatte.extract.solvers.dgs import load_kernels
 
-    assert methods.get_method("qian").load is load_kernels and methods.get_method("dft").load is None
-    load_kernels()
-    assert dgs_compiled.adadgs_pixels.signatures and dgs_compiled.dgs_pixels.signatures  # what it loads
+    assert methods.get_method("qian").load is load_kernels
+    assert methods.get_method("dft").load is None and methods.get_method("qian-coherent").load is None  # no kernels
+    # in a fresh interpreter (here another test may have run the kernels already): no kernel is loaded before it
+    check = ("from envmatte.extract.solvers import dgs_compiled as d; from envmatte.extract.solvers.dgs import "
+             "load_kernels; assert not d.adadgs_pixels.signatures; load_kernels(); "
+             "assert d.adadgs_pixels.signatures and d.dgs_pixels.signatures")
+    subprocess.run([sys.executable, "-c", check], check=True)
     path, _ = planted_acquisition(tmp_path / "a", n=64, k=2, sigma=0.4, h=3, w=3)
     calls = []
     entry = dataclasses.replace(methods.QIAN, load=lambda: calls.append(1))

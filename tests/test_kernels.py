@@ -224,12 +224,10 @@ def test_normal_solve_from_the_gram_tables_is_the_products_solve():
     Aty, ridge = op.real.T @ y, 1e-6
     A = op.real[:, cols]
     want = np.linalg.solve(A.T @ A + ridge * np.eye(24), A.T @ y)
-    got = {}
-    for name, tables in (("tables", (T, fr)), ("dense", (np.zeros((2, 0)), np.zeros(0, np.int64)))):
+    for tables in ((T, fr), (np.zeros((2, 0)), np.zeros(0, np.int64))):  # the tables, the dense matrix
         work = kernels.workspace(24)
         fit = kernels.normal_solve(op.gram, *tables, Aty, cols, 24, ridge, work)
-        got[name] = work[2][:24].copy()
-        np.testing.assert_allclose(got[name], want, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(work[2][:24], want, rtol=1e-9, atol=1e-12)
         assert fit == pytest.approx(want @ (A.T @ y), rel=1e-10)
     # the tables alone hold every entry: rebuilt from them, the whole matrix is the product's
     f1, f2 = np.meshgrid(fr, fr, indexing="ij")

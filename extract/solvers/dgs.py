@@ -120,8 +120,8 @@ def _compiled_args(op, y, neighbor_weight, radius, prune_neighbors, allowed):
     # and the Gram matrix's entries from two short tables (the least squares' gathers read those)
     T, fr = getattr(op, "gram_tables", (np.zeros((2, 0)), np.zeros(0, np.int64)))
     return dict(gram=gram, rows=rows, T=T, fr=fr, w2=float(neighbor_weight**2), radius=int(radius),
-                grid_rows=int(grid[0]), grid_cols=int(grid[1]), allowed=allowed, prune_w2=float(prune_w2), g=op.group_size,
-                ridge=RIDGE * y.shape[1], y=np.ascontiguousarray(y, dtype=float), ctab=ctab, omega=omega, AT=AT)
+                grid_rows=int(grid[0]), grid_cols=int(grid[1]), allowed=allowed, prune_w2=float(prune_w2),
+                g=op.group_size, ridge=RIDGE * y.shape[1], y=np.ascontiguousarray(y, dtype=float), ctab=ctab, omega=omega, AT=AT)
 
 
 def _complex(Xr: np.ndarray, g: int) -> np.ndarray:

@@ -75,7 +75,7 @@ def _gather_tables(T, fr, cols, m, ridge, A, rhs, Aty_b):
     A frequency's two columns are ``cos`` and ``-sin`` of ``2 pi f t / N``, so each 2 x 2 block of two
     frequencies is half a sum or difference of ``C(d) = sum_t cos(2 pi d t / N)`` and ``S(d)`` at ``d = f1 -+
     f2``: four reads of a table of ``6N`` doubles (in the core's cache) instead of four scattered reads of the
-    ``(2K)^2`` matrix (8 MB at n = 1024, 32 MB at 2048), which the gathers spent most of their time waiting on.
+    ``(2K)^2`` matrix (8 MB at n = 1024, 32 MB at 2048): the gathers were 15% of the kernel's samples.
     """
     off = T.shape[1] // 3
     C, S = T[0], T[1]
