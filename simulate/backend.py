@@ -6,6 +6,13 @@ sum of bins, see :func:`simulate.modes.channel_weights`), so we use the
 ``cuda_ad_mono`` on a GPU, ``llvm_ad_mono`` otherwise. ``scalar_rgb`` needs
 no LLVM and serves only the direct renderer, slowly, with a warning; the
 transport tracer needs a JIT variant. ``ENVMATTE_VARIANT`` overrides the choice.
+
+Renders of several backdrops that share one sample stream (the ground truth)
+go up to three at a time through the variant's ``*_rgb`` counterpart
+(:func:`packed_variant`): with grey materials and no Russian roulette the
+paths do not depend on the radiance, so each colour channel of one rgb render
+is the mono render of its own backdrop (equal to float rounding) at the cost
+of one.
 """
 
 from __future__ import annotations
@@ -88,10 +95,26 @@ def choose_variant(jit_required: bool = True) -> str:
     return "scalar_rgb"
 
 
-def mitsuba(jit_required: bool = True):
-    """Return ``(mi, dr)`` with a suitable variant set."""
-    mi, dr = _import()
+@functools.cache
+def packed_variant(jit_required: bool = True) -> str | None:
+    """The variant that renders three backdrops at once: the rgb counterpart of :func:`choose_variant`'s.
+
+    ``llvm_ad_mono`` -> ``llvm_ad_rgb``, ``cuda_ad_mono`` -> ``cuda_ad_rgb``; ``scalar_rgb`` is its own. None
+    where there is none (a forced spectral or polarized variant): such renders then go one backdrop at a time.
+    """
+    mi, _ = _import()
     variant = choose_variant(jit_required)
+    rgb = variant if variant.endswith("_rgb") else variant.removesuffix("_mono") + "_rgb"
+    return rgb if variant.endswith(("_mono", "_rgb")) and rgb in mi.variants() else None
+
+
+def mitsuba(jit_required: bool = True, packed: bool = False):
+    """Return ``(mi, dr)`` with a suitable variant set (:func:`packed_variant`'s where ``packed``)."""
+    mi, dr = _import()
+    variant = packed_variant(jit_required) if packed else choose_variant(jit_required)
+    if variant is None:
+        msg = f"no rgb counterpart of Mitsuba variant {choose_variant(jit_required)!r} to render backdrops packed"
+        raise BackendError(msg)
     if mi.variant() != variant:
         mi.set_variant(variant)
     return mi, dr

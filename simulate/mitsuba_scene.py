@@ -21,13 +21,17 @@ from . import materials, meshes
 from .backend import mitsuba
 
 BACKDROP = "backdrop"
+#: Backdrops one packed (rgb) render shows at once.
+PACK = 3
 #: Vertex normals are interpolated across edges flatter than this (radians).
 SMOOTH_ANGLE = np.deg2rad(30)
 
 
 def to_texture(image: np.ndarray) -> np.ndarray:
-    """Backdrop image ``(n, n)`` (row 0 at the top) to Mitsuba texture data ``(n, n, 1)``."""
-    return np.ascontiguousarray(image[::-1, :, None], dtype=np.float32)
+    """Backdrop image ``(n, n)`` (row 0 at the top) to Mitsuba texture data ``(n, n, 1)``; a stack ``(n, n, P)``
+    of ``P`` backdrops (a packed render's, one per colour channel) to ``(n, n, P)``."""
+    image = np.asarray(image)
+    return np.ascontiguousarray(image[::-1, :, None] if image.ndim == 2 else image[::-1], dtype=np.float32)
 
 
 def texel_index(u, v, n: int):
@@ -93,7 +97,7 @@ def _mesh_dict(name: str, m: trimesh.Trimesh, smooth: bool, bsdf: dict) -> dict:
 
 
 def scene_dict(scene, wavelength: float, with_objects: bool = True, max_depth: int | None = None,
-               jit_required: bool = True) -> dict:
+               jit_required: bool = True, packed: bool = False) -> dict:
     """Mitsuba scene dictionary for one wavelength bin.
 
     Parameters
@@ -103,8 +107,11 @@ def scene_dict(scene, wavelength: float, with_objects: bool = True, max_depth: i
     max_depth : int, optional
         Object interactions allowed; the path integrator gets ``max_depth + 1``
         because it also counts the vertex on the backdrop.
+    packed : bool
+        A scene of :func:`simulate.backend.packed_variant` (rgb) that shows three backdrops at once, one per
+        colour channel of its bitmap and film (materials are grey at ``wavelength`` either way).
     """
-    mi, dr = mitsuba(jit_required)
+    mi, dr = mitsuba(jit_required, packed)
     cam, bd = scene.camera, scene.backdrop
     w, h = scene.resolution
     n = scene.n
@@ -123,7 +130,7 @@ def scene_dict(scene, wavelength: float, with_objects: bool = True, max_depth: i
             "fov_axis": "x",
             "to_world": mi.ScalarTransform4f().look_at(origin=cam["origin"], target=cam["target"], up=cam["up"]),
             "film": {"type": "hdrfilm", "width": w, "height": h, "rfilter": {"type": "box"},
-                     "pixel_format": "luminance"},
+                     "pixel_format": "rgb" if packed else "luminance"},
             "sampler": {"type": "independent", "sample_count": scene.render["spp"]},
         },
         BACKDROP: {
@@ -131,7 +138,7 @@ def scene_dict(scene, wavelength: float, with_objects: bool = True, max_depth: i
             "to_world": to_world,
             "bsdf": {"type": "diffuse", "reflectance": 0.0},
             "emitter": {"type": "area", "radiance": {
-                "type": "bitmap", "data": mi.TensorXf(np.zeros((n, n, 1), np.float32)),
+                "type": "bitmap", "data": mi.TensorXf(np.zeros((n, n, PACK if packed else 1), np.float32)),
                 "filter_type": "nearest", "raw": True, "wrap_mode": "clamp"}},
         },
     }
@@ -150,9 +157,10 @@ def load(scene, wavelength: float, with_objects: bool = True, jit_required: bool
     return mi.load_dict(scene_dict(scene, wavelength, with_objects, jit_required=jit_required))
 
 
-def set_backdrop(mi_scene, image: np.ndarray, params=None):
-    """Show a backdrop image on the monitor (``mi.traverse`` + ``update``)."""
-    mi, _ = mitsuba(False)
+def set_backdrop(mi_scene, image: np.ndarray, params=None, packed: bool = False):
+    """Show a backdrop image on the monitor (``mi.traverse`` + ``update``); a ``packed`` scene takes a stack
+    ``(n, n, PACK)``."""
+    mi, _ = mitsuba(False, packed)
     params = mi.traverse(mi_scene) if params is None else params
     params[f"{BACKDROP}.emitter.radiance.data"] = mi.TensorXf(to_texture(image))
     params.update()

@@ -20,7 +20,7 @@ from envmatte.registry import lookup
 
 from . import compose, devices, materials, mitsuba_scene, seeds, testimages, transport
 from . import plan as plan_mod
-from .backend import mitsuba
+from .backend import mitsuba, packed_variant
 
 #: Pixel rows composed at once in transport mode (matches the zarr chunking).
 TILE = 32
@@ -139,30 +139,43 @@ class DirectMode:
 
     def __init__(self, scene, with_objects: bool = True, spp: int | None = None, seed: int | None = None,
                  devices: bool = True):
-        self.scene = scene
+        self.scene, self.with_objects = scene, with_objects
         self.display, self.sensor = _devices(scene, devices)
         self.spp = scene.render["spp"] if spp is None else spp
         self.seed = scene.render["seed"] if seed is None else seed
         self.mi, _ = mitsuba(jit_required=False)
         self.weights = channel_weights(scene)
         self.rep = distinct_bins(scene, with_objects)
-        self.scenes = {}
-        for wl in sorted(set(self.rep.values())):
-            s = self.mi.load_dict(mitsuba_scene.scene_dict(scene, wl, with_objects, jit_required=False))
-            self.scenes[wl] = (s, self.mi.traverse(s))
+        self.scenes = {wl: self._load(wl, False) for wl in sorted(set(self.rep.values()))}
+        self.packed = {}  # the rgb scenes of render_shared, loaded when first needed
 
-    def _render_bin(self, wl: float, backdrop: np.ndarray, seed: int) -> np.ndarray:
+    def _load(self, wl: float, packed: bool):
+        s = self.mi.load_dict(mitsuba_scene.scene_dict(self.scene, wl, self.with_objects, jit_required=False,
+                                                       packed=packed))
+        return s, self.mi.traverse(s)
+
+    def _render_bin(self, wl: float, backdrops: np.ndarray, seed: int) -> np.ndarray:
+        """Frames ``(height, width, P)`` of one bin in front of ``P`` backdrops ``(n, n, P)`` sharing ``seed``:
+        one mono render for ``P = 1``, one packed render for ``1 < P <= PACK``."""
         # Large spp is split into passes of at most transport.WAVEFRONT samples
         # (an LLVM render holds every sample's state at once).
         w, h = self.scene.resolution
+        p = backdrops.shape[-1]
+        packed = p > 1
+        if packed and wl not in self.packed:
+            self.packed[wl] = self._load(wl, True)
+        s, params = (self.packed if packed else self.scenes)[wl]
+        if packed:  # the rgb scene's bitmap has PACK channels; the unused ones stay black
+            backdrops = np.concatenate([backdrops, np.zeros((*backdrops.shape[:2], mitsuba_scene.PACK - p))], -1)
+        mitsuba_scene.set_backdrop(s, backdrops, params, packed=packed)
+        # the variant the scene was loaded in (a trace between two renders sets the mono one)
+        mi, _ = mitsuba(False, packed)
         per_pass = max(1, min(self.spp, transport.WAVEFRONT // (w * h)))
         passes = [per_pass] * (self.spp // per_pass) + ([self.spp % per_pass] if self.spp % per_pass else [])
-        s, params = self.scenes[wl]
-        mitsuba_scene.set_backdrop(s, backdrop, params)
         acc = 0.0
         for i, spp in enumerate(passes):
             sub = seeds.derive(int(seed), "pass", i) if len(passes) > 1 else int(seed)
-            acc = acc + spp * np.asarray(self.mi.render(s, spp=spp, seed=sub))[..., 0]
+            acc = acc + spp * np.asarray(mi.render(s, spp=spp, seed=sub))[..., :p]
         return acc / self.spp
 
     def render(self, backdrop: np.ndarray, seed: int) -> np.ndarray:
@@ -183,10 +196,28 @@ class DirectMode:
             for wl, wt in weights.items():
                 key = (self.rep[wl], c if per_channel else -1)
                 if key not in cache:
-                    cache[key] = self._render_bin(self.rep[wl], img, seed)
+                    cache[key] = self._render_bin(self.rep[wl], img[..., None], seed)[..., 0]
                 total = total + wt * cache[key]
             out.append(total)
         return np.stack(out, axis=-1)
+
+    def render_shared(self, backdrops: list[np.ndarray], seed: int, progress=None) -> np.ndarray:
+        """Frames ``(height, width, channels, len(backdrops))`` in front of backdrops ``(n, n)`` that share one
+        sample stream: each equal to :meth:`render` ``(backdrop, seed)`` to float rounding, ``PACK`` backdrops
+        per render where :func:`simulate.backend.packed_variant` has an rgb variant (the ground truth's
+        renders, whose backdrops need independent noise only from the other half's; not captured frames,
+        which need their own noise each, as in a photograph)."""
+        pack = mitsuba_scene.PACK if packed_variant(False) else 1
+        w, h = self.scene.resolution
+        out = np.empty((h, w, len(self.weights), len(backdrops)), np.float32)
+        for j0 in range(0, len(backdrops), pack):
+            group = np.stack([np.asarray(b, float) for b in backdrops[j0:j0 + pack]], -1)
+            per_bin = {wl: self._render_bin(wl, group, seed) for wl in sorted(set(self.rep.values()))}
+            for c, weights in enumerate(self.weights):
+                out[:, :, c, j0:j0 + group.shape[-1]] = sum(wt * per_bin[self.rep[wl]] for wl, wt in weights.items())
+            if progress is not None:
+                progress(group.shape[-1])
+        return out
 
     def write(self, entries: list[dict], out, progress=None, stream: str = "frames") -> None:
         n = self.scene.n

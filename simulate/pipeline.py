@@ -232,9 +232,12 @@ def _write_truth(scene, transports, path: Path, progress: bool):
     # the ground truth is what an ideal display and camera would see
     renderer = modes.DirectMode(scene, True, spp=spp, devices=False)
 
+    images = [plan_mod.image(e, scene.n) for e in entries]
+
     def checkerboards(arr, i, update):
-        renderer.seed = seeds.derive(seed, "checker", i)  # independent halves
-        renderer.write(entries, arr, progress=update)
+        # the halves are independent; within a half the backdrops share one sample stream, so they render
+        # three to a packed (rgb) render: each backdrop's estimate is distributed as its own render's
+        arr[...] = renderer.render_shared(images, seeds.derive(seed, "checker", i), progress=update)
 
     checker, halves, floor = _render_halves(renderer, (*shape, len(entries)), checkerboards, mask,
                                             "rendering ground truth", progress)
