@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 from scipy.optimize import nnls
-from scipy.stats import binom
+from scipy.special import bdtr
 
 from envmatte.errors import AcquisitionError
 
@@ -94,7 +94,8 @@ def touched(d: np.ndarray, p: float = 1e-3, t: float = 5.0) -> np.ndarray:
     negative: a sign test (two-sided binomial ``p``) or a t-test (``|mean| / (std / sqrt(frames)) > t``). An
     object the mask missed dims or brightens the frames alike."""
     pos, neg = (d > 0).sum(axis=1), (d < 0).sum(axis=1)
-    sign = 2 * binom.cdf(np.minimum(pos, neg), pos + neg, 0.5) < p
+    # bdtr is the binomial CDF (scipy.stats.binom.cdf's own kernel, without the 0.5 s import of scipy.stats)
+    sign = 2 * bdtr(np.minimum(pos, neg), pos + neg, 0.5) < p
     mean, std = d.mean(axis=1), d.std(axis=1, ddof=1)
     se = std / np.sqrt(d.shape[1])
     return sign | np.where(se > 0, np.abs(mean) > t * se, mean != 0)
