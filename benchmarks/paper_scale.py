@@ -49,7 +49,20 @@ def child(method: str, acq_path: str, out: str, workers: int | None) -> None:
                       "pixels": len(matte.pixels), "images": int(matte.meta.get("m", 0)), "mse": mse,
                       "low": float(matte.low_confidence.mean()) if len(matte.pixels) else 0.0,
                       "residual": float(matte.residual.mean()) if len(matte.pixels) else 0.0,
-                      "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}))
+                      "peak_gb": _peak_gb()}))
+
+
+def _peak_gb() -> float:
+    """This process's peak resident memory (GiB): Linux's ``VmHWM``, which belongs to the process's own
+    address space; ``ru_maxrss`` keeps the parent's high-water mark across fork and exec, so a child of a
+    parent that simulated first (1.2 GB) reported the parent's peak."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 2**20
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 
 
 def simulate_all(args, root: Path, methods) -> dict:
