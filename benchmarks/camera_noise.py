@@ -7,7 +7,7 @@ shot noise and prints, on the same acquisitions:
   (``phase_candidates = 1``) beside the best-conditioned of 64 valid draws
   (the default): cond(Q), MSE, median source-location error;
 - k = 2 extracted with the noise estimated from the frames (the default), with the simulated sensor's
-  true noise (``noise_model='auto'``) and without a noise stop (``noise_model=None``): the estimate's
+  true noise (the simulated sensor table, passed as ``noise_model``) and without a noise stop (``noise_model=None``): the estimate's
   standard deviation at intensity 0.5 beside the true one, extraction seconds and MSE.
 
     .venv/bin/python benchmarks/camera_noise.py [--noise 0.04]
@@ -52,9 +52,11 @@ def main() -> None:
                           f"  MSE {r['mse']:.4f}  median source error {r['source_error_median_px']:.2f} px")
             path = simulate(base.override(k=2, noise=noise or None), Path(tmp) / f"n{noise}-k2", progress=False,
                             reuse=donor)
-            for model in ("estimate", "auto", None):
+            # the simulated sensor, passed by the benchmark (the extraction never reads it itself)
+            models = {"estimate": "estimate", "sensor": acquisition.open_acquisition(path).manifest["sensor"], "None": None}
+            for model, given in models.items():
                 t0 = time.perf_counter()
-                m = extract(path, progress=False, noise_model=model)
+                m = extract(path, progress=False, noise_model=given)
                 dt = time.perf_counter() - t0
                 r = evaluate(m, path, oracle=False)
                 rec = m.meta["noise_model"]

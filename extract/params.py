@@ -20,8 +20,9 @@ def sensor_model(acq, model, fg: np.ndarray | None = None):
     """The camera noise model an extraction uses (:class:`extract.noise.NoiseModel`, or None: no noise stop).
 
     ``model``: ``'estimate'`` (from the frames, :func:`extract.noise.estimate_noise`; needs ``fg``), a sensor
-    table, a number (the noise's standard deviation at every intensity), ``'auto'`` (the sensor a simulation
-    recorded in its manifest: only when asked, as a real capture has none) or None. An ideal sensor gives None.
+    table (a simulation's ``manifest["sensor"]`` when its caller passes it: the extraction never reads the
+    simulator's settings itself), a number (the noise's standard deviation at every intensity) or None. An
+    ideal sensor gives None.
     """
     from envmatte.simulate.devices import check_sensor, is_ideal_sensor
 
@@ -35,11 +36,8 @@ def sensor_model(acq, model, fg: np.ndarray | None = None):
             return None
     if isinstance(model, (int, float)):
         return NoiseModel(0.0, float(model) ** 2, "given") if model > 0 else None
-    sensor = acq.manifest.get("sensor") if model == "auto" else model
-    if sensor is None:
-        return None
-    check_sensor(sensor)
-    return None if is_ideal_sensor(sensor) else NoiseModel.from_sensor(sensor)
+    check_sensor(model)
+    return None if is_ideal_sensor(model) else NoiseModel.from_sensor(model)
 
 
 def noise_stop(model):
@@ -49,9 +47,8 @@ def noise_stop(model):
 
 def _check_noise(value) -> None:
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if value not in (None, "auto", "estimate") and not isinstance(value, dict) and not (number and value >= 0):
-        msg = (f"noise_model must be 'estimate', a noise standard deviation >= 0, a sensor table, 'auto' "
-               f"or None, got {value!r}")
+    if value not in (None, "estimate") and not isinstance(value, dict) and not (number and value >= 0):
+        msg = f"noise_model must be 'estimate', a noise standard deviation >= 0, a sensor table or None, got {value!r}"
         raise ValueError(msg)
 
 
@@ -103,8 +100,7 @@ def check_positive(name: str):
 SOLVER_OPTIONS = Parameter("solver_options", None, 'solver keyword arguments, e.g. {"K": 4} or {"lam": 0.02}',
                            check=_check_options)
 NOISE_MODEL = Parameter("noise_model", "estimate", "camera noise that stops the solver at the noise level: "
-                        "'estimate' (from the frames), its standard deviation, a sensor table, 'auto' (a "
-                        "simulation's recorded sensor), or None", check=_check_noise)
+                        "'estimate' (from the frames), its standard deviation, a sensor table, or None", check=_check_noise)
 SOLVER = Parameter("solver", "dgs", f"solver of Eq. (3): one of {sorted(SOLVERS)}", check=lambda v: SOLVERS.lookup(v))
 
 

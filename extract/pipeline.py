@@ -65,8 +65,8 @@ def extract(acquisition, method: str = "qian", mask: str | np.ndarray = "stripes
         ``qian`` ``solver`` (``'dgs'``), ``threshold`` (the paper's 0.5),
         ``max_lines``, ``solver_options`` and ``noise_model`` (``'estimate'``,
         the default: the camera noise estimated from the frames stops the
-        solver at the noise level; ``'auto'`` reads a simulation's recorded
-        sensor, only when asked; None fits until the residual stops falling). A parameter the method does not
+        solver at the noise level; a sensor table or a standard deviation
+        gives it instead; None fits until the residual stops falling). A parameter the method does not
         take is an error, never ignored.
 
     Returns

@@ -212,7 +212,7 @@ class DirectMode:
         out = np.empty((h, w, len(self.weights), len(backdrops)), np.float32)
         for j0 in range(0, len(backdrops), pack):
             group = np.stack([np.asarray(b, float) for b in backdrops[j0:j0 + pack]], -1)
-            per_bin = {wl: self._render_bin(wl, group, seed) for wl in sorted(set(self.rep.values()))}
+            per_bin = {wl: self._render_bin(wl, group, seed) for wl in self.scenes}  # the distinct bins
             for c, weights in enumerate(self.weights):
                 out[:, :, c, j0:j0 + group.shape[-1]] = sum(wt * per_bin[self.rep[wl]] for wl, wt in weights.items())
             if progress is not None:

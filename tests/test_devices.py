@@ -139,7 +139,7 @@ def test_noise_model_stops_fitting_noise(tmp_path):
     s = tiny("sphere", res=32, n=64, spp=8).override(truth_spp=16, sigma=0.4, noise=0.03)
     acq = simulate(s, tmp_path / "a", progress=False)
     with_model = extract(acq, progress=False)  # the noise estimated from the frames (the default)
-    known = extract(acq, progress=False, noise_model="auto")  # the simulated sensor's, asked for
+    known = extract(acq, progress=False, noise_model=s.sensor)  # the simulated sensor, passed
     without = extract(acq, progress=False, noise_model=None)
     est = with_model.meta["noise_model"]
     assert est["source"] == "estimated" and without.meta["noise_model"] is None
