@@ -27,6 +27,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
+from .transport_metrics import wasserstein_1d
+
 #: The alternatives' light stays within this many texels of the truth's rows.
 PAD = 32
 #: Ascent steps after the first linear program.
@@ -34,7 +36,7 @@ STEPS = 2
 
 
 def _w1(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.abs(np.cumsum(a / a.sum() - b / b.sum())).sum())
+    return float(wasserstein_1d(a[None] / a.sum(), b[None] / b.sum())[0])
 
 
 def _tv(a: np.ndarray, b: np.ndarray) -> float:

@@ -71,6 +71,16 @@ def wasserstein_1d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.abs(np.cumsum(a - b, axis=1)).sum(axis=1)
 
 
+def marginal_errors(mr, mc, tr, tc) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per pixel ``(W1, misplaced weight, found)`` of extracted marginals ``mr, mc`` against true ``tr, tc``
+    (all ``(P, n)``, unnormalised; module docstring): W1 NaN and misplaced 1 where the matte holds no light."""
+    (mr, ok), (mc, _) = _normalised(mr), _normalised(mc)
+    tr, tc = _normalised(tr)[0], _normalised(tc)[0]
+    w1 = np.where(ok, wasserstein_1d(mr, tr) + wasserstein_1d(mc, tc), np.nan)
+    tv = np.where(ok, 0.25 * (np.abs(mr - tr).sum(1) + np.abs(mc - tc).sum(1)), 1.0)
+    return w1, tv, ok
+
+
 def transport_errors(matte, acq, channel: int = 0, chunk: int = 2048) -> dict:
     """``transport_w1_px``, ``transport_far`` and ``misplaced_weight`` of a matte (module docstring).
 
@@ -85,14 +95,9 @@ def transport_errors(matte, acq, channel: int = 0, chunk: int = 2048) -> dict:
     w1, tv, found = np.zeros(len(scored)), np.ones(len(scored)), np.zeros(len(scored), bool)
     for s0 in range(0, len(scored), chunk):
         sel = scored[s0:s0 + chunk]
-        mr, mc = matte_marginals(matte, channel, sel)
-        tr, tc = true_marginals(T[px[sel]], n)
-        (mr, ok), (mc, _) = _normalised(mr), _normalised(mc)
-        tr, tc = _normalised(tr)[0], _normalised(tc)[0]
         part = slice(s0, s0 + len(sel))
-        found[part] = ok
-        w1[part] = np.where(ok, wasserstein_1d(mr, tr) + wasserstein_1d(mc, tc), np.nan)
-        tv[part] = np.where(ok, 0.25 * (np.abs(mr - tr).sum(1) + np.abs(mc - tc).sum(1)), 1.0)
+        w1[part], tv[part], found[part] = marginal_errors(*matte_marginals(matte, channel, sel),
+                                                          *true_marginals(T[px[sel]], n))
     emap = np.full(h * w, np.nan)
     emap[px[scored]] = w1
     if not len(scored):

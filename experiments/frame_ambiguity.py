@@ -13,13 +13,14 @@ and on the misplaced weight, and, with ``--matte``, that matte's own scores on t
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from envmatte.evaluate.ambiguity import PAD, pixel_ambiguity
-from envmatte.evaluate.transport_metrics import FAR_PX, _normalised, matte_marginals, true_marginals, wasserstein_1d
+from envmatte.evaluate.transport_metrics import FAR_PX, marginal_errors, matte_marginals, true_marginals
 from envmatte.extract.coherent import AXES, line_patterns
 from envmatte.extract.families import families
 from envmatte.extract.matte import load_matte
@@ -52,7 +53,7 @@ def ambiguity(acq, px: np.ndarray, pad: int, workers: int) -> list[dict]:
     sig = np.asarray(acq.frames[..., 0, :]).reshape(h * w, -1)[px].astype(np.float64)
     _SHARED.update(sig=sig, black=black, rows=rows, cols=cols, pad=pad,
                    pat={a: line_patterns(fams[a], acq.entries) for a in AXES})
-    with ProcessPoolExecutor(workers) as pool:  # forked: the workers see _SHARED
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:  # they see _SHARED
         return list(pool.map(_one, range(len(px)), chunksize=4))
 
 
@@ -61,13 +62,9 @@ def matte_scores(matte, acq, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     where = {int(p): i for i, p in enumerate(np.asarray(matte.pixels))}
     have = np.array([int(p) in where for p in px])
     sel = np.array([where[int(p)] for p in px[have]], dtype=np.int64)
-    mr, mc = matte_marginals(matte, 0, sel)
-    tr, tc = true_marginals(acq.transport(0).tocsr()[px[have]], matte.n)
-    (mr, ok), (mc, _) = _normalised(mr), _normalised(mc)
-    tr, tc = _normalised(tr)[0], _normalised(tc)[0]
     w1, tv = np.full(len(px), np.nan), np.ones(len(px))
-    w1[have] = np.where(ok, wasserstein_1d(mr, tr) + wasserstein_1d(mc, tc), np.nan)
-    tv[have] = np.where(ok, 0.25 * (np.abs(mr - tr).sum(1) + np.abs(mc - tc).sum(1)), 1.0)
+    w1[have], tv[have], _ = marginal_errors(*matte_marginals(matte, 0, sel),
+                                            *true_marginals(acq.transport(0).tocsr()[px[have]], matte.n))
     return w1, tv
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from envmatte.evaluate.results import read_results
-from envmatte.evaluate.transport_metrics import FAR_PX, _normalised, transport_errors, true_marginals, wasserstein_1d
+from envmatte.evaluate.transport_metrics import FAR_PX, marginal_errors, transport_errors, true_marginals
 from envmatte.extract.matte import load_matte
 from envmatte.simulate.acquisition import open_acquisition
 
@@ -29,10 +29,9 @@ def trace_spread(a, b, chunk: int = 2048) -> dict:
     w1, tv = [], []
     for s in range(0, len(px), chunk):
         sel = px[s:s + chunk]
-        (ar, ac), (br, bc) = true_marginals(Ta[sel], n), true_marginals(Tb[sel], n)
-        ar, ac, br, bc = (_normalised(x)[0] for x in (ar, ac, br, bc))
-        w1.append(wasserstein_1d(ar, br) + wasserstein_1d(ac, bc))
-        tv.append(0.25 * (np.abs(ar - br).sum(1) + np.abs(ac - bc).sum(1)))
+        d, m, _ = marginal_errors(*true_marginals(Ta[sel], n), *true_marginals(Tb[sel], n))
+        w1.append(d)
+        tv.append(m)
     w1, tv = np.concatenate(w1), np.concatenate(tv)
     return {"pixels": len(px), "w1": w1.mean(), "far": (w1 > FAR_PX).mean(), "misplaced": tv.mean()}
 

@@ -20,8 +20,8 @@ def sensor_model(acq, model, fg: np.ndarray | None = None):
     """The camera noise model an extraction uses (:class:`extract.noise.NoiseModel`, or None: no noise stop).
 
     ``model``: ``'estimate'`` (from the frames, :func:`extract.noise.estimate_noise`; needs ``fg``), a sensor
-    table (a simulation's ``manifest["sensor"]`` when its caller passes it: the extraction never reads the
-    simulator's settings itself), a number (the noise's standard deviation at every intensity) or None. An
+    table the caller passes (for a simulation, the camera its scene used: the extraction itself reads no
+    setting of the simulator), a number (the noise's standard deviation at every intensity) or None. An
     ideal sensor gives None.
     """
     from envmatte.simulate.devices import check_sensor, is_ideal_sensor
