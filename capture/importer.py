@@ -11,8 +11,8 @@ import numpy as np
 from envmatte.errors import CaptureError
 from envmatte.simulate import acquisition as acq_mod
 
-from . import order, photos, response
-from .linear import Linear
+from . import order, photos, response, units
+from .linear import TILE, Linear
 from .slides import ramp_levels, read_capture_manifest
 
 #: A ramp-fitted power law this far from 1 is worth a warning (the gamma experiment: 2.2 triples the CS MSE).
@@ -33,9 +33,25 @@ def _pass(manifest: dict, name: str, src, video, stride: int):
     return codes, bits, [f.name for f in files], {"photos": str(src)}
 
 
-def _check_order(lin, slides, n, names, what, gamma=1.0, clipped=None):
-    """Raise CaptureError if the photos are not the slides in order; returns the pixels the check used."""
-    lo, hi = lin.span()
+#: What ``--order-check`` may say: refuse a capture the check finds out of order (strict), warn and import it
+#: anyway (warn), or not check (off). A check that cannot decide warns in every mode and goes on.
+ORDER_CHECKS = ("strict", "warn", "off")
+
+
+def _check_order(lin, slides, n, names, what, gamma=1.0, clipped=None, mode="strict", lohi=None):
+    """Check the photos against the slides (:func:`order.check`); returns ``(evidence, found, candidates)``.
+
+    ``evidence`` goes into the manifest; ``found`` is the check's result (None when ``mode`` is off) and
+    ``candidates`` the flat pixels its rows index. Raises CaptureError for a wrong count, and in strict mode
+    for photos out of place.
+    """
+    if len(names) != len(slides):
+        head = f"the {what} photographs do not match the capture manifest's {len(slides)} slides ({len(names)} given)"
+    if mode == "off":
+        if len(names) != len(slides):
+            raise CaptureError(head)
+        return {"mode": "off", "decision": "not checked"}, None, None
+    lo, hi = lin.span() if lohi is None else lohi
     span = hi - lo
     # a clipped pixel says nothing of which slide it saw (a grey and the white are both full scale)
     clipped = lin.clipped(photos.CLIP) if clipped is None else clipped
@@ -44,19 +60,69 @@ def _check_order(lin, slides, n, names, what, gamma=1.0, clipped=None):
     cand = np.sort(cand[usable[cand] > photos.DARK])
     z = (lin.pixels(cand).mean(axis=1) - lo[cand, None]) / span[cand, None]
     found = order.check(z, slides, n, names, gamma)
-    if found["problems"] or len(names) != len(slides):
-        head = f"the {what} photographs do not match the capture manifest's {len(slides)} slides ({len(names)} given)"
-        detail = found["problems"][:8]
+    problems = found["problems"]
+    if len(names) != len(slides):
+        detail = problems[:8]
         if not detail and found["pixels"] and len(names) < len(slides):
             missing = ", ".join(f"{j} ({order.describe(slides[j])})" for j in range(len(names), len(slides))[:5])
             detail = [f"every photo shows its slide; the last {len(slides) - len(names)} slide(s) were not "
                       f"photographed: {missing}"]
         detail = detail or ["(their order could not be checked: the stripe photos do not decode)"]
         raise CaptureError(head + ":\n  " + "\n  ".join(detail))
+    evidence = {"mode": mode, "pixels": found["pixels"], "photos": len(names), "told_apart": found["told_apart"],
+                "stripes": found["stripes"], "shift": found["shift"], "problems": problems[:20]}
     if not found["pixels"]:
-        warnings.warn(f"the {what} photographs' order could not be checked (too few pixels decode the stripes)",
-                      stacklevel=3)
-    return found["pixels"], span
+        evidence["decision"] = "undecided"
+        warnings.warn(f"the {what} photographs' order could not be checked (too few pixels read the stripes "
+                      "clearly); imported as given", stacklevel=3)
+    elif problems:
+        evidence["decision"] = "out of order"
+        msg = (f"the {what} photographs are not the capture manifest's slides in order:\n  "
+               + "\n  ".join(problems[:8]))
+        if mode == "strict":
+            raise CaptureError(msg + "\n(to import them as they are anyway: --order-check warn)")
+        warnings.warn(msg + "\n(imported as given: --order-check warn)", stacklevel=3)
+    else:
+        evidence["decision"] = "confirmed"
+    return evidence, found, cand
+
+
+def _gains(lin, found, cand, slides, what) -> tuple[np.ndarray | None, dict]:
+    """Each photo's exposure gain from the decoded pixels (:func:`units.photo_gains`), and its record."""
+    if found is None or not found["pixels"] or found["problems"]:
+        why = "order not confirmed" if found is not None and found["problems"] else "no decoded pixels"
+        return None, {"measured": False, "why": why}
+    x = lin.pixels(cand[found["rows"]]).mean(axis=1)[:, :len(slides)]
+    const = np.array([s["role"] == "response" or s["entry"]["family"] in ("black", "solid") for s in slides])
+    g, measured = units.photo_gains(x, found["pred"], found["rough"], const)
+    gm = g[measured]
+    if gm.std() <= units.FLICKER_MIN:
+        # within what the measurement itself spreads on ideal photos: dividing it out would add that error
+        return None, {"measured": True, "divided": False, "photos_measured": int(measured.sum()),
+                      "std": round(float(gm.std()), 5), "min": round(float(gm.min()), 5),
+                      "max": round(float(gm.max()), 5)}
+    return g, {"measured": True, "divided": True, "photos_measured": int(measured.sum()), "pixels": int(len(found["rows"])),
+               "std": round(float(gm.std()), 5), "min": round(float(gm.min()), 5), "max": round(float(gm.max()), 5),
+               "gains": [round(float(v), 5) if ok else None for v, ok in zip(g, measured, strict=True)]}
+
+
+def _white(lin, gains, black: int, white: int, own: bool, clipped, what) -> tuple[np.ndarray, dict]:
+    """Each pixel's white minus black from photos ``black`` and ``white`` of a pass (:func:`units.flat_field`)."""
+    h = lin.shape[0]
+    x = np.concatenate([lin.rows(y0, min(h, y0 + TILE), [black, white]).mean(axis=2) for y0 in range(0, h, TILE)])
+    if gains is not None:
+        x = x / gains[[black, white]]
+    span = x[..., 1] - x[..., 0]
+    seen = (span > photos.DARK) & ~clipped
+    if seen.sum() < (units.DEGREE + 1) * (units.DEGREE + 2) and (span > photos.DARK).sum() > seen.sum():
+        warnings.warn(f"{what}: the monitor's white clips on nearly every pixel that sees it; its white is measured "
+                      "on clipped pixels (an underestimate: shorten the exposure)", stacklevel=3)
+        seen = span > photos.DARK
+    try:
+        W, info = units.flat_field(span, seen, own=own, upper=not own)
+    except ValueError as err:
+        raise CaptureError(f"{what}: {err} (is the monitor in view and the exposure long enough?)") from None
+    return W, info
 
 
 def _exposure(clipped, span, what) -> dict:
@@ -74,7 +140,7 @@ def _exposure(clipped, span, what) -> dict:
 
 def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, reference=None, video=None,
                    reference_video=None, stride: int | None = None, camera_gamma=None, black=None,
-                   channels: str = "auto", overwrite: bool = False) -> Path:
+                   channels: str = "auto", order_check: str = "strict", overwrite: bool = False) -> Path:
     """Build an acquisition from the photographs (or video) of a capture made with ``envmatte backdrops``.
 
     Parameters
@@ -95,6 +161,18 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
         A dark frame (lens capped, same exposure), subtracted from every linearised photo.
     channels : {'auto', 'mono', 'rgb'}
         ``auto``: one channel for grey photos, three (``r``, ``g``, ``b``) for colour ones; ``mono``: their mean.
+    order_check : {'strict', 'warn', 'off'}
+        What a photo found out of place does (:mod:`capture.order`): stop the import (``strict``), a warning
+        (``warn``: imported as given), or the check is not made (``off``). A check that cannot decide warns
+        and goes on in every mode; the decision and its evidence go into the manifest
+        (``capture.order_check``).
+
+    Notes
+    -----
+    The written frames are in the acquisition's units (:mod:`capture.units`): each photo divided by its
+    exposure gain (measured on the decoded pixels: flicker) and each pixel by its white minus black in the
+    reference pass (exposure, vignetting, lens fall-off and the monitor's non-uniformity at once), or, without
+    a reference pass, by a smooth white fitted to the background of the object pass.
 
     Raises
     ------
@@ -102,6 +180,8 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
         Unreadable files, a count or order that does not match the manifest (naming the photos), images that
         disagree in size or depth.
     """
+    if order_check not in ORDER_CHECKS:
+        raise CaptureError(f"--order-check must be one of {', '.join(ORDER_CHECKS)}, got {order_check!r}")
     m = read_capture_manifest(manifest)
     n, stride = int(m["n"]), int(stride or m.get("stride", 3))
     out = Path(out)
@@ -155,19 +235,46 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
                              "the CS method's MSE)"), stacklevel=2)
     g_display = display.get("measured_gamma", 1.0)
     g_display = g_display if np.isfinite(g_display) and g_display > 0 else 1.0
-    _, span = _check_order(lin, slides, n, names, "object pass", g_display, clipped)
+    lo, hi = lin.span()
+    span = hi - lo
+    check, found, cand = _check_order(lin, slides, n, names, "object pass", g_display, clipped, order_check,
+                                      (lo, hi))
     exposure = _exposure(clipped, span.reshape(codes.shape[:2]), "object pass")
     channel_names, mix = _channel_map(codes.shape[2], channels)
+    gains, flicker = _gains(lin, found, cand, slides, "object pass")
+    checks = {"object": check}
     ref_lin = None
     if ref is not None:
         rcodes, rbits, rnames, rorigin = ref
         if rcodes.shape[:3] != codes.shape[:3]:
             raise CaptureError(f"reference photos are {rcodes.shape[:3]}, object photos {codes.shape[:3]}")
         ref_lin = Linear(rcodes, rbits, camera_gamma, dark)
-        _check_order(ref_lin, m["passes"]["reference"], n, rnames, "reference pass", g_display)
+        rslides = m["passes"]["reference"]
+        checks["reference"], rfound, rcand = _check_order(ref_lin, rslides, n, rnames, "reference pass", g_display,
+                                                          mode=order_check)
+        rgains, rflicker = _gains(ref_lin, rfound, rcand, rslides, "reference pass")
+        fams = [s["entry"]["family"] for s in rslides]
+        if "black" not in fams or "solid" not in fams:
+            raise CaptureError("the reference pass has no black or no solid slide: the capture manifest is damaged")
+        W, white = _white(ref_lin, rgains, fams.index("black"), fams.index("solid"), True,
+                          ref_lin.clipped(photos.CLIP), "reference pass")
+        white["source"] = "reference pass: each pixel's solid minus black (object removed)"
+        ref_lin = ref_lin.normalised(rgains, W)
         origin["reference"] = rorigin
-    meta = {"camera": camera, "display": display, "capture": {"method": m["method"], "exposure": exposure,
-                                                              "bits": bits, **origin},
+    else:
+        rflicker = None
+        ramp_levels_ = [slides[j]["level"] for j in ramp_idx]
+        if len(ramp_idx) < 2 or 0.0 not in ramp_levels_ or 1.0 not in ramp_levels_:
+            raise CaptureError("the object pass has no grey ramp from black to white: the capture manifest is damaged")
+        W, white = _white(lin, gains, ramp_idx[ramp_levels_.index(0.0)], ramp_idx[ramp_levels_.index(1.0)], False,
+                          clipped, "object pass")
+        white["source"] = ("no reference pass: the white assumed smooth over the image (a degree-4 surface) and "
+                           "fitted to the upper envelope of the object pass's black-to-white spans (the background "
+                           "seen directly)")
+    lin = lin.normalised(gains, W)
+    meta = {"camera": camera, "display": display,
+            "capture": {"method": m["method"], "exposure": exposure, "bits": bits, "order_check": checks,
+                        "flicker": {"object": flicker, "reference": rflicker}, "white": white, **origin},
             "plan": {"method": m["method"], **m.get("capture_params", {})},
             "provenance": {"source": "photographed", "capture_manifest": str(manifest)}}
     parts = {"frames": (lin, [j for j, s in enumerate(slides) if s["role"] == "frame"], m["frames"]),

@@ -15,18 +15,32 @@ TILE = 32
 
 
 class Linear:
-    """``codes`` ``(h, w, c, S)`` of ``bits`` bits, read through the camera's ``gamma`` less a dark frame."""
+    """``codes`` ``(h, w, c, S)`` of ``bits`` bits, read through the camera's ``gamma`` less a dark frame.
 
-    def __init__(self, codes: np.ndarray, bits: int, gamma, dark: np.ndarray | None = None):
+    :meth:`normalised` gives the same photos in the acquisition's units: each photo divided by its exposure
+    gain and each pixel by its white (:mod:`capture.units`).
+    """
+
+    def __init__(self, codes: np.ndarray, bits: int, gamma, dark: np.ndarray | None = None, gains=None, white=None):
         self.codes, self.bits, self.gamma = codes, bits, gamma
         self.dark = None if dark is None else np.asarray(dark, np.float32)  # (h, w, c), already linear
+        self.gains = None if gains is None else np.asarray(gains, np.float32)  # (S,)
+        self.white = None if white is None else np.asarray(white, np.float32)  # (h, w)
         self.shape = codes.shape
+
+    def normalised(self, gains=None, white=None) -> Linear:
+        """The same photos divided by ``gains`` ``(S,)`` per photo and ``white`` ``(h, w)`` per pixel."""
+        return Linear(self.codes, self.bits, self.gamma, self.dark, gains, white)
 
     def rows(self, y0: int, y1: int, slides=slice(None)) -> np.ndarray:
         """Linear intensities of rows ``y0:y1`` (float32, ``(y1 - y0, w, c, S')``)."""
         x = response.linearise(self.codes[y0:y1][..., slides], self.bits, self.gamma)
         if self.dark is not None:
             x -= self.dark[y0:y1, :, :, None]
+        if self.gains is not None:
+            x /= self.gains[slides]
+        if self.white is not None:
+            x /= self.white[y0:y1, :, None, None]
         return x
 
     def pixels(self, flat: np.ndarray) -> np.ndarray:
@@ -36,6 +50,10 @@ class Linear:
         x = response.linearise(c, self.bits, self.gamma)
         if self.dark is not None:
             x -= self.dark.reshape(h * w, -1)[flat][..., None]
+        if self.gains is not None:
+            x /= self.gains
+        if self.white is not None:
+            x /= self.white.reshape(-1)[flat][:, None, None]
         return x
 
     def tiles(self, slides=slice(None)):

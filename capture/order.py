@@ -1,4 +1,4 @@
-"""Are the photographs the slides, in order? Found from the known pattern sequence.
+"""Are the photographs the slides, in order? Found from the known pattern sequence, at what this camera resolves.
 
 A pixel that sees one spot of the monitor (the background, and much of a
 clear object) records ``C_j = F + rho B_j(p)`` for every slide ``j``. The
@@ -7,6 +7,24 @@ every slide's value there is known, and each photograph is matched to the
 slide it looks like (least squares over a few thousand such pixels). A
 photograph that looks like another slide than its place says is named, with
 the slides that are missing or repeated.
+
+A real lens blurs. Stripes finer than the camera resolves photograph as a
+uniform grey and decode nothing, and a cosine of high frequency photographs
+as its mean. So the check
+
+- reads only the stripe levels the photos resolve (judged from the photos
+  themselves: a resolved level reads clearly black or white on most pixels,
+  an unresolved one near half way), so a spot is known to the cell of the
+  finest resolved level;
+- predicts each slide at a pixel by its mean over that cell (what the camera
+  can see of it), and lets the photo keep any share ``beta`` in [0, 1] of the
+  prediction's contrast about its mean (what the lens keeps of it): a slide
+  whose detail the camera cannot see then fits a photo of any slide of the
+  same mean as well as that slide does, and is no evidence either way.
+
+A photo counts as out of place only when its own slide fits it clearly worse
+than another slide does; photos that the camera cannot tell from every other
+slide are counted (``told_apart``), never refused.
 """
 
 from __future__ import annotations
@@ -17,77 +35,161 @@ from envmatte.simulate import plan as plan_mod
 
 #: A stripe reading this close to half way decides nothing (the pixel sees an edge, or several spots).
 MARGIN = 0.2
+#: A stripe level is resolved when this share of the candidate pixels read it clearly (beyond MARGIN).
+RESOLVED = 0.6
 #: Pixels used for matching (the most confidently decoded, brightest first).
 PIXELS = 3000
 #: A photo is out of place when its own slide fits this many times worse than its best match.
 WORSE = 2.0
+#: Mean squared misfit (of the 0-1 scaled photos) below which a fit is as good as any: quantisation, noise.
+FLOOR = 1e-4
 #: Median squared misfit (of the 0-1 scaled photos) under which the stripes' reading is taken as it is.
 GOOD = 0.01
 #: Fewest decoded pixels for the check to say anything.
 MIN_PIXELS = 50
 
 
-def _values(slide: dict, n: int, r: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """A slide's pattern values at monitor spots ``(r, c)``."""
-    if slide["role"] == "response":
-        return np.full(len(r), float(slide["level"]))
-    kind, v = plan_mod.profile(slide["entry"], n)
-    if kind == "const":
-        return np.full(len(r), float(v))
-    if kind == "row":
-        return np.asarray(v)[r]
-    if kind == "col":
-        return np.asarray(v)[c]
-    img = plan_mod.image(slide["entry"], n)
-    return img[r, c] if img.ndim == 2 else img[r, c].mean(axis=-1)
-
-
 def _find(slides, pred) -> list[int]:
     return [j for j, s in enumerate(slides) if pred(s)]
 
 
-def decode_spots(z: np.ndarray, slides: list[dict], n: int, shift: int = 0):
-    """Monitor spots ``(r, c)`` and confidence per pixel from the stripe photos, read at their places plus ``shift``.
+def _stripes(slides, axis) -> list[int]:
+    return _find(slides, lambda s: s.get("entry", {}).get("family") == "stripes"
+                 and s["entry"]["axis"] == axis and not s["entry"].get("inverse"))
+
+
+def _cells(n: int, L: int, used: int) -> np.ndarray:
+    """Each monitor line's cell at the ``used``-th of ``L`` stripe levels (``2**used`` cells across)."""
+    return ((np.arange(n) * 2**L) // n) >> (L - used)
+
+
+def stripe_contrast(z: np.ndarray, slides: list[dict], shift: int = 0) -> dict | None:
+    """Per axis, the share of pixels that read each stripe level clearly, and the levels resolved.
+
+    ``z`` ``(P, S)`` as in :func:`decode_spots`. The resolved levels are the coarsest run of levels each read
+    clearly on at least :data:`RESOLVED` of the pixels (a finer level cannot be resolved when a coarser one is
+    not). Returns ``{axis: {"levels": L, "resolved": l, "share": [...]}}``, None when the stripes (read
+    ``shift`` photos off) fall outside the photos.
+    """
+    out = {}
+    for axis in ("row", "col"):
+        idx = _stripes(slides, axis)
+        if not idx or not all(0 <= j + shift < z.shape[1] for j in idx):
+            return None
+        share = [float(np.mean(np.abs(z[:, j + shift] - 0.5) > MARGIN)) for j in idx]
+        L = int(slides[idx[0]]["entry"].get("levels") or len(idx))
+        order = np.argsort([slides[j]["entry"]["level"] for j in idx])
+        resolved = 0
+        for o in order:
+            if share[o] < RESOLVED:
+                break
+            resolved += 1
+        out[axis] = {"levels": L, "resolved": resolved, "share": [round(share[o], 3) for o in order]}
+    return out
+
+
+def decode_spots(z: np.ndarray, slides: list[dict], n: int, shift: int = 0, resolved: dict | None = None):
+    """Monitor cells ``(r, c)`` and confidence per pixel from the stripe photos, read at their places plus ``shift``.
 
     ``z`` ``(P, S)``: each pixel's photos over the slides, already normalised by its black and white
-    (0 = black, 1 = white). Returns ``(r, c, ok)``.
+    (0 = black, 1 = white). ``resolved``: ``{axis: levels read}`` (default: every level). Returns ``(r, c, ok)``:
+    the cell of each axis at its resolved levels (``2**resolved`` cells across the monitor), and whether every
+    level read was clear; None when the stripes fall outside the photos.
     """
     P, S = z.shape
     ok = np.ones(P, bool)
     spot = {}
     for axis in ("row", "col"):
-        idx = [j for j in _find(slides, lambda s: s.get("entry", {}).get("family") == "stripes"
-                                and s["entry"]["axis"] == axis and not s["entry"].get("inverse"))]
-        levels = [slides[j]["entry"]["level"] for j in idx]
+        idx = _stripes(slides, axis)
         if not idx:
             return None
-        L = int(slides[idx[0]]["entry"].get("levels") or max(levels))
+        used = len(idx) if resolved is None else resolved[axis]
         code = np.zeros(P, np.int64)
-        for j, lv in zip(idx, levels, strict=True):
+        for j in idx:
+            lv = slides[j]["entry"]["level"]
+            if lv > used:
+                continue
             jj = j + shift
             if not 0 <= jj < S:
                 return None
-            bit = z[:, jj] > 0.5
             ok &= np.abs(z[:, jj] - 0.5) > MARGIN
-            code |= bit.astype(np.int64) << (L - lv)
-        # Gray code to binary, then the centre of the stripe cell
+            code |= (z[:, jj] > 0.5).astype(np.int64) << (used - lv)
+        # Gray code to binary: the cell's index
         b = code.copy()
         s = 1
-        while s < L:
+        while s < used:
             b ^= b >> s
             s <<= 1
-        spot[axis] = np.clip(((b + 0.5) * n / 2**L).astype(np.int64), 0, n - 1)
+        spot[axis] = b
     return spot["row"], spot["col"], ok
 
 
-def match(z: np.ndarray, slides: list[dict], n: int, r: np.ndarray, c: np.ndarray, gamma: float = 1.0):
-    """``err[i, j]``: mean squared difference between photo ``i`` and slide ``j`` at the pixels' spots, and
-    each slide's first identical slide (the ramp's ends are the black and solid frames again). ``gamma``: the
-    display's response ``v^gamma`` (1 when pre-compensated), so that slides predict linear photos."""
-    B = np.stack([_values(s, n, r, c) for s in slides], axis=1) ** gamma  # (P, S)
-    zz = (z * z).sum(0)[:, None] + (B * B).sum(0)[None, :] - 2 * z.T @ B
-    _, first, same = np.unique(B.T.round(6), axis=0, return_index=True, return_inverse=True)
-    return np.maximum(zz, 0.0) / len(r), first[same.ravel()]
+def _cell_means(slide: dict, n: int, cr: np.ndarray, cc: np.ndarray, gamma: float):
+    """A slide's emission ``v^gamma`` averaged over each monitor cell (``cr``, ``cc``: each line's cell)."""
+    if slide["role"] == "response":
+        return "const", float(slide["level"]) ** gamma
+    kind, v = plan_mod.profile(slide["entry"], n)
+    if kind == "const":
+        return "const", float(v) ** gamma
+    if kind in ("row", "col"):
+        cells = cr if kind == "row" else cc
+        e = np.asarray(v, float) ** gamma
+        return kind, np.bincount(cells, e) / np.bincount(cells)
+    img = np.asarray(plan_mod.image(slide["entry"], n), float) ** gamma
+    if img.ndim == 3:
+        img = img.mean(axis=-1)
+    nc = int(cc.max()) + 1
+    idx = (cr[:, None] * nc + cc[None, :]).ravel()
+    return "image", (np.bincount(idx, img.ravel()) / np.bincount(idx)).reshape(-1, nc)
+
+
+def predict(slides: list[dict], n: int, r: np.ndarray, c: np.ndarray, levels: dict, gamma: float = 1.0,
+            rough: bool = False):
+    """``(P, S)``: each slide's emission at the pixels' cells ``(r, c)``, averaged over the cell.
+
+    ``levels``: ``{axis: (stripe levels, levels read)}``; ``gamma``: the display's response ``v^gamma`` (1 when
+    pre-compensated), so that slides predict linear photos. With ``rough``, also ``(P, S)``: how far the
+    four neighbouring cells' values lie from the cell's (0 where the slide is uniform around the pixel, so
+    that whatever the pixel's footprint sees of it is the prediction).
+    """
+    cr = _cells(n, *levels["row"])
+    cc = _cells(n, *levels["col"])
+    out = np.empty((len(r), len(slides)))
+    dev = np.zeros((len(r), len(slides))) if rough else None
+    nr, nc = int(cr.max()) + 1, int(cc.max()) + 1
+    near = [(np.clip(r + dr, 0, nr - 1), np.clip(c + dc, 0, nc - 1)) for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))]
+    for j, s in enumerate(slides):
+        kind, m = _cell_means(s, n, cr, cc, gamma)
+
+        def at(rr, ccc, kind=kind, m=m):
+            return m if kind == "const" else m[rr] if kind == "row" else m[ccc] if kind == "col" else m[rr, ccc]
+
+        out[:, j] = at(r, c)
+        if rough and kind != "const":
+            dev[:, j] = np.max([np.abs(at(rr, ccc) - out[:, j]) for rr, ccc in near], axis=0)
+    return (out, dev) if rough else out
+
+
+def match(z: np.ndarray, B: np.ndarray):
+    """Misfit of every photo against every slide's prediction, allowing the lens to keep any share of contrast.
+
+    ``z`` ``(P, S_photos)``, ``B`` ``(P, S)`` predictions (:func:`predict`). For photo ``i`` and slide ``j``
+    with mean ``m_j`` over the pixels and contrast ``d_j = B_j - m_j``, the least squares
+    ``min_{0 <= beta <= 1} |z_i - m_j - beta d_j|^2 / P``. Returns ``(err (S_photos, S), beta, first)``:
+    ``first`` each slide's first slide of identical prediction (the ramp's ends are the black and solid frames
+    again; unresolved stripes are all the mid grey).
+    """
+    P = len(z)
+    m = B.mean(axis=0)
+    D = B - m
+    DD = (D * D).sum(axis=0)
+    ZD = z.T @ D  # <z_i - m_j, d_j> = <z_i, d_j>: d_j sums to zero
+    yy = (z * z).sum(axis=0)[:, None] - 2 * z.sum(axis=0)[:, None] * m[None, :] + P * m[None, :] ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta = np.clip(np.where(DD > 0, ZD / DD, 0.0), 0.0, 1.0)
+    err = np.maximum(yy - 2 * beta * ZD + beta**2 * DD, 0.0) / P
+    _, first, same = np.unique(B.T.round(4), axis=0, return_index=True, return_inverse=True)
+    return err, beta, first[same.ravel()]
 
 
 def describe(slide: dict) -> str:
@@ -98,40 +200,64 @@ def describe(slide: dict) -> str:
     return e["family"] + "".join(f" {k}={e[k]}" for k in keys)
 
 
+def _reading(z, slides, n, shift, gamma):
+    """The stripes read ``shift`` photos off: ``(fit, pixels used, err, beta, same, B, contrast)`` or None."""
+    contrast = stripe_contrast(z, slides, shift)
+    if contrast is None:
+        return None
+    resolved = {a: v["resolved"] for a, v in contrast.items()}
+    if min(resolved.values()) == 0:
+        return None
+    d = decode_spots(z, slides, n, shift, resolved)
+    if d is None or d[2].sum() < MIN_PIXELS:
+        return None
+    use = np.flatnonzero(d[2])[:PIXELS]
+    levels = {a: (v["levels"], v["resolved"]) for a, v in contrast.items()}
+    B, rough = predict(slides, n, d[0][use], d[1][use], levels, gamma, rough=True)
+    err, beta, same = match(z[use], B)
+    return float(np.median(err.min(axis=1))), use, err, beta, same, (B, rough), contrast
+
+
 def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: float = 1.0) -> dict:
-    """Check that photo ``i`` shows slide ``i``; returns what was found.
+    """Check that photo ``i`` shows slide ``i``; returns what was found and the evidence.
 
     ``z`` ``(P, S_photos)`` photos of candidate pixels (brightest first), each pixel scaled from its darkest
     photo (0) to its brightest (1): the sequence has black and white slides, wherever they ended up. ``names`` the
-    photos' file names (for messages). Returns ``{"pixels": used, "problems": [message, ...], "best": [...]}``
-    (no problems: the order is confirmed; ``pixels == 0``: it could not be checked).
+    photos' file names (for messages). Returns a dict: ``pixels`` (used; 0: it could not be checked),
+    ``problems`` (messages; none: no photo is out of place), ``told_apart`` (photos whose own slide fits
+    clearly better than every slide of another prediction: the ones the check could vouch for), ``stripes``
+    (per axis the levels resolved and each level's share of clear readings), ``shift``, ``best`` (each
+    photo's best slide), and for the pixels used ``rows`` (into ``z``), ``pred`` and ``rough`` (the slides'
+    predictions and how uneven each is around the pixel: :func:`predict`) and ``beta`` (each photo's kept
+    contrast of its own slide).
     """
     P, S = z.shape
     found = None
     # the stripes read at their places, or a few photos off (a slide missing before them): the reading under
     # which the slides explain the photos best (wrong spots explain the stripes themselves, but nothing else)
     for shift in sorted(range(-3, 4), key=abs):
-        d = decode_spots(z, slides, n, shift)
-        if d is None or d[2].sum() < MIN_PIXELS:
+        r = _reading(z, slides, n, shift, gamma)
+        if r is None:
             continue
-        use = np.flatnonzero(d[2])[:PIXELS]
-        err, same = match(z[use], slides, n, d[0][use], d[1][use], gamma)
-        fit = float(np.median(err.min(axis=1)))
-        if found is None or fit < found[0]:
-            found = (fit, use, err, same)
-        if fit < GOOD:  # the nearest reading that explains the photos: a pass of stripes alone fits any shift
+        if found is None or r[0] < found[0][0]:
+            found = (r, shift)
+        if r[0] < GOOD:  # the nearest reading that explains the photos: a pass of stripes alone fits any shift
             break
     if found is None:
-        return {"pixels": 0, "problems": [], "best": None}
-    _, use, err, same = found
+        contrast = stripe_contrast(z, slides)
+        return {"pixels": 0, "problems": [], "best": None, "told_apart": 0, "stripes": contrast, "shift": None}
+    (_, use, err, beta, same, (B, rough), contrast), shift = found
     best = err.argmin(axis=1)
+    own = np.array([err[i, i] if i < len(slides) else np.inf for i in range(S)])
     problems = []
     for i in range(S):
-        own = err[i, i] if i < len(slides) else np.inf
-        if own > WORSE * err[i, best[i]] + 1e-4 and (i >= len(slides) or same[best[i]] != same[i]):
+        if own[i] > WORSE * err[i, best[i]] + FLOOR and (i >= len(slides) or same[best[i]] != same[i]):
             problems.append(f"photo {i} ({names[i]}) shows slide {best[i]} ({describe(slides[best[i]])}), "
                             f"expected slide {i} ({describe(slides[i]) if i < len(slides) else 'none: too many photos'})")
-    fits = err <= WORSE * err[np.arange(S), best][:, None] + 1e-4  # as good as the photo's best match, or nearly
+    # vouched for: every slide of another prediction fits the photo clearly worse than its own
+    S0 = min(S, len(slides))
+    told = sum(bool((err[i, same != same[i]] > WORSE * own[i] + FLOOR).all()) for i in range(S0))
+    fits = err <= WORSE * err[np.arange(S), best][:, None] + FLOOR  # as good as the photo's best match, or nearly
     summary = []
     if problems:
         # the usual fault: from some photo on, every photo shows the slide d places later (d slides not
@@ -148,4 +274,6 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
                     summary.append(f"{-d} photo(s) too many from photo {i0} ({names[i0]}) on (repeated or extra "
                                    "shots): the photos after them show the slides they should")
                 break
-    return {"pixels": len(use), "problems": summary + problems, "best": best.tolist()}
+    return {"pixels": len(use), "problems": summary + problems, "best": best.tolist(), "told_apart": told,
+            "stripes": contrast, "shift": shift, "rows": use, "pred": B, "rough": rough,
+            "beta": np.array([beta[i, i] for i in range(S0)])}

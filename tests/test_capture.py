@@ -114,18 +114,19 @@ def test_round_trip_16_bit_gives_the_simulators_acquisition_and_matte(world):
     assert a.manifest["camera"]["source"] == "ramp"
     assert a.manifest["camera"]["gamma"] == pytest.approx(GAMMA, abs=1e-3)
     sim = world["acq"]
-    # each frame is the display's error (one 16-bit code) plus the camera's (one 16-bit code) away
-    bound = 2 * step_error(16)
-    assert np.abs(np.asarray(a.frames) - GAIN * np.asarray(sim.frames)).max() <= bound
-    assert np.abs(np.asarray(a.reference) - GAIN * np.asarray(sim.reference)).max() <= bound
+    # each photo is the display's error (one 16-bit code) plus the camera's (one 16-bit code) away, and so is the
+    # reference's white it is divided by (GAIN of full scale): (e_photo + frame e_white) / GAIN, frame <= 1
+    bound = 2 * 2 * step_error(16) / GAIN
+    assert np.abs(np.asarray(a.frames) - np.asarray(sim.frames)).max() <= bound
+    assert np.abs(np.asarray(a.reference) - np.asarray(sim.reference)).max() <= bound
     mi, ms = extract(a, progress=False), extract(sim, progress=False)
     # the mask's threshold is absolute (0.1 of full scale), so GAIN moves a pixel or two across it
     both = mi.mask & ms.mask
     assert (mi.mask != ms.mask).mean() <= 0.01 and both.sum() > 100
-    assert np.abs(mi.F - GAIN * ms.F).max() <= bound
-    assert np.abs(mi.rho - GAIN * ms.rho)[both].max() <= 4 * bound  # rho = (solid - black) / b
+    assert np.abs(mi.F - ms.F).max() <= bound
+    assert np.abs(mi.rho - ms.rho)[both].max() <= 4 * bound  # rho = (solid - black) / b
     B = checkerboard(world["scene"].n, 8)
-    d = np.abs(mi.composite(B) - GAIN * ms.composite(B))[both]
+    d = np.abs(mi.composite(B) - ms.composite(B))[both]
     # the CS support is a discrete choice: a frame error of 1e-5 may flip a weak group in a pixel or two
     assert np.quantile(d, 0.98) <= 1e-3
 
@@ -134,7 +135,7 @@ def test_round_trip_8_bit_photos_and_video_agree(world):
     bd, obj, ref = shoot(world, 8, "rt8")
     a = open_acquisition(import_capture(obj, world["root"] / "imp8", bd / "manifest.json", reference=ref))
     sim = world["acq"]
-    assert np.abs(np.asarray(a.frames) - GAIN * np.asarray(sim.frames)).max() <= 2 * step_error(8) + 0.01
+    assert np.abs(np.asarray(a.frames) - np.asarray(sim.frames)).max() <= 2 * 2 * step_error(8) / GAIN + 0.01
     _, vobj, vref = shoot(world, 8, "rt8v", video=True)
     v = open_acquisition(import_capture(None, world["root"] / "imp8v", bd / "manifest.json", video=vobj,
                                         reference_video=vref))
@@ -217,17 +218,18 @@ def test_a_real_captures_matte_is_scored_against_its_photographed_checkerboards(
     m = extract(a, progress=False)
     r = evaluate(m, a)
     assert r["photo_checks"] == [8, 16, 32]
-    # the photographs are the simulator's composites through the same transport (times GAIN): the matte's
-    # composites match them as well as the simulator's own matte matches its own checkerboards
+    # the photographs are the simulator's composites through the same transport (in the acquisition's units
+    # once divided by the reference's white): the matte's composites match them as well as the simulator's own
+    # matte matches its own checkerboards
     sim = world["acq"]
     ms = extract(sim, progress=False)
     own, sims = [], []
     T = world["T"][0]
     for size in r["photo_checks"]:
         B = checkerboard(world["scene"].n, size)
-        truth = (T.F + T.T @ B.ravel()).reshape(ms.mask.shape) * GAIN  # what the camera saw, before its codes
+        truth = (T.F + T.T @ B.ravel()).reshape(ms.mask.shape)  # what the camera saw, before its codes
         own.append(float(((m.composite(B)[..., 0] - truth) ** 2)[m.mask].mean()))
-        sims.append(float(((GAIN * ms.composite(B)[..., 0] - truth) ** 2)[m.mask].mean()))
+        sims.append(float(((ms.composite(B)[..., 0] - truth) ** 2)[m.mask].mean()))
     # against the photographs = against what they show, to their 16-bit codes
     assert r["photo_mse"] == pytest.approx(np.mean(own), rel=0.01, abs=1e-7)
     # and the imported matte scores as the simulator's own matte does on the same truth
