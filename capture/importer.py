@@ -58,7 +58,13 @@ def _check_order(lin, slides, n, names, what, gamma=1.0, clipped=None, mode="str
     usable = np.where(clipped.ravel(), -1.0, span)
     cand = np.argsort(-usable)[:20 * order.PIXELS]
     cand = np.sort(cand[usable[cand] > photos.DARK])
-    z = (lin.pixels(cand).mean(axis=1) - lo[cand, None]) / span[cand, None]
+    x = lin.pixels(cand).mean(axis=1)
+    # each pixel's black and white: the medians of its photos near its darkest and near its brightest (many
+    # photos show a pixel white or black; one extreme photo carries a flicker's error)
+    a, b = lo[cand, None], span[cand, None]
+    top = np.nanmedian(np.where(x >= a + 0.9 * b, x, np.nan), axis=1)[:, None]
+    bottom = np.nanmedian(np.where(x <= a + 0.1 * b, x, np.nan), axis=1)[:, None]
+    z = (x - bottom) / (top - bottom)
     found = order.check(z, slides, n, names, gamma)
     problems = found["problems"]
     if len(names) != len(slides):
@@ -70,7 +76,7 @@ def _check_order(lin, slides, n, names, what, gamma=1.0, clipped=None, mode="str
         detail = detail or ["(their order could not be checked: the stripe photos do not decode)"]
         raise CaptureError(head + ":\n  " + "\n  ".join(detail))
     evidence = {"mode": mode, "pixels": found["pixels"], "photos": len(names), "told_apart": found["told_apart"],
-                "stripes": found["stripes"], "shift": found["shift"], "problems": problems[:20]}
+                "vague": found["vague"], "stripes": found["stripes"], "shift": found["shift"], "problems": problems[:20]}
     if not found["pixels"]:
         evidence["decision"] = "undecided"
         warnings.warn(f"the {what} photographs' order could not be checked (too few pixels read the stripes "

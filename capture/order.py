@@ -41,8 +41,13 @@ RESOLVED = 0.6
 PIXELS = 3000
 #: A photo is out of place when its own slide fits this many times worse than its best match.
 WORSE = 2.0
-#: Mean squared misfit (of the 0-1 scaled photos) below which a fit is as good as any: quantisation, noise.
-FLOOR = 1e-4
+#: Least share of a slide's detail a photo must show for the slide to count as what the photo shows.
+BETA_MIN = 0.5
+#: Grey levels of the ramp this close are not told apart (flicker; the ramp's steps are 1/16).
+RAMP_NEAR = 0.07
+#: Mean squared misfit (of the 0-1 scaled photos) within which two fits are as good: quantisation, noise, and a
+#: linearisation a few per cent off (an sRGB camera fitted as a power law, flicker).
+FLOOR = 1e-3
 #: Median squared misfit (of the 0-1 scaled photos) under which the stripes' reading is taken as it is.
 GOOD = 0.01
 #: Fewest decoded pixels for the check to say anything.
@@ -225,7 +230,8 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
     photo (0) to its brightest (1): the sequence has black and white slides, wherever they ended up. ``names`` the
     photos' file names (for messages). Returns a dict: ``pixels`` (used; 0: it could not be checked),
     ``problems`` (messages; none: no photo is out of place), ``told_apart`` (photos whose own slide fits
-    clearly better than every slide of another prediction: the ones the check could vouch for), ``stripes``
+    clearly better than every slide of another prediction: the ones the check could vouch for; ``vague``: the
+    others, whose place it cannot confirm), ``stripes``
     (per axis the levels resolved and each level's share of clear readings), ``shift``, ``best`` (each
     photo's best slide), and for the pixels used ``rows`` (into ``z``), ``pred`` and ``rough`` (the slides'
     predictions and how uneven each is around the pixel: :func:`predict`) and ``beta`` (each photo's kept
@@ -245,26 +251,43 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
             break
     if found is None:
         contrast = stripe_contrast(z, slides)
-        return {"pixels": 0, "problems": [], "best": None, "told_apart": 0, "stripes": contrast, "shift": None}
+        return {"pixels": 0, "problems": [], "best": None, "told_apart": 0, "vague": list(range(min(S, len(slides)))),
+                "stripes": contrast, "shift": None}
     (_, use, err, beta, same, (B, rough), contrast), shift = found
-    best = err.argmin(axis=1)
+    # a slide is evidence against a photo's place only through what the photo shows of it: its level (a solid
+    # slide) or its detail (kept at least BETA_MIN); a slide whose detail the photo lacks fits only its mean,
+    # which the photo's own slide may miss by a flicker
     own = np.array([err[i, i] if i < len(slides) else np.inf for i in range(S)])
+    solid = B.std(axis=0) == 0
+    alt = np.where(solid[None, :] | (beta >= BETA_MIN), err, np.inf)
+    # neighbouring grey levels (the ramp's steps are 1/16; black and white are its ends again) are no evidence
+    # either: a flicker of 2% moves a photo half way to its neighbour's level
+    levels = B[0]
+    for i in np.flatnonzero(solid[:S]):
+        near = solid & (np.abs(levels - levels[i]) <= RAMP_NEAR)
+        near[i] = False
+        alt[i, near] = np.inf
+    best = alt.argmin(axis=1)
     problems = []
     for i in range(S):
-        if own[i] > WORSE * err[i, best[i]] + FLOOR and (i >= len(slides) or same[best[i]] != same[i]):
+        if own[i] > WORSE * alt[i, best[i]] + FLOOR and (i >= len(slides) or same[best[i]] != same[i]):
             problems.append(f"photo {i} ({names[i]}) shows slide {best[i]} ({describe(slides[best[i]])}), "
                             f"expected slide {i} ({describe(slides[i]) if i < len(slides) else 'none: too many photos'})")
     # vouched for: every slide of another prediction fits the photo clearly worse than its own
     S0 = min(S, len(slides))
-    told = sum(bool((err[i, same != same[i]] > WORSE * own[i] + FLOOR).all()) for i in range(S0))
-    fits = err <= WORSE * err[np.arange(S), best][:, None] + FLOOR  # as good as the photo's best match, or nearly
+    # (and its slide would count as evidence were it elsewhere: solid, or its detail kept)
+    vague = [i for i in range(S0) if not ((solid[i] or beta[i, i] >= BETA_MIN)
+                                          and (err[i, same != same[i]] > WORSE * own[i] + FLOOR).all())]
+    distinct = [bool((err[i, same != same[best[i]]] > WORSE * alt[i, best[i]] + FLOOR).all()) for i in range(S)]
+    fits = err <= WORSE * alt[np.arange(S), best][:, None] + FLOOR  # as good as the photo's best match, or nearly
     summary = []
     if problems:
         # the usual fault: from some photo on, every photo shows the slide d places later (d slides not
         # photographed) or earlier (|d| extra photos)
         i0 = next(i for i in range(S) if i >= len(slides) or not fits[i, i])
         for d in sorted({int(best[i0]) - i0, *range(-3, 4)} - {0}, key=abs):
-            rest = [i for i in range(i0, S) if 0 <= i + d < len(slides)]
+            # over the photos that show one slide clearly: the others fit their neighbours' slides as well
+            rest = [i for i in range(i0, S) if 0 <= i + d < len(slides) and distinct[i]]
             if rest and np.mean([fits[i, i + d] for i in rest]) > 0.6:
                 if d > 0:
                     gone = ", ".join(f"{j} ({describe(slides[j])})" for j in range(i0, i0 + d))
@@ -274,6 +297,7 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
                     summary.append(f"{-d} photo(s) too many from photo {i0} ({names[i0]}) on (repeated or extra "
                                    "shots): the photos after them show the slides they should")
                 break
-    return {"pixels": len(use), "problems": summary + problems, "best": best.tolist(), "told_apart": told,
+    return {"pixels": len(use), "problems": summary + problems, "best": best.tolist(), "told_apart": S0 - len(vague),
+            "vague": vague,
             "stripes": contrast, "shift": shift, "rows": use, "pred": B, "rough": rough,
             "beta": np.array([beta[i, i] for i in range(S0)])}

@@ -41,6 +41,9 @@ FLAT = 0.01
 #: Gains are divided out when they spread by more than this (std): below it lies the measurement's own
 #: error on ideal photographs (0.3% on the test's 32 x 32 sphere; the prediction is a cell's mean).
 FLICKER_MIN = 0.005
+#: A photo whose light on those pixels is below this share of their white is not measured (a dark slide's
+#: 8-bit codes miss its level by a few per cent of itself, which would read as a gain).
+DIM = 0.3
 #: Fewest pixels around which a photo's slide is uniform for its gain to be measured.
 MIN_FLAT = 30
 
@@ -54,7 +57,7 @@ def photo_gains(x: np.ndarray, pred: np.ndarray, rough: np.ndarray, const: np.nd
     Each pixel's black ``a_i`` and white span ``b_i`` come from the solid photos alone; a photo's gain is then
     ``sum_i x_ij / sum_i (a_i + b_i B_ij)`` over the pixels around which its slide is uniform (so that what
     the pixel's footprint and the lens see of it is the prediction). A photo with fewer than
-    :data:`MIN_FLAT` such pixels, or too little light on them, is not measured (gain 1).
+    :data:`MIN_FLAT` such pixels, or less than :data:`DIM` of their white on them, is not measured (gain 1).
     """
     x = np.asarray(x, dtype=np.float64)
     c = np.flatnonzero(const)
@@ -67,7 +70,7 @@ def photo_gains(x: np.ndarray, pred: np.ndarray, rough: np.ndarray, const: np.nd
         b = np.where(var > 0, ((e - em) * (y - ym)).sum(axis=1) / np.maximum(var, 1e-300), 0.0)
         a = ym[:, 0] - b * em[:, 0]
         q = np.where(flat, a[:, None] + b[:, None] * pred, 0.0).sum(axis=0)
-        measured = (flat.sum(axis=0) >= MIN_FLAT) & (q > 0.02 * np.where(flat, b[:, None], 0.0).sum(axis=0))
+        measured = (flat.sum(axis=0) >= MIN_FLAT) & (q > DIM * np.where(flat, b[:, None], 0.0).sum(axis=0))
         g = np.where(measured, np.where(flat, x, 0.0).sum(axis=0) / np.maximum(q, 1e-300), 1.0)
         g /= np.median(g[c])
         g[~measured] = 1.0

@@ -41,11 +41,18 @@ def _import(args) -> int:
         out = import_capture(args.photos, args.output, args.manifest, reference=args.reference, video=args.video,
                              reference_video=args.reference_video, stride=args.stride,
                              camera_gamma=_gamma(args.camera_gamma), black=args.black, channels=args.channels,
-                             overwrite=args.overwrite)
+                             order_check=args.order_check, overwrite=args.overwrite)
     for w in caught:
         print(f"envmatte import: warning: {w.message}")
     a = open_acquisition(out)
-    cam = a.manifest["camera"]
+    cam, cap = a.manifest["camera"], a.manifest["capture"]
+    for what, c in cap["order_check"].items():
+        if c["decision"] == "confirmed":
+            print(f"  {what} pass: order confirmed on {c['pixels']} decoded pixels ({c['told_apart']} of {c['photos']} "
+                  f"photos told apart from every other slide; stripe levels resolved: row {c['stripes']['row']['resolved']}"
+                  f"/{c['stripes']['row']['levels']}, column {c['stripes']['col']['resolved']}/{c['stripes']['col']['levels']})")
+    white = cap["white"]
+    print(f"  units: divided by each pixel's white (median {white['median']:.3g} of full scale; {white['source']})")
     print(f"wrote {out}: {len(a.entries)} frames, {a.shape[1]}x{a.shape[0]} px, channels {', '.join(a.manifest['channels'])}; "
           f"camera gamma {cam['gamma']:.3g} ({cam['source']}); "
           + ("reference frames for the mask" if a.reference is not None else "no reference pass: extract with --mask all"))
@@ -78,6 +85,8 @@ def register(sub) -> None:
     p.add_argument("--camera-gamma", help="the camera's transfer function (a number or 'srgb'; default: from the "
                                           "grey ramp if the backdrops were pre-compensated, else linear)")
     p.add_argument("--black", help="a dark frame (lens capped) to subtract")
+    p.add_argument("--order-check", default="strict", choices=("strict", "warn", "off"),
+                   help="photos found out of place: stop (strict, default), warn and import as given, or no check")
     p.add_argument("--channels", choices=("auto", "mono", "rgb"), default="auto")
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=_import)

@@ -1,0 +1,210 @@
+"""A real camera's imperfections (issue 28): the rig photographer, and ``envmatte import`` under it.
+
+The photographer (:mod:`envmatte.simulate.rig`) adds what ``import`` does not model (lens blur, shake,
+vignetting, flicker, a non-uniform monitor, a black level, a display gamma other than the compensated one,
+noise, an sRGB camera, JPEG); the tests check that a correct capture under any of them imports, that the
+acquisition comes out in the simulator's units whatever the exposure, and that dropped, repeated and swapped
+photos are still named.
+"""
+
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+
+from envmatte.capture.importer import import_capture
+from envmatte.capture.slides import read_capture_manifest, write_backdrops
+from envmatte.errors import CaptureError
+from envmatte.extract.methods import get_method
+from envmatte.simulate import modes, rig
+from envmatte.simulate.acquisition import open_acquisition, transports
+from envmatte.simulate.photograph import photograph
+from envmatte.simulate.pipeline import simulate
+from envmatte.simulate.scene import load_scene
+
+PARAMS = {"k": 2, "sigma": 0.2}
+GAMMA = 2.2
+DISPLAY = {"gamma": GAMMA, "bits": 0, "black_level": 0.0, "precompensate": False}
+NOISY = {"shot_noise": True, "read_noise": 5.0, "full_well": 20000.0, "exposure": 1.0, "saturate": True, "bits": 0,
+         "seed": 0}
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """The sphere at 64 x 64 (n = 128): the simulator's acquisition, its transports, the slides."""
+    root = tmp_path_factory.mktemp("rig")
+    scene = load_scene("sphere").override(resolution=64, backdrop_res=128, spp=8, truth_spp=4, channels="mono")
+    method = get_method("qian")
+    plan = method.plan(scene.n, scene.render["seed"], **method.capture_args(PARAMS, scene.acquisition))
+    acq = open_acquisition(simulate(scene, root / "sim", plan=plan, method="qian", progress=False))
+    bd = write_backdrops(root / "bd", method, n=scene.n, seed=scene.render["seed"], display_gamma=GAMMA, bits=8,
+                         **PARAMS)
+    return {"root": root, "acq": acq, "bd": bd, "T": transports(acq),
+            "T_ref": modes.trace_channels(scene, with_objects=False),
+            "slides": read_capture_manifest(bd / "manifest.json")["passes"]}
+
+
+def shoot(world, name, passes=("object", "reference"), **kw):
+    kw = {"display": DISPLAY, "camera_gamma": GAMMA, "bits": 16, "gain": 0.8, **kw}
+    out = {}
+    for p in passes:
+        T = world["T"] if p == "object" else world["T_ref"]
+        out[p] = world["root"] / name / p
+        photograph(T, world["bd"], [s["file"] for s in world["slides"][p]], out[p], **kw)
+    return out
+
+
+def test_the_rig_does_what_it_says(world):
+    h = w = 64
+    v = rig.vignette(rig.check_rig({"vignetting": 0.3}), h, w)
+    assert v[0, 0] == pytest.approx(0.7) and v[h // 2, w // 2] == pytest.approx(1.0, abs=1e-3)
+    f = rig.monitor_field(rig.check_rig({"nonuniformity": 0.1}), 128).reshape(128, 128)
+    assert f[0, 0] == pytest.approx(0.9) and f.max() <= 1.0
+    r = rig.check_rig({"shake": 0.2, "bump": [5, 3.0, -2.0]})
+    off = rig.offsets(r, 10, np.random.default_rng(0))
+    assert np.allclose(off[5:].mean(axis=0) - off[:5].mean(axis=0), (3.0, -2.0), atol=0.4)
+    # a shift moves the image: a bright dot at (20, 30) moved by (2, -3) lands at (22, 27)
+    C = np.zeros((h, w, 1))
+    C[20, 30] = 1.0
+    moved = rig.lens(C, rig.check_rig({}), (2.0, -3.0), None)
+    assert np.unravel_index(moved[..., 0].argmax(), (h, w)) == (22, 27)
+    # the blur keeps the light and spreads it as a Gaussian of the given sigma
+    b = rig.lens(C, rig.check_rig({"blur": 1.5}), (0.0, 0.0), None)[..., 0]
+    assert b.sum() == pytest.approx(1.0, abs=1e-6)
+    yy, xx = np.indices((h, w))
+    assert np.sqrt((b * (yy - 20) ** 2).sum()) == pytest.approx(1.5, rel=0.05)
+    with pytest.raises(ValueError, match="unknown rig field"):
+        rig.check_rig({"blurr": 1.0})
+    with pytest.raises(ValueError, match="rig.vignetting"):
+        rig.check_rig({"vignetting": 1.5})
+
+
+@pytest.mark.parametrize("gain", [0.4, 0.95])
+def test_any_exposure_gives_the_simulators_units(world, gain):
+    """The photos divided by the reference pass's white are the simulator's frames, at 0.4 or 0.95 of full scale
+    (before: 0.4x and 0.95x them), to the 8-bit slides' codes plus the 16-bit photos' codes over the exposure."""
+    p = shoot(world, f"gain-{gain}", gain=gain)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing to warn about
+        a = open_acquisition(import_capture(p["object"], world["root"] / f"gain-{gain}" / "acq",
+                                            world["bd"] / "manifest.json", reference=p["reference"]))
+    sim = np.asarray(world["acq"].frames)
+    # one 8-bit slide code (gamma 2.2's slope at 1 times half a step), and one 16-bit code each in the photo and
+    # in the white it is divided by
+    bound = GAMMA * 0.5 / 255 + 2 * GAMMA * 0.5 / 65535 / gain
+    assert np.abs(np.asarray(a.frames) - sim).max() <= bound
+    # the white is the exposure, to the ramp's fit of the camera's gamma (its 8-bit levels: 2.2 to 1e-3, which
+    # moves a linearised 0.4 by 5e-4 of itself)
+    assert a.manifest["capture"]["white"]["median"] == pytest.approx(gain, rel=2e-3)
+    assert a.manifest["capture"]["order_check"]["object"]["decision"] == "confirmed"
+
+
+def test_vignetting_and_a_non_uniform_monitor_are_divided_out(world):
+    """Vignetting of 30% and a monitor 10% darker at its corners: the reference's white divides both out (each
+    pixel sees the same spot of the monitor in both passes only where it sees it directly, so the frames agree
+    there; through the object the monitor's fall-off stays, as in any real capture: checked on the background)."""
+    p = shoot(world, "vig", rig={"vignetting": 0.3, "nonuniformity": 0.1})
+    a = open_acquisition(import_capture(p["object"], world["root"] / "vig" / "acq", world["bd"] / "manifest.json",
+                                        reference=p["reference"]))
+    sim = np.asarray(world["acq"].frames)
+    solid = [e["family"] for e in world["acq"].entries].index("solid")
+    ref_solid = [e["family"] for e in world["acq"].manifest["reference"]].index("solid")
+    # the background: pixels whose solid frame is the reference's (the object is not in their way)
+    background = np.abs(np.asarray(world["acq"].reference)[..., 0, ref_solid] - sim[..., 0, solid]) < 1e-6
+    err = np.abs(np.asarray(a.frames) - sim)[background]
+    # to the 8-bit slides' codes (gamma 2.2's slope times half a step), but at the monitor's edge, where a pixel
+    # that sees it only partly is divided by its own white
+    assert background.mean() > 0.3 and np.quantile(err, 0.99) < GAMMA * 0.5 / 255 + 1e-3
+    # undivided, the corners would be up to 0.7 x 0.9 of the centre: the white records the fall-off
+    white = a.manifest["capture"]["white"]
+    assert white["min"] / white["max"] < 0.75
+    # no reference pass: the white is a smooth surface through the background's spans, and says so
+    b = open_acquisition(import_capture(p["object"], world["root"] / "vig" / "noref", world["bd"] / "manifest.json"))
+    assert "no reference pass" in b.manifest["capture"]["white"]["source"]
+    assert np.median(np.abs(np.asarray(b.frames) - sim)[background]) < 0.01
+
+
+def test_flicker_is_measured_and_divided_out(world):
+    """2% exposure flicker: each photo's gain measured on the decoded pixels; the frames then within 0.5%."""
+    p = shoot(world, "flicker", passes=("object",), rig={"flicker": 0.02})
+    a = open_acquisition(import_capture(p["object"], world["root"] / "flicker" / "acq", world["bd"] / "manifest.json"))
+    f = a.manifest["capture"]["flicker"]["object"]
+    assert f["divided"] and f["std"] == pytest.approx(0.02, rel=0.4)
+    # the photographer's own gains (same seed, same stream) against the measured ones
+    n_slides = len(world["slides"]["object"])
+    from envmatte.simulate import seeds
+
+    rng = np.random.default_rng(seeds.derive(0, "photograph", str(p["object"])))
+    r = rig.check_rig({"flicker": 0.02})
+    rig.offsets(r, n_slides, rng)
+    truth = rig.gains(r, n_slides, rng)
+    got = np.array([np.nan if g is None else g for g in f["gains"]])
+    ok = np.isfinite(got)
+    # the solid photos and those whose slide is uniform around enough pixels (here 64 x 64: the ramp, the coarse
+    # stripes, the lowest frequencies); the measured gains follow the drawn ones (the camera's gamma, fitted to
+    # the flickering ramp itself, tilts them by up to 2% along the ramp)
+    assert ok.mean() > 0.3 and np.corrcoef(got[ok], truth[ok])[0, 1] > 0.8
+
+
+def _random_rig(seed):
+    g = np.random.default_rng(seed)
+    kw = {"rig": {"blur": float(g.uniform(0, 1.0)), "shake": float(g.uniform(0, 0.3)),
+                  "vignetting": float(g.uniform(0, 0.4)), "flicker": float(g.uniform(0, 0.02)),
+                  "nonuniformity": float(g.uniform(0, 0.15))},
+          "display": dict(DISPLAY, gamma=float(g.uniform(2.0, 2.5)), black_level=float(g.uniform(0, 0.005))),
+          "sensor": dict(NOISY, full_well=float(g.uniform(5000, 40000))), "gain": float(g.uniform(0.4, 0.95)),
+          "bits": 8, "seed": seed}
+    if g.random() < 0.5:
+        kw.update(camera_gamma="srgb", names="{:04d}.jpg", quality=int(g.integers(85, 96)))
+    return kw, g
+
+
+#: Seed 14 (blur 0.9 px, an sRGB camera read as a power law) is still refused: a blurred high-frequency frame
+#: whose mean lies nearer a grey level of the ramp than to its own slide's predicted mean (issue 28, open).
+SEEDS = [pytest.param(s, marks=pytest.mark.xfail(strict=True, reason="a blurred frame's mean nearer a grey level"))
+         if s == 14 else s for s in range(20)]
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_no_correct_capture_is_refused_and_faults_are_named(world, tmp_path, seed):
+    """Over 20 random rigs (blur to 1 px, shake to 0.3 px, noise, JPEG): the correct capture imports; a photo
+    dropped, one repeated, two swapped (among those the check vouches for) are each named."""
+    kw, g = _random_rig(seed)
+    p = shoot(world, f"random-{seed}", passes=("object",), **kw)
+    man = world["bd"] / "manifest.json"
+    a = open_acquisition(import_capture(p["object"], tmp_path / "ok", man))
+    check = a.manifest["capture"]["order_check"]["object"]
+    assert check["decision"] == "confirmed"
+    files = sorted(p["object"].iterdir())
+    told = sorted(set(range(len(files))) - set(check["vague"]))
+    assert len(told) > 0.4 * len(files)
+
+    def faulty(name, order):
+        d = tmp_path / name
+        d.mkdir()
+        for i, j in enumerate(order):
+            shutil.copy(files[j], d / f"{i:04d}{files[j].suffix}")
+        return d
+
+    n = len(files)
+    mid = [i for i in told if 20 < i < n - 20]
+    drop, rep = int(g.choice(mid)), int(g.choice(mid))
+    # (a stripe photo swapped away spoils the decoding itself: the check then says it cannot decide, and warns)
+    stripes = {k for k, sl in enumerate(world["slides"]["object"]) if sl.get("entry", {}).get("family") == "stripes"}
+    i, j = sorted(g.choice([k for k in mid if k not in stripes], 2, replace=False).tolist())
+    swapped = list(range(n))
+    swapped[i], swapped[j] = j, i
+    for name, order, named in (("dropped", [k for k in range(n) if k != drop], "not photographed"),
+                               ("repeated", list(range(rep + 1)) + list(range(rep, n - 1)), "too many"),
+                               ("swapped", swapped, f"photo {i} ")):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the count's warning
+            with pytest.raises(CaptureError, match=named):
+                import_capture(faulty(name, order), tmp_path / name / "acq", man)
+    with pytest.raises(CaptureError, match=f"photo {j} "):
+        import_capture(tmp_path / "swapped", tmp_path / "swapped-acq", man)
+    # --order-check warn imports the swapped capture anyway, recording what it found
+    with pytest.warns(UserWarning, match=f"photo {i} "):
+        w = open_acquisition(import_capture(tmp_path / "swapped", tmp_path / "warned", man, order_check="warn"))
+    assert w.manifest["capture"]["order_check"]["object"]["decision"] == "out of order"
