@@ -19,7 +19,7 @@ from .slides import ramp_levels, read_capture_manifest
 GAMMA_WARN = 0.1
 
 
-def _pass(manifest: dict, name: str, src, video, stride: int):
+def _pass(manifest: dict, name: str, src, video, stride: int, raw: str = "half"):
     slides = manifest["passes"][name]
     if video is not None:
         codes, bits, info = photos.video_frames(video, len(slides), stride)
@@ -29,8 +29,11 @@ def _pass(manifest: dict, name: str, src, video, stride: int):
     if len(files) != len(slides):
         # read them anyway: the order check can say which slides are missing or extra
         warnings.warn(f"{src}: {len(files)} photographs for the {name} pass's {len(slides)} slides", stacklevel=3)
-    codes, bits = photos.read_photos(files)
-    return codes, bits, [f.name for f in files], {"photos": str(src)}
+    codes, bits = photos.read_photos(files, raw)
+    info = {"photos": str(src)}
+    if (said := photos.raw_info(files[0], raw)) is not None:
+        info["raw"] = said
+    return codes, bits, [f.name for f in files], info
 
 
 #: What ``--order-check`` may say: refuse a capture the check finds out of order (strict), warn and import it
@@ -93,7 +96,7 @@ def _check_order(lin, slides, n, names, what, gamma=1.0, clipped=None, mode="str
     return evidence, found, cand
 
 
-def _gains(lin, found, cand, slides, what) -> tuple[np.ndarray | None, dict]:
+def _gains(lin, found, cand, slides) -> tuple[np.ndarray | None, dict]:
     """Each photo's exposure gain from the decoded pixels (:func:`units.photo_gains`), and its record."""
     if found is None or not found["pixels"] or found["problems"]:
         why = "order not confirmed" if found is not None and found["problems"] else "no decoded pixels"
@@ -146,7 +149,8 @@ def _exposure(clipped, span, what) -> dict:
 
 def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, reference=None, video=None,
                    reference_video=None, stride: int | None = None, camera_gamma=None, black=None,
-                   channels: str = "auto", order_check: str = "strict", overwrite: bool = False) -> Path:
+                   channels: str = "auto", order_check: str = "strict", raw: str = "half",
+                   overwrite: bool = False) -> Path:
     """Build an acquisition from the photographs (or video) of a capture made with ``envmatte backdrops``.
 
     Parameters
@@ -172,6 +176,11 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
         (``warn``: imported as given), or the check is not made (``off``). A check that cannot decide warns
         and goes on in every mode; the decision and its evidence go into the manifest
         (``capture.order_check``).
+    raw : {'half', 'demosaic'}
+        How RAW photos' colour mosaic becomes pixels (:data:`capture.photos.RAW_MODES`): each 2 x 2 cell one
+        pixel (exact; half the resolution, the default) or LibRaw's interpolation (full resolution, wrong by
+        tens of per cent on fine patterns). What the files said (black and white level, white balance) goes
+        into the manifest (``capture.raw``).
 
     Notes
     -----
@@ -195,10 +204,10 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
         raise FileExistsError(f"{out} already exists; pass --overwrite to replace it")
     if (src is None) == (video is None):
         raise CaptureError("give the object pass as a folder of photographs or as --video, not both or neither")
-    codes, bits, names, origin = _pass(m, "object", src, video, stride)
+    codes, bits, names, origin = _pass(m, "object", src, video, stride, raw)
     ref = None
     if reference is not None or reference_video is not None:
-        ref = _pass(m, "reference", reference, reference_video, stride)
+        ref = _pass(m, "reference", reference, reference_video, stride, raw)
 
     slides = m["passes"]["object"]
     ramp_idx = [j for j, s in enumerate(slides) if s["role"] == "response"]
@@ -222,7 +231,7 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
 
     dark = None
     if black is not None:
-        dcodes, db = photos.read_image(Path(black))
+        dcodes, db = photos.read_image(Path(black), raw)
         if dcodes.shape != codes.shape[:3]:
             raise CaptureError(f"{black}: dark frame of shape {dcodes.shape}, photos are {codes.shape[:3]}")
         dark = response.linearise(dcodes, db, camera_gamma)
@@ -247,7 +256,7 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
                                       (lo, hi))
     exposure = _exposure(clipped, span.reshape(codes.shape[:2]), "object pass")
     channel_names, mix = _channel_map(codes.shape[2], channels)
-    gains, flicker = _gains(lin, found, cand, slides, "object pass")
+    gains, flicker = _gains(lin, found, cand, slides)
     checks = {"object": check}
     ref_lin = None
     if ref is not None:
@@ -258,7 +267,7 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
         rslides = m["passes"]["reference"]
         checks["reference"], rfound, rcand = _check_order(ref_lin, rslides, n, rnames, "reference pass", g_display,
                                                           mode=order_check)
-        rgains, rflicker = _gains(ref_lin, rfound, rcand, rslides, "reference pass")
+        rgains, rflicker = _gains(ref_lin, rfound, rcand, rslides)
         fams = [s["entry"]["family"] for s in rslides]
         if "black" not in fams or "solid" not in fams:
             raise CaptureError("the reference pass has no black or no solid slide: the capture manifest is damaged")

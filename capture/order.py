@@ -17,8 +17,9 @@ as its mean. So the check
   an unresolved one near half way), so a spot is known to the cell of the
   finest resolved level;
 - predicts each slide at a pixel by its mean over that cell (what the camera
-  can see of it), and lets the photo keep any share ``beta`` in [0, 1] of the
-  prediction's contrast about its mean (what the lens keeps of it): a slide
+  can see of it), and lets the photo keep any share ``beta`` in [0, 1] of it,
+  the rest being the slide's mean over the whole monitor (a blur wider than a
+  cell averages the slide over more than the cell, towards that mean): a slide
   whose detail the camera cannot see then fits a photo of any slide of the
   same mean as well as that slide does, and is no evidence either way.
 
@@ -129,23 +130,39 @@ def decode_spots(z: np.ndarray, slides: list[dict], n: int, shift: int = 0, reso
     return spot["row"], spot["col"], ok
 
 
+def _spread(cells: np.ndarray, e: np.ndarray, count: int) -> np.ndarray:
+    """Per cell, how far the values ``e`` of its members lie apart (max minus min)."""
+    hi, lo = np.full(count, -np.inf), np.full(count, np.inf)
+    np.maximum.at(hi, cells, e)
+    np.minimum.at(lo, cells, e)
+    return hi - lo
+
+
 def _cell_means(slide: dict, n: int, cr: np.ndarray, cc: np.ndarray, gamma: float):
-    """A slide's emission ``v^gamma`` averaged over each monitor cell (``cr``, ``cc``: each line's cell)."""
+    """A slide's emission ``v^gamma`` averaged over each monitor cell (``cr``, ``cc``: each line's cell).
+
+    Returns ``(kind, means, spread, mean)``: ``spread`` how far the emission varies inside each cell (0 for a
+    solid slide; a stripe level finer than the cells is all spread), ``mean`` over the whole monitor.
+    """
     if slide["role"] == "response":
-        return "const", float(slide["level"]) ** gamma
+        v = float(slide["level"]) ** gamma
+        return "const", v, 0.0, v
     kind, v = plan_mod.profile(slide["entry"], n)
     if kind == "const":
-        return "const", float(v) ** gamma
+        return "const", float(v) ** gamma, 0.0, float(v) ** gamma
     if kind in ("row", "col"):
         cells = cr if kind == "row" else cc
         e = np.asarray(v, float) ** gamma
-        return kind, np.bincount(cells, e) / np.bincount(cells)
+        count = int(cells.max()) + 1
+        return kind, np.bincount(cells, e) / np.bincount(cells), _spread(cells, e, count), float(e.mean())
     img = np.asarray(plan_mod.image(slide["entry"], n), float) ** gamma
     if img.ndim == 3:
         img = img.mean(axis=-1)
     nc = int(cc.max()) + 1
     idx = (cr[:, None] * nc + cc[None, :]).ravel()
-    return "image", (np.bincount(idx, img.ravel()) / np.bincount(idx)).reshape(-1, nc)
+    count = (int(cr.max()) + 1) * nc
+    means = (np.bincount(idx, img.ravel()) / np.bincount(idx)).reshape(-1, nc)
+    return "image", means, _spread(idx, img.ravel(), count).reshape(-1, nc), float(img.mean())
 
 
 def predict(slides: list[dict], n: int, r: np.ndarray, c: np.ndarray, levels: dict, gamma: float = 1.0,
@@ -154,45 +171,49 @@ def predict(slides: list[dict], n: int, r: np.ndarray, c: np.ndarray, levels: di
 
     ``levels``: ``{axis: (stripe levels, levels read)}``; ``gamma``: the display's response ``v^gamma`` (1 when
     pre-compensated), so that slides predict linear photos. With ``rough``, also ``(P, S)``: how far the
-    four neighbouring cells' values lie from the cell's (0 where the slide is uniform around the pixel, so
-    that whatever the pixel's footprint sees of it is the prediction).
+    four neighbouring cells' values lie from the cell's, or its own values from one another (0 where the slide
+    is uniform over the cell and around it, so that whatever the pixel's footprint sees of it is the
+    prediction). Either way also ``(S,)`` last: each
+    slide's mean over the whole monitor (what a blur far wider than a cell photographs).
     """
     cr = _cells(n, *levels["row"])
     cc = _cells(n, *levels["col"])
     out = np.empty((len(r), len(slides)))
     dev = np.zeros((len(r), len(slides))) if rough else None
+    mu = np.empty(len(slides))
     nr, nc = int(cr.max()) + 1, int(cc.max()) + 1
     near = [(np.clip(r + dr, 0, nr - 1), np.clip(c + dc, 0, nc - 1)) for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))]
     for j, s in enumerate(slides):
-        kind, m = _cell_means(s, n, cr, cc, gamma)
+        kind, m, spread, mu[j] = _cell_means(s, n, cr, cc, gamma)
 
         def at(rr, ccc, kind=kind, m=m):
             return m if kind == "const" else m[rr] if kind == "row" else m[ccc] if kind == "col" else m[rr, ccc]
 
         out[:, j] = at(r, c)
         if rough and kind != "const":
-            dev[:, j] = np.max([np.abs(at(rr, ccc) - out[:, j]) for rr, ccc in near], axis=0)
-    return (out, dev) if rough else out
+            dev[:, j] = np.max([at(r, c, m=spread), *(np.abs(at(rr, ccc) - out[:, j]) for rr, ccc in near)], axis=0)
+    return (out, dev, mu) if rough else (out, mu)
 
 
-def match(z: np.ndarray, B: np.ndarray):
-    """Misfit of every photo against every slide's prediction, allowing the lens to keep any share of contrast.
+def match(z: np.ndarray, B: np.ndarray, mu: np.ndarray | None = None):
+    """Misfit of every photo against every slide's prediction, allowing the lens to keep any share of it.
 
-    ``z`` ``(P, S_photos)``, ``B`` ``(P, S)`` predictions (:func:`predict`). For photo ``i`` and slide ``j``
-    with mean ``m_j`` over the pixels and contrast ``d_j = B_j - m_j``, the least squares
-    ``min_{0 <= beta <= 1} |z_i - m_j - beta d_j|^2 / P``. Returns ``(err (S_photos, S), beta, first)``:
-    ``first`` each slide's first slide of identical prediction (the ramp's ends are the black and solid frames
-    again; unresolved stripes are all the mid grey).
+    ``z`` ``(P, S_photos)``, ``B`` ``(P, S)`` predictions and ``mu`` ``(S,)`` the slides' means over the
+    monitor (:func:`predict`; default: over the pixels). For photo ``i`` and slide ``j`` with contrast
+    ``d_j = B_j - mu_j``, the least squares ``min_{0 <= beta <= 1} |z_i - mu_j - beta d_j|^2 / P``: the
+    lens keeps a share ``beta`` of the cell's value and averages the rest over far more of the monitor.
+    Returns ``(err (S_photos, S), beta, first)``: ``first`` each slide's first slide of identical
+    prediction (the ramp's ends are the black and solid frames again; unresolved stripes are all the mid grey).
     """
     P = len(z)
-    m = B.mean(axis=0)
+    m = B.mean(axis=0) if mu is None else np.asarray(mu, float)
     D = B - m
     DD = (D * D).sum(axis=0)
-    ZD = z.T @ D  # <z_i - m_j, d_j> = <z_i, d_j>: d_j sums to zero
+    YD = z.T @ D - (m * D.sum(axis=0))[None, :]  # <z_i - mu_j, d_j>
     yy = (z * z).sum(axis=0)[:, None] - 2 * z.sum(axis=0)[:, None] * m[None, :] + P * m[None, :] ** 2
     with np.errstate(divide="ignore", invalid="ignore"):
-        beta = np.clip(np.where(DD > 0, ZD / DD, 0.0), 0.0, 1.0)
-    err = np.maximum(yy - 2 * beta * ZD + beta**2 * DD, 0.0) / P
+        beta = np.clip(np.where(DD > 0, YD / DD, 0.0), 0.0, 1.0)
+    err = np.maximum(yy - 2 * beta * YD + beta**2 * DD, 0.0) / P
     _, first, same = np.unique(B.T.round(4), axis=0, return_index=True, return_inverse=True)
     return err, beta, first[same.ravel()]
 
@@ -206,7 +227,8 @@ def describe(slide: dict) -> str:
 
 
 def _reading(z, slides, n, shift, gamma):
-    """The stripes read ``shift`` photos off: ``(fit, pixels used, err, beta, same, B, contrast)`` or None."""
+    """The stripes read ``shift`` photos off: ``(fit, pixels used, err, beta, same, (B, mu), contrast, cells)``
+    or None; ``cells`` ``(r, c, levels)`` the used pixels' cells, for :func:`predict`."""
     contrast = stripe_contrast(z, slides, shift)
     if contrast is None:
         return None
@@ -218,9 +240,9 @@ def _reading(z, slides, n, shift, gamma):
         return None
     use = np.flatnonzero(d[2])[:PIXELS]
     levels = {a: (v["levels"], v["resolved"]) for a, v in contrast.items()}
-    B, rough = predict(slides, n, d[0][use], d[1][use], levels, gamma, rough=True)
-    err, beta, same = match(z[use], B)
-    return float(np.median(err.min(axis=1))), use, err, beta, same, (B, rough), contrast
+    B, mu = predict(slides, n, d[0][use], d[1][use], levels, gamma)
+    err, beta, same = match(z[use], B, mu)
+    return float(np.median(err.min(axis=1))), use, err, beta, same, (B, mu), contrast, (d[0][use], d[1][use], levels)
 
 
 def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: float = 1.0) -> dict:
@@ -253,18 +275,19 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
         contrast = stripe_contrast(z, slides)
         return {"pixels": 0, "problems": [], "best": None, "told_apart": 0, "vague": list(range(min(S, len(slides)))),
                 "stripes": contrast, "shift": None}
-    (_, use, err, beta, same, (B, rough), contrast), shift = found
+    (_, use, err, beta, same, (B, mu), contrast, (r, c, levels)), shift = found
+    rough = predict(slides, n, r, c, levels, gamma, rough=True)[1]  # (only the chosen reading's: for the gains)
     # a slide is evidence against a photo's place only through what the photo shows of it: its level (a solid
     # slide) or its detail (kept at least BETA_MIN); a slide whose detail the photo lacks fits only its mean,
     # which the photo's own slide may miss by a flicker
     own = np.array([err[i, i] if i < len(slides) else np.inf for i in range(S)])
     solid = B.std(axis=0) == 0
     alt = np.where(solid[None, :] | (beta >= BETA_MIN), err, np.inf)
-    # neighbouring grey levels (the ramp's steps are 1/16; black and white are its ends again) are no evidence
-    # either: a flicker of 2% moves a photo half way to its neighbour's level
-    levels = B[0]
-    for i in np.flatnonzero(solid[:S]):
-        near = solid & (np.abs(levels - levels[i]) <= RAMP_NEAR)
+    # nor is a grey level near the photo's own slide's mean (the ramp's steps are 1/16; black and white are its
+    # ends again): a flicker of 2%, or a linearisation a few per cent off, moves a solid photo half way to its
+    # neighbour's level, and a blurred pattern photographs as its mean
+    for i in range(min(S, len(slides))):
+        near = solid & (np.abs(B[0] - mu[i]) <= RAMP_NEAR)
         near[i] = False
         alt[i, near] = np.inf
     best = alt.argmin(axis=1)

@@ -1,7 +1,8 @@
 """An acquisition from photographs or a video of the slides (``envmatte import``).
 
 Photographs (PNG, TIFF, JPEG; 8 or 16 bits; grey or colour) are read with
-imageio, one per slide of a pass in file-name order; a video filmed in video
+imageio, RAW files (DNG, CR2, CR3, NEF, ARW, RAF, ORF, RW2) with rawpy
+(LibRaw) linearly, one per slide of a pass in file-name order; a video filmed in video
 mode (:mod:`.slides`) is decoded with PyAV through imageio, its white markers
 found and the middle camera frame of each slide kept. Then: linearised
 (:mod:`.response`), a dark frame subtracted when given, checked against the
@@ -21,8 +22,14 @@ import numpy as np
 
 from envmatte.errors import CaptureError
 
+#: RAW files ``import`` decodes with rawpy (LibRaw).
+RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".nef", ".arw", ".raf", ".orf", ".rw2")
+#: How a RAW file's colour filter mosaic becomes pixels: each 2 x 2 cell one pixel of its red, its greens' mean
+#: and its blue (exact, half the resolution), or LibRaw's AHD interpolation at full resolution (interpolated:
+#: fine patterns, as the backdrops have, come out wrong by tens of per cent: ``tests/test_rig.py``).
+RAW_MODES = ("half", "demosaic")
 #: Image files ``import`` reads from a folder.
-SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg")
+SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", *RAW_SUFFIXES)
 #: A code this close to the top is clipped; a white-minus-black span below DARK (of full scale) is dark.
 CLIP = 0.998
 DARK = 0.02
@@ -45,8 +52,47 @@ def list_photos(src: str | os.PathLike) -> list[Path]:
     return files
 
 
-def read_image(path: Path) -> tuple[np.ndarray, int]:
-    """``(codes (h, w, c), bits)`` of one image file."""
+def _raw(path: Path, mode: str = "half") -> np.ndarray:
+    """A RAW file's ``(h, w, 3)`` 16-bit linear image in the camera's own primaries (``mode``: :data:`RAW_MODES`).
+
+    Linear, as a radiometric capture needs: no tone curve (gamma 1), no auto-brightening, the black level and
+    white level from the file (black at 0, the sensor's saturation at full scale), the camera's as-shot white
+    balance, no colour matrix (a matrix mixes the channels and clips the negative values it makes; each channel
+    is its own linear measurement to the matte), no rotation, and the white level never lowered to the data's
+    maximum (LibRaw's ``adjust_maximum_thr``, on by default, rescales any photo brighter than 3/4 of full scale:
+    a white slide and a grey one would then come out equally bright).
+    """
+    import rawpy
+
+    try:
+        with rawpy.imread(str(path)) as r:
+            return r.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16, use_camera_wb=True,
+                                 output_color=rawpy.ColorSpace.raw, user_flip=0, adjust_maximum_thr=0.0,
+                                 half_size=mode == "half")
+    except Exception as err:  # noqa: BLE001  (LibRaw's failures are a bad file to the user)
+        raise CaptureError(f"{path}: cannot decode the RAW file ({type(err).__name__}: {err})") from None
+
+
+def raw_info(path: Path, mode: str = "half") -> dict | None:
+    """What a RAW photo's file says of its decoding, and how it was decoded (for the manifest); None for others."""
+    if Path(path).suffix.lower() not in RAW_SUFFIXES:
+        return None
+    import rawpy
+
+    with rawpy.imread(str(path)) as r:
+        return {"decoder": f"LibRaw {'.'.join(map(str, rawpy.libraw_version))} (rawpy {rawpy.__version__})",
+                "black_level": [int(v) for v in r.black_level_per_channel], "white_level": int(r.white_level),
+                "white_balance": [round(float(v), 6) for v in r.camera_whitebalance],
+                "colour": "camera primaries, no matrix", "curve": "linear",
+                "mosaic": "2 x 2 cells, half resolution" if mode == "half" else "AHD interpolation"}
+
+
+def read_image(path: Path, raw: str = "half") -> tuple[np.ndarray, int]:
+    """``(codes (h, w, c), bits)`` of one image file (a RAW file: 16-bit linear, :func:`_raw` in mode ``raw``)."""
+    if raw not in RAW_MODES:
+        raise CaptureError(f"--raw must be one of {', '.join(RAW_MODES)}, got {raw!r}")
+    if path.suffix.lower() in RAW_SUFFIXES:
+        return _raw(path, raw), 16
     try:
         a = iio.imread(path)
     except Exception as err:  # noqa: BLE001  (any decoder's failure is a bad file to the user)
@@ -64,13 +110,13 @@ def read_image(path: Path) -> tuple[np.ndarray, int]:
     return a[..., :3] if a.shape[2] == 4 else a, bits
 
 
-def read_photos(files: list[Path]) -> tuple[np.ndarray, int]:
+def read_photos(files: list[Path], raw: str = "half") -> tuple[np.ndarray, int]:
     """All photos as one ``(h, w, c, S)`` stack of codes, and their bit depth (all must agree)."""
-    first, bits = read_image(files[0])
+    first, bits = read_image(files[0], raw)
     out = np.empty((*first.shape, len(files)), first.dtype)
     out[..., 0] = first
     for j, f in enumerate(files[1:], 1):
-        a, b = read_image(f)
+        a, b = read_image(f, raw)
         if a.shape != first.shape or b != bits:
             raise CaptureError(f"{f}: {a.shape[1]}x{a.shape[0]}x{a.shape[2]} at {b} bits, but {files[0].name} is "
                                f"{first.shape[1]}x{first.shape[0]}x{first.shape[2]} at {bits} bits")

@@ -5,7 +5,8 @@ scene's display (its transfer function, the codes taken as they are), composes
 what reaches each pixel from the traced transport (``C = F + T B``, Eq. (1)),
 records it with the scene's camera (:func:`simulate.devices.capture`: noise,
 saturation) and encodes it with a camera transfer function (``L^(1/G)``) as
-8- or 16-bit image files (PNG, or JPEG at a given quality), or as a video at
+8- or 16-bit image files (PNG, or JPEG at a given quality; or RAW, linear, as
+a Bayer DNG: :mod:`simulate.raw`), or as a video at
 ``stride`` frames per slide with white markers around the pass (losslessly,
 FFV1). A ``rig`` (:mod:`simulate.rig`) adds what a real lens, tripod and
 monitor do that ``import`` does not model: blur, vignetting, shake, a bump,
@@ -22,7 +23,7 @@ from pathlib import Path
 import imageio.v3 as iio
 import numpy as np
 
-from . import devices, rig as rig_mod, seeds
+from . import devices, raw, rig as rig_mod, seeds
 
 
 def _emitted(codes: np.ndarray, display: dict | None) -> np.ndarray:
@@ -51,15 +52,18 @@ def photograph(transports, slides_dir: str | os.PathLike, files: list[str], out:
     """Photograph the slide files ``files`` (relative to ``slides_dir``) through ``transports`` (one per channel).
 
     Writes one image per slide into the folder ``out`` (grey for one channel, RGB for three; JPEG at
-    ``quality`` when ``names`` ends in ``.jpg``), or, with ``video``, the file ``out``: ``lead`` black frames, a
+    ``quality`` when ``names`` ends in ``.jpg``; a Bayer DNG of the linear values when it ends in ``.dng``,
+    ``camera_gamma`` and ``bits`` then unused), or, with ``video``, the file ``out``: ``lead`` black frames, a
     white marker, each slide for ``stride`` frames, a marker, black. ``gain`` scales the light before the
     camera (an exposure below full scale: the monitor's white seen directly is otherwise exactly at the
-    clipping point). ``rig``: the realistic rig's effects (:mod:`simulate.rig`), off by default. Returns the
+    clipping point). ``seed``: the noise, shake and flicker (with the folder's name). ``rig``: the realistic rig's effects (:mod:`simulate.rig`), off by default. Returns the
     written paths.
     """
     t0 = transports[0]
     h, w = t0.height, t0.width
-    rng = np.random.default_rng(seeds.derive(seed, "photograph", str(out)))
+    # the stream depends on the folder's own name (a pass's photos differ from the other pass's), never on where
+    # it lies: the same call writes the same photographs in any temporary directory
+    rng = np.random.default_rng(seeds.derive(seed, "photograph", Path(out).name))
     rig = rig_mod.check_rig(rig)
     slides_dir = Path(slides_dir)
     images = [iio.imread(slides_dir / f) for f in files]
@@ -97,6 +101,10 @@ def photograph(transports, slides_dir: str | os.PathLike, files: list[str], out:
         jpeg = names.lower().endswith((".jpg", ".jpeg"))
         for j, codes in enumerate(images):
             p = out / names.format(j)
+            if names.lower().endswith(".dng"):
+                raw.write_dng(p, devices.capture(gain * light(j, codes), sensor, rng))
+                paths.append(p)
+                continue
             iio.imwrite(p, record(light(j, codes)), **({"quality": int(quality)} if jpeg else {}))
             paths.append(p)
         return paths
@@ -106,7 +114,7 @@ def photograph(transports, slides_dir: str | os.PathLike, files: list[str], out:
     lights = [light(j, codes) for j, codes in enumerate(images)]
     dark = np.zeros_like(record(lights[0]))
     seq = [dark] * lead + [record(lights[0])] * stride
-    body = rig_mod.video_mix(lights[1:-1], stride, rig["straddle"])
+    body = rig_mod.video_mix(len(lights) - 2, stride, rig["straddle"])
     seq += [record((1 - t) * lights[1 + a] + t * lights[1 + b]) for a, b, t in body]
     seq += [record(lights[-1])] * stride + [dark] * lead
     stack = np.stack(seq)

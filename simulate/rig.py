@@ -60,10 +60,6 @@ def check_rig(rig: dict | None) -> dict:
     return out
 
 
-def is_ideal(rig: dict) -> bool:
-    return all(rig[k] == IDEAL[k] for k in IDEAL)
-
-
 def offsets(rig: dict, count: int, rng: np.random.Generator) -> np.ndarray:
     """``(count, 2)``: each photo's camera offset ``(dy, dx)`` in pixels (shake, plus the bump from its photo on)."""
     off = rng.normal(0.0, float(rig["shake"]), size=(count, 2)) if rig["shake"] else np.zeros((count, 2))
@@ -119,16 +115,16 @@ def lens(C: np.ndarray, rig: dict, offset, vig: np.ndarray | None) -> np.ndarray
     return out
 
 
-def video_mix(lights: list[np.ndarray], stride: int, straddle: float) -> list[tuple[int, int, float]]:
-    """The camera frames of a video of ``lights`` (one per slide, ``stride`` frames each), as ``(a, b, t)``:
+def video_mix(slides: int, stride: int, straddle: float) -> list[tuple[int, int, float]]:
+    """The camera frames of a video of ``slides`` slides (``stride`` frames each), as ``(a, b, t)``:
     the frame sees slide ``a`` for ``1 - t`` of its exposure and slide ``b`` for ``t``.
 
     With ``straddle`` ``s`` every frame starts ``s`` of a frame late, so each slide's last frame spends ``s``
     of its exposure on the next slide.
     """
     out = []
-    for a in range(len(lights)):
+    for a in range(slides):
         for q in range(stride):
-            last = q == stride - 1 and a + 1 < len(lights)
+            last = q == stride - 1 and a + 1 < slides
             out.append((a, a + 1 if last else a, float(straddle) if last else 0.0))
     return out

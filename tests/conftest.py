@@ -41,6 +41,22 @@ def save_failure(name: str, a: np.ndarray, b: np.ndarray) -> Path:
     return OUT / f"{name}.png"
 
 
+def sphere_world(root: Path, res: int, params: dict) -> dict:
+    """The sphere at ``res`` px (backdrop ``2 res``, mono) for the capture tests: the simulator's acquisition
+    of ``qian``'s plan at ``params``, and its transports with and without the object."""
+    from envmatte.extract.methods import get_method
+    from envmatte.simulate import modes
+    from envmatte.simulate.acquisition import open_acquisition, transports
+    from envmatte.simulate.pipeline import simulate
+
+    scene = load_scene("sphere").override(resolution=res, backdrop_res=2 * res, spp=8, truth_spp=4, channels="mono")
+    method = get_method("qian")
+    plan = method.plan(scene.n, scene.render["seed"], **method.capture_args(params, scene.acquisition))
+    acq = open_acquisition(simulate(scene, root / "sim", plan=plan, method="qian", progress=False))
+    return {"root": root, "scene": scene, "acq": acq, "T": transports(acq),
+            "T_ref": modes.trace_channels(scene, with_objects=False)}
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)

@@ -21,12 +21,11 @@ from envmatte.cli import main
 from envmatte.errors import CaptureError
 from envmatte.extract.methods import get_method
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import modes
-from envmatte.simulate.acquisition import open_acquisition, transports
+from envmatte.simulate.acquisition import open_acquisition
 from envmatte.simulate.backdrops import checkerboard
 from envmatte.simulate.photograph import photograph
-from envmatte.simulate.pipeline import simulate
-from envmatte.simulate.scene import load_scene
+
+from tests.conftest import sphere_world
 
 PARAMS = {"k": 2, "sigma": 0.2}
 GAMMA = 2.2
@@ -44,14 +43,7 @@ def step_error(bits: int) -> float:
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     """A tiny sphere: the simulator's own acquisition, its transports with and without the object."""
-    root = tmp_path_factory.mktemp("capture")
-    scene = load_scene("sphere").override(resolution=32, backdrop_res=64, spp=8, truth_spp=4, channels="mono")
-    method = get_method("qian")
-    plan = method.plan(scene.n, scene.render["seed"], **method.capture_args(PARAMS, scene.acquisition))
-    sim = simulate(scene, root / "sim", plan=plan, method="qian", progress=False)
-    acq = open_acquisition(sim)
-    return {"root": root, "scene": scene, "acq": acq, "T": transports(acq),
-            "T_ref": modes.trace_channels(scene, with_objects=False)}
+    return sphere_world(tmp_path_factory.mktemp("capture"), 32, PARAMS)
 
 
 def shoot(world, bits, name, display_gamma=GAMMA, camera_gamma=GAMMA, video=False):

@@ -17,11 +17,11 @@ from envmatte.capture.importer import import_capture
 from envmatte.capture.slides import read_capture_manifest, write_backdrops
 from envmatte.errors import CaptureError
 from envmatte.extract.methods import get_method
-from envmatte.simulate import modes, rig
-from envmatte.simulate.acquisition import open_acquisition, transports
+from envmatte.simulate import rig
+from envmatte.simulate.acquisition import open_acquisition
 from envmatte.simulate.photograph import photograph
-from envmatte.simulate.pipeline import simulate
-from envmatte.simulate.scene import load_scene
+
+from tests.conftest import sphere_world
 
 PARAMS = {"k": 2, "sigma": 0.2}
 GAMMA = 2.2
@@ -33,16 +33,11 @@ NOISY = {"shot_noise": True, "read_noise": 5.0, "full_well": 20000.0, "exposure"
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     """The sphere at 64 x 64 (n = 128): the simulator's acquisition, its transports, the slides."""
-    root = tmp_path_factory.mktemp("rig")
-    scene = load_scene("sphere").override(resolution=64, backdrop_res=128, spp=8, truth_spp=4, channels="mono")
-    method = get_method("qian")
-    plan = method.plan(scene.n, scene.render["seed"], **method.capture_args(PARAMS, scene.acquisition))
-    acq = open_acquisition(simulate(scene, root / "sim", plan=plan, method="qian", progress=False))
-    bd = write_backdrops(root / "bd", method, n=scene.n, seed=scene.render["seed"], display_gamma=GAMMA, bits=8,
-                         **PARAMS)
-    return {"root": root, "acq": acq, "bd": bd, "T": transports(acq),
-            "T_ref": modes.trace_channels(scene, with_objects=False),
-            "slides": read_capture_manifest(bd / "manifest.json")["passes"]}
+    w = sphere_world(tmp_path_factory.mktemp("rig"), 64, PARAMS)
+    scene = w["scene"]
+    bd = write_backdrops(w["root"] / "bd", get_method("qian"), n=scene.n, seed=scene.render["seed"],
+                         display_gamma=GAMMA, bits=8, **PARAMS)
+    return {**w, "bd": bd, "slides": read_capture_manifest(bd / "manifest.json")["passes"]}
 
 
 def shoot(world, name, passes=("object", "reference"), **kw):
@@ -135,16 +130,53 @@ def test_flicker_is_measured_and_divided_out(world):
     n_slides = len(world["slides"]["object"])
     from envmatte.simulate import seeds
 
-    rng = np.random.default_rng(seeds.derive(0, "photograph", str(p["object"])))
-    r = rig.check_rig({"flicker": 0.02})
-    rig.offsets(r, n_slides, rng)
-    truth = rig.gains(r, n_slides, rng)
+    rng = np.random.default_rng(seeds.derive(0, "photograph", p["object"].name))
+    truth = rig.gains(rig.check_rig({"flicker": 0.02}), n_slides, rng)  # (no shake: the offsets draw nothing)
     got = np.array([np.nan if g is None else g for g in f["gains"]])
     ok = np.isfinite(got)
     # the solid photos and those whose slide is uniform around enough pixels (here 64 x 64: the ramp, the coarse
     # stripes, the lowest frequencies); the measured gains follow the drawn ones (the camera's gamma, fitted to
     # the flickering ramp itself, tilts them by up to 2% along the ramp)
     assert ok.mean() > 0.3 and np.corrcoef(got[ok], truth[ok])[0, 1] > 0.8
+
+
+def test_raw_photographs_import_linearly(world):
+    """Bayer DNGs (14-bit, black level 512, red and blue at 0.55 and 0.7 of green) decode through rawpy to the
+    linear values the camera saw, each 2 x 2 cell of the mosaic one pixel, and import to the simulator's frames."""
+    from envmatte.capture import photos
+    from envmatte.simulate import raw
+
+    p = shoot(world, "raw", names="{:04d}.dng")
+    png = shoot(world, "raw-png", passes=("reference",), camera_gamma=1.0)  # the same light, linear 16-bit
+    solid = [s.get("entry", {}).get("family") for s in world["slides"]["reference"]].index("solid")
+    codes, bits = photos.read_image(sorted(p["reference"].iterdir())[solid])
+    ref = photos.read_image(sorted(png["reference"].iterdir())[solid])[0][..., 0].astype(float)
+    # black level and white balance undone: each channel is its own site's light, to the 14-bit steps (scaled by
+    # the white balance: 1 / 0.55 of a step on red) and the 16-bit PNG's half step
+    step = 65535 / ((raw.WHITE - raw.BLACK) * min(raw.NEUTRAL)) / 2 + 1
+    assert bits == 16 and codes.shape == (32, 32, 3)
+    for ch, sites in enumerate(([(0, 0)], [(0, 1), (1, 0)], [(1, 1)])):
+        want = np.mean([ref[dy::2, dx::2] for dy, dx in sites], axis=0)
+        assert np.abs(codes[..., ch] - want).max() <= step
+    a = open_acquisition(import_capture(p["object"], world["root"] / "raw" / "acq", world["bd"] / "manifest.json",
+                                        reference=p["reference"], channels="mono"))
+    info = a.manifest["capture"]["raw"]
+    assert info["black_level"] == [raw.BLACK] * 4 and info["white_level"] == raw.WHITE
+    assert info["curve"] == "linear" and a.manifest["capture"]["order_check"]["object"]["decision"] == "confirmed"
+    # a RAW file is linear: the ramp finds no camera curve
+    assert a.manifest["camera"]["gamma"] == pytest.approx(1.0, abs=0.01)
+    # the frames are the simulator's at the cells' (red + greens' mean + blue) / 3, to the 8-bit slides' codes,
+    # where each pixel's reference white is its frame's (the background)
+    sim = np.asarray(world["acq"].frames)[..., 0, :]
+    cell = (sim[0::2, 0::2] + (sim[0::2, 1::2] + sim[1::2, 0::2]) / 2 + sim[1::2, 1::2]) / 3
+    got = np.asarray(a.frames)[..., 0, :]
+    sim_ref = np.asarray(world["acq"].reference)[..., 0, :]
+    r_solid = [e["family"] for e in world["acq"].manifest["reference"]].index("solid")
+    f_solid = [e["family"] for e in world["acq"].entries].index("solid")
+    bg = np.abs(sim_ref[..., r_solid] - sim[..., f_solid]) < 1e-6
+    bg = bg[0::2, 0::2] & bg[0::2, 1::2] & bg[1::2, 0::2] & bg[1::2, 1::2]
+    err = np.abs(got - cell)[bg]
+    assert bg.mean() > 0.3 and np.quantile(err, 0.99) < GAMMA * 0.5 / 255 + 1e-3
 
 
 def _random_rig(seed):
@@ -160,13 +192,7 @@ def _random_rig(seed):
     return kw, g
 
 
-#: Seed 14 (blur 0.9 px, an sRGB camera read as a power law) is still refused: a blurred high-frequency frame
-#: whose mean lies nearer a grey level of the ramp than to its own slide's predicted mean (issue 28, open).
-SEEDS = [pytest.param(s, marks=pytest.mark.xfail(strict=True, reason="a blurred frame's mean nearer a grey level"))
-         if s == 14 else s for s in range(20)]
-
-
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("seed", range(20))
 def test_no_correct_capture_is_refused_and_faults_are_named(world, tmp_path, seed):
     """Over 20 random rigs (blur to 1 px, shake to 0.3 px, noise, JPEG): the correct capture imports; a photo
     dropped, one repeated, two swapped (among those the check vouches for) are each named."""

@@ -41,7 +41,7 @@ def _import(args) -> int:
         out = import_capture(args.photos, args.output, args.manifest, reference=args.reference, video=args.video,
                              reference_video=args.reference_video, stride=args.stride,
                              camera_gamma=_gamma(args.camera_gamma), black=args.black, channels=args.channels,
-                             order_check=args.order_check, overwrite=args.overwrite)
+                             order_check=args.order_check, raw=args.raw, overwrite=args.overwrite)
     for w in caught:
         print(f"envmatte import: warning: {w.message}")
     a = open_acquisition(out)
@@ -88,5 +88,8 @@ def register(sub) -> None:
     p.add_argument("--order-check", default="strict", choices=("strict", "warn", "off"),
                    help="photos found out of place: stop (strict, default), warn and import as given, or no check")
     p.add_argument("--channels", choices=("auto", "mono", "rgb"), default="auto")
+    p.add_argument("--raw", default="half", choices=("half", "demosaic"),
+                   help="RAW photos (DNG, CR2, NEF, ARW, ...): each 2 x 2 cell of the colour mosaic one pixel "
+                        "(exact, half resolution; default) or LibRaw's interpolation (full resolution)")
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=_import)
