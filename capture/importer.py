@@ -11,7 +11,7 @@ import numpy as np
 from envmatte.errors import CaptureError
 from envmatte.simulate import acquisition as acq_mod
 
-from . import order, photos, response, units
+from . import checked, photos, response, units
 from .linear import TILE, Linear
 from .slides import ramp_levels, read_capture_manifest
 
@@ -34,66 +34,6 @@ def _pass(manifest: dict, name: str, src, video, stride: int, raw: str = "half")
     if (said := photos.raw_info(files[0], raw)) is not None:
         info["raw"] = said
     return codes, bits, [f.name for f in files], info
-
-
-#: What ``--order-check`` may say: refuse a capture the check finds out of order (strict), warn and import it
-#: anyway (warn), or not check (off). A check that cannot decide warns in every mode and goes on.
-ORDER_CHECKS = ("strict", "warn", "off")
-
-
-def _check_order(lin, slides, n, names, what, gamma=1.0, clipped=None, mode="strict", lohi=None):
-    """Check the photos against the slides (:func:`order.check`); returns ``(evidence, found, candidates)``.
-
-    ``evidence`` goes into the manifest; ``found`` is the check's result (None when ``mode`` is off) and
-    ``candidates`` the flat pixels its rows index. Raises CaptureError for a wrong count, and in strict mode
-    for photos out of place.
-    """
-    if len(names) != len(slides):
-        head = f"the {what} photographs do not match the capture manifest's {len(slides)} slides ({len(names)} given)"
-    if mode == "off":
-        if len(names) != len(slides):
-            raise CaptureError(head)
-        return {"mode": "off", "decision": "not checked"}, None, None
-    lo, hi = lin.span() if lohi is None else lohi
-    span = hi - lo
-    # a clipped pixel says nothing of which slide it saw (a grey and the white are both full scale)
-    clipped = lin.clipped(photos.CLIP) if clipped is None else clipped
-    usable = np.where(clipped.ravel(), -1.0, span)
-    cand = np.argsort(-usable)[:20 * order.PIXELS]
-    cand = np.sort(cand[usable[cand] > photos.DARK])
-    x = lin.pixels(cand).mean(axis=1)
-    # each pixel's black and white: the medians of its photos near its darkest and near its brightest (many
-    # photos show a pixel white or black; one extreme photo carries a flicker's error)
-    a, b = lo[cand, None], span[cand, None]
-    top = np.nanmedian(np.where(x >= a + 0.9 * b, x, np.nan), axis=1)[:, None]
-    bottom = np.nanmedian(np.where(x <= a + 0.1 * b, x, np.nan), axis=1)[:, None]
-    z = (x - bottom) / (top - bottom)
-    found = order.check(z, slides, n, names, gamma)
-    problems = found["problems"]
-    if len(names) != len(slides):
-        detail = problems[:8]
-        if not detail and found["pixels"] and len(names) < len(slides):
-            missing = ", ".join(f"{j} ({order.describe(slides[j])})" for j in range(len(names), len(slides))[:5])
-            detail = [f"every photo shows its slide; the last {len(slides) - len(names)} slide(s) were not "
-                      f"photographed: {missing}"]
-        detail = detail or ["(their order could not be checked: the stripe photos do not decode)"]
-        raise CaptureError(head + ":\n  " + "\n  ".join(detail))
-    evidence = {"mode": mode, "pixels": found["pixels"], "photos": len(names), "told_apart": found["told_apart"],
-                "vague": found["vague"], "stripes": found["stripes"], "shift": found["shift"], "problems": problems[:20]}
-    if not found["pixels"]:
-        evidence["decision"] = "undecided"
-        warnings.warn(f"the {what} photographs' order could not be checked (too few pixels read the stripes "
-                      "clearly); imported as given", stacklevel=3)
-    elif problems:
-        evidence["decision"] = "out of order"
-        msg = (f"the {what} photographs are not the capture manifest's slides in order:\n  "
-               + "\n  ".join(problems[:8]))
-        if mode == "strict":
-            raise CaptureError(msg + "\n(to import them as they are anyway: --order-check warn)")
-        warnings.warn(msg + "\n(imported as given: --order-check warn)", stacklevel=3)
-    else:
-        evidence["decision"] = "confirmed"
-    return evidence, found, cand
 
 
 def _gains(lin, found, cand, slides) -> tuple[np.ndarray | None, dict]:
@@ -195,8 +135,8 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
         Unreadable files, a count or order that does not match the manifest (naming the photos), images that
         disagree in size or depth.
     """
-    if order_check not in ORDER_CHECKS:
-        raise CaptureError(f"--order-check must be one of {', '.join(ORDER_CHECKS)}, got {order_check!r}")
+    if order_check not in checked.ORDER_CHECKS:
+        raise CaptureError(f"--order-check must be one of {', '.join(checked.ORDER_CHECKS)}, got {order_check!r}")
     m = read_capture_manifest(manifest)
     n, stride = int(m["n"]), int(stride or m.get("stride", 3))
     out = Path(out)
@@ -252,8 +192,8 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
     g_display = g_display if np.isfinite(g_display) and g_display > 0 else 1.0
     lo, hi = lin.span()
     span = hi - lo
-    check, found, cand = _check_order(lin, slides, n, names, "object pass", g_display, clipped, order_check,
-                                      (lo, hi))
+    check, found, cand, lin = checked.check_pass(lin, slides, n, names, "object pass", g_display, clipped,
+                                                 order_check, (lo, hi))
     exposure = _exposure(clipped, span.reshape(codes.shape[:2]), "object pass")
     channel_names, mix = _channel_map(codes.shape[2], channels)
     gains, flicker = _gains(lin, found, cand, slides)
@@ -265,8 +205,9 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
             raise CaptureError(f"reference photos are {rcodes.shape[:3]}, object photos {codes.shape[:3]}")
         ref_lin = Linear(rcodes, rbits, camera_gamma, dark)
         rslides = m["passes"]["reference"]
-        checks["reference"], rfound, rcand = _check_order(ref_lin, rslides, n, rnames, "reference pass", g_display,
-                                                          mode=order_check)
+        checks["reference"], rfound, rcand, ref_lin = checked.check_pass(ref_lin, rslides, n, rnames,
+                                                                         "reference pass", g_display,
+                                                                         mode=order_check)
         rgains, rflicker = _gains(ref_lin, rfound, rcand, rslides)
         fams = [s["entry"]["family"] for s in rslides]
         if "black" not in fams or "solid" not in fams:

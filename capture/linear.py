@@ -7,36 +7,65 @@ as float32; nothing in ``import`` needs all of it as floats at once.
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 from . import response
 
 #: Rows of pixels linearised at a time.
 TILE = 32
+#: Rows read beyond a tile for shifting it (besides the shift itself): a cubic spline's prefilter decays as
+#: 0.27^k, so 8 rows leave 3e-5 of it.
+HALO = 8
 
 
 class Linear:
     """``codes`` ``(h, w, c, S)`` of ``bits`` bits, read through the camera's ``gamma`` less a dark frame.
 
-    :meth:`normalised` gives the same photos in the acquisition's units: each photo divided by its exposure
-    gain and each pixel by its white (:mod:`capture.units`).
+    :meth:`shifted` gives them moved back by each photo's camera offset (:mod:`capture.register`), and
+    :meth:`normalised` in the acquisition's units: each photo divided by its exposure gain and each pixel by
+    its white (:mod:`capture.units`).
     """
 
-    def __init__(self, codes: np.ndarray, bits: int, gamma, dark: np.ndarray | None = None, gains=None, white=None):
+    def __init__(self, codes: np.ndarray, bits: int, gamma, dark: np.ndarray | None = None, gains=None, white=None,
+                 offsets=None):
         self.codes, self.bits, self.gamma = codes, bits, gamma
         self.dark = None if dark is None else np.asarray(dark, np.float32)  # (h, w, c), already linear
         self.gains = None if gains is None else np.asarray(gains, np.float32)  # (S,)
         self.white = None if white is None else np.asarray(white, np.float32)  # (h, w)
+        self.offsets = None if offsets is None else np.asarray(offsets, np.float64)  # (S, 2): (dy, dx) px
         self.shape = codes.shape
 
     def normalised(self, gains=None, white=None) -> Linear:
         """The same photos divided by ``gains`` ``(S,)`` per photo and ``white`` ``(h, w)`` per pixel."""
-        return Linear(self.codes, self.bits, self.gamma, self.dark, gains, white)
+        return Linear(self.codes, self.bits, self.gamma, self.dark, gains, white, self.offsets)
+
+    def shifted(self, offsets) -> Linear:
+        """The same photos, each moved back by its camera offset ``(dy, dx)`` (``(S, 2)``: photo ``j`` recorded
+        ``I(p - s_j)``, so ``x_j(p + s_j)`` is read; a cubic spline between the pixels)."""
+        return Linear(self.codes, self.bits, self.gamma, self.dark, self.gains, self.white, offsets)
+
+    def _read(self, y0: int, y1: int, slides) -> np.ndarray:
+        if self.offsets is None:
+            x = response.linearise(self.codes[y0:y1][..., slides], self.bits, self.gamma)
+            if self.dark is not None:
+                x -= self.dark[y0:y1, :, :, None]
+            return x
+        idx = np.arange(self.shape[3])[slides]
+        off = self.offsets[idx]
+        h = self.shape[0]
+        a, b = (max(0, y0 - int(np.ceil(np.abs(off[:, 0]).max())) - HALO),
+                min(h, y1 + int(np.ceil(np.abs(off[:, 0]).max())) + HALO))
+        x = response.linearise(self.codes[a:b][..., idx], self.bits, self.gamma)
+        if self.dark is not None:
+            x -= self.dark[a:b, :, :, None]
+        for k, (dy, dx) in enumerate(off):
+            if dy or dx:
+                x[..., k] = ndimage.shift(x[..., k], (-dy, -dx, 0.0), order=3, mode="nearest")
+        return x[y0 - a:y1 - a]
 
     def rows(self, y0: int, y1: int, slides=slice(None)) -> np.ndarray:
         """Linear intensities of rows ``y0:y1`` (float32, ``(y1 - y0, w, c, S')``)."""
-        x = response.linearise(self.codes[y0:y1][..., slides], self.bits, self.gamma)
-        if self.dark is not None:
-            x -= self.dark[y0:y1, :, :, None]
+        x = self._read(y0, y1, slides)
         if self.gains is not None:
             x /= self.gains[slides]
         if self.white is not None:
@@ -46,10 +75,20 @@ class Linear:
     def pixels(self, flat: np.ndarray) -> np.ndarray:
         """Linear intensities of pixels ``flat`` (``y * w + x``), ``(P, c, S)``."""
         h, w = self.shape[:2]
-        c = self.codes.reshape(h * w, *self.shape[2:])[flat]
-        x = response.linearise(c, self.bits, self.gamma)
-        if self.dark is not None:
-            x -= self.dark.reshape(h * w, -1)[flat][..., None]
+        flat = np.asarray(flat)
+        if self.offsets is not None:
+            # a shift needs the pixels' neighbours: read the tiles they lie in
+            x = np.empty((len(flat), *self.shape[2:]), np.float32)
+            y = flat // w
+            for y0 in np.unique(y // TILE) * TILE:
+                at = np.flatnonzero((y >= y0) & (y < y0 + TILE))
+                t = self._read(y0, min(h, y0 + TILE), slice(None))
+                x[at] = t.reshape(-1, *self.shape[2:])[flat[at] - y0 * w]
+        else:
+            c = self.codes.reshape(h * w, *self.shape[2:])[flat]
+            x = response.linearise(c, self.bits, self.gamma)
+            if self.dark is not None:
+                x -= self.dark.reshape(h * w, -1)[flat][..., None]
         if self.gains is not None:
             x /= self.gains
         if self.white is not None:

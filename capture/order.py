@@ -64,6 +64,11 @@ def _stripes(slides, axis) -> list[int]:
                  and s["entry"]["axis"] == axis and not s["entry"].get("inverse"))
 
 
+def stripe_slides(slides) -> list[int]:
+    """The slides the spots are decoded from (both axes)."""
+    return _stripes(slides, "row") + _stripes(slides, "col")
+
+
 def _cells(n: int, L: int, used: int) -> np.ndarray:
     """Each monitor line's cell at the ``used``-th of ``L`` stripe levels (``2**used`` cells across)."""
     return ((np.arange(n) * 2**L) // n) >> (L - used)
@@ -256,7 +261,8 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
     others, whose place it cannot confirm), ``stripes``
     (per axis the levels resolved and each level's share of clear readings), ``shift``, ``best`` (each
     photo's best slide), and for the pixels used ``rows`` (into ``z``), ``pred`` and ``rough`` (the slides'
-    predictions and how uneven each is around the pixel: :func:`predict`) and ``beta`` (each photo's kept
+    predictions and how uneven each is around the pixel: :func:`predict`), ``cells`` (their decoded row and
+    column cells, at ``levels`` ``{axis: (stripe levels, levels read)}``) and ``beta`` (each photo's kept
     contrast of its own slide).
     """
     P, S = z.shape
@@ -322,5 +328,6 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
                 break
     return {"pixels": len(use), "problems": summary + problems, "best": best.tolist(), "told_apart": S0 - len(vague),
             "vague": vague,
-            "stripes": contrast, "shift": shift, "rows": use, "pred": B, "rough": rough,
+            "stripes": contrast, "shift": shift, "rows": use, "pred": B, "rough": rough, "cells": (r, c),
+            "levels": levels,
             "beta": np.array([beta[i, i] for i in range(S0)])}

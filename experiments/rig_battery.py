@@ -64,6 +64,9 @@ CASES = {
     "exposure-0.95": {"gain": 0.95},
     "blur-0.7": {"rig": {"blur": 0.7}},
     "shake-0.15": {"rig": {"shake": 0.15}},
+    "shake-0.5": {"rig": {"shake": 0.5}},
+    # the same photographs imported without the order check, so without registration: what it buys
+    "shake-0.5-unregistered": {"rig": {"shake": 0.5}, "import": {"order_check": "off"}},
     "vignetting-0.3": {"rig": {"vignetting": 0.3}},
     "flicker-0.01": {"rig": {"flicker": 0.01}},
     "monitor-nonuniform-0.1": {"rig": {"nonuniformity": 0.1}},
@@ -97,7 +100,7 @@ def world(root: Path) -> dict:
 
 def shoot(w: dict, case: dict, out: Path, seed: int = 0) -> tuple[Path, Path]:
     """Photograph both passes with the case's rig; returns the two folders."""
-    s = {**IDEAL, **case}
+    s = {**IDEAL, **{k: v for k, v in case.items() if k != "import"}}
     m = read_capture_manifest(w["bd"] / "manifest.json")
     folders = []
     for p, T in (("object", w["T"]), ("reference", w["T_ref"])):
@@ -119,16 +122,19 @@ def run_case(w: dict, name: str, case: dict, root: Path, methods: list[str]) -> 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            acq = import_capture(obj, out / "acq", w["bd"] / "manifest.json", reference=ref)
+            acq = import_capture(obj, out / "acq", w["bd"] / "manifest.json", reference=ref,
+                                 **case.get("import", {}))
         except CaptureError as err:
             return {**row, "imported": False, "error": str(err)}
     a = open_acquisition(acq)
     cap = a.manifest["capture"]
-    row.update(imported=True, warnings=[str(x.message) for x in caught],
-               order=cap["order_check"]["object"]["decision"], told_apart=cap["order_check"]["object"]["told_apart"],
-               photos=cap["order_check"]["object"]["photos"],
-               resolved={k: v["resolved"] for k, v in cap["order_check"]["object"]["stripes"].items()},
-               flicker_std=cap["flicker"]["object"].get("std"), white_median=cap["white"]["median"])
+    check = cap["order_check"]["object"]
+    reg = check.get("registration", {})
+    row.update(imported=True, warnings=[str(x.message) for x in caught], order=check["decision"],
+               told_apart=check.get("told_apart", ""), photos=check.get("photos", ""),
+               resolved={k: v["resolved"] for k, v in check.get("stripes", {}).items()},
+               flicker_std=cap["flicker"]["object"].get("std"), white_median=cap["white"]["median"],
+               registration={k: reg.get(k) for k in ("applied", "photos_measured", "rms_px", "blur_px", "bump")})
     for method in methods:
         t0 = time.perf_counter()
         matte = extract(a, method=method, progress=False)
@@ -140,21 +146,25 @@ def run_case(w: dict, name: str, case: dict, root: Path, methods: list[str]) -> 
 
 def table(rows: list[dict], methods: list[str], own: dict) -> str:
     ideal = next(r for r in rows if r["case"] == "ideal")
-    head = "| case | imported | order | photos told apart | " + " | ".join(
+    head = "| case | imported | order | photos told apart | shake registered | " + " | ".join(
         f"`{m}` MSE (x ideal) | `{m}` low conf." for m in methods) + " |"
-    lines = [head, "|" + "---|" * (4 + 2 * len(methods))]
-    lines.append("| simulator's own acquisition | | | | " + " | ".join(
+    lines = [head, "|" + "---|" * (5 + 2 * len(methods))]
+    lines.append("| simulator's own acquisition | | | | | " + " | ".join(
         f"{own[m]['mse']:.4f} ({own[m]['mse'] / ideal[m]['mse']:.2f}x) | {own[m]['low_confidence']:.0%}"
         for m in methods) + " |")
     for r in rows:
         if not r["imported"]:
-            lines.append(f"| {r['case']} | **refused** | {r['error'].splitlines()[1].strip()[:80]} | |"
+            said = r["error"].splitlines()
+            lines.append(f"| {r['case']} | **refused** | {said[min(1, len(said) - 1)].strip()[:80]} | | |"
                          + " | |" * len(methods))
             continue
         cells = [f"{r[m]['mse']:.4f} ({r[m]['mse'] / ideal[m]['mse']:.2f}x) | {r[m]['low_confidence']:.0%}"
                  for m in methods]
-        lines.append(f"| {r['case']} | yes | {r['order']} | {r['told_apart']}/{r['photos']} | " + " | ".join(cells)
-                     + " |")
+        reg = r.get("registration") or {}
+        moved = (f"{reg['rms_px']:.2f} px, {reg['photos_measured']} photos" if reg.get("applied") else
+                 "no" if reg.get("rms_px") is not None else "not checked")
+        told = f"{r['told_apart']}/{r['photos']}" if r["photos"] != "" else ""
+        lines.append(f"| {r['case']} | yes | {r['order']} | {told} | {moved} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -1,0 +1,209 @@
+"""Offsets between an image and a model of it, to a fraction of a pixel, and a step in a run of offsets.
+
+:func:`fit_shift` finds the offset ``s`` that best explains data ``z`` at camera positions ``p`` as ``alpha +
+beta model(p - s)`` (``alpha`` and ``beta`` by least squares at every trial: variable projection): a grid of
+trial offsets finds the basins, each refined (Brent along one axis, ``least_squares`` along two), a basin
+nearly as deep elsewhere makes the offset ambiguous, and its standard error must be small.
+:func:`image_offset` does so between two images of one scene (scikit-image's ``phase_cross_correlation`` to
+start), :func:`find_bump` finds where a run of offsets steps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage, optimize
+from skimage.registration import phase_cross_correlation
+
+#: A step in the offsets this large (px), and this many times their spread on each side, is a bumped tripod.
+BUMP = 1.0
+BUMP_SPREAD = 5.0
+#: Most of a slide's contrast a photo may show (its black and white per pixel are estimates).
+BETA_MAX = 1.5
+#: Largest offset sought (px); a fit that ends beyond it found no offset (recorded as not measured).
+MAX_SHIFT = 6.0
+#: The pattern photos' search: offsets every GRID px within GRID_SPAN px (a bump of a few pixels included); a
+#: second minimum further than 0.75 px within AMBIGUOUS of the best's misfit makes the offset ambiguous.
+GRID = 0.25
+GRID_SPAN = 4.0
+AMBIGUOUS = 0.25
+#: Pixels further than this many robust deviations from an offset's first fit are left out of its second.
+TRIM = 6.0
+#: Pixels of most detail an image offset is fitted to (at least; or a sixteenth of the image).
+IMAGE_PIXELS = 1000
+#: Pixels the grid's misfits are computed on (at most).
+GRID_PIXELS = 400
+#: Basins of the grid refined (the deepest).
+BASINS = 4
+#: An offset whose least squares standard error exceeds this (px) is not used.
+SURE = 0.04
+
+
+def affine_fit(z: np.ndarray, b: np.ndarray):
+    """Least squares ``z ~ alpha + beta b``: ``(alpha, beta, residual sum of squares)``."""
+    A = np.column_stack([np.ones_like(b), b])
+    coef, *_ = np.linalg.lstsq(A, z, rcond=None)
+    return coef[0], coef[1], float(((A @ coef - z) ** 2).sum())
+
+
+def _misfit(model, z, yx, axes, base, q):
+    """Residuals of ``z ~ alpha + beta model(yx - s)`` with ``s`` = ``base`` moved to ``q`` along ``axes`` and
+    ``alpha``, ``beta`` at their least squares (variable projection; ``beta`` within [0, :data:`BETA_MAX`]),
+    and ``beta``."""
+    s = base.copy()
+    s[list(axes)] = q
+    b = model(yx - s)
+    bm, zm = b.mean(), z.mean()
+    var = ((b - bm) ** 2).sum()
+    # the photo keeps between none and a little more than all of the slide's contrast (its black and white
+    # are estimates): an inverted or magnified slide is no explanation
+    beta = float(np.clip(((b - bm) * (z - zm)).sum() / var, 0.0, BETA_MAX)) if var > 0 else 0.0
+    return zm + beta * (b - bm) - z, beta
+
+
+def _refine(model, z, yx, axes, s0):
+    """The offset near ``s0`` (bounded Brent within a grid step along one axis, least squares along two), then
+    again without the pixels it explains worst (beyond :data:`TRIM` robust deviations: pixels a large move
+    has taken onto the object, say). Returns ``(misfit, offset, standard errors, beta)``."""
+    keep = np.ones(len(z), bool)
+    k = len(axes)
+    q = s0[list(axes)].copy()
+    for rnd in range(2):
+        zk, yk = z[keep], yx[keep]
+        if k == 1:
+            res = optimize.minimize_scalar(lambda t, zk=zk, yk=yk: float((_misfit(model, zk, yk, axes, s0, [t])[0] ** 2).sum()),
+                                           bounds=(q[0] - GRID, q[0] + GRID), method="bounded",
+                                           options={"xatol": 1e-4})
+            q = np.array([res.x])
+        else:
+            q = optimize.least_squares(lambda t, zk=zk, yk=yk: _misfit(model, zk, yk, axes, s0, t)[0], q,
+                                       x_scale=0.1, diff_step=1e-3).x
+        r, beta = _misfit(model, zk, yk, axes, s0, q)
+        if rnd == 0:
+            out = np.abs(r) > max(TRIM * 1.4826 * np.median(np.abs(r)), 1e-12)
+            if not out.any():
+                break
+            keep[keep] = ~out
+    # the standard errors from the residuals' derivatives (Gauss-Newton)
+    h = 0.01
+    J = np.column_stack([(_misfit(model, zk, yk, axes, s0, q + h * e)[0] - _misfit(model, zk, yk, axes, s0, q - h * e)[0])
+                         / (2 * h) for e in np.eye(k)])
+    rss = float((r**2).sum())
+    try:
+        sd = np.sqrt(np.abs(np.diag(np.linalg.inv(J.T @ J))) * rss / max(len(r) - k - 2, 1))
+    except np.linalg.LinAlgError:
+        sd = np.full(k, np.inf)
+    s = s0.copy()
+    s[list(axes)] = q
+    return rss, s, sd, beta
+
+
+def fit_shift(model, z: np.ndarray, yx: np.ndarray, axes: tuple[int, ...], start=None, grid: float = 0.0,
+              sure: float | None = None):
+    """The offset ``s`` (along ``axes``) that best explains ``z ~ alpha + beta model(yx - s)``; None if unsure.
+
+    ``model(points)`` gives the prediction at ``(P, 2)`` camera positions. With ``grid``, offsets every
+    :data:`GRID` px within ``grid`` px of ``start`` are tried and each of the deepest few basins (the grid's
+    local minima, :data:`BASINS` of them) refined; when another refined basin further than 0.75 px lies
+    within :data:`AMBIGUOUS` of the best's misfit (a periodic slide has one every period), the offset is
+    ambiguous. Without, the fit starts at ``start``. Its standard error must be below ``sure`` px
+    (:data:`SURE`). Returns ``[dy, dx]`` with NaN along an axis not fitted, or None.
+    """
+    k = len(axes)
+    s0 = np.zeros(2) if start is None else np.asarray(start, float).copy()
+    starts = [s0]
+    if grid:
+        step = GRID * k  # (a coarser grid in two dimensions: its cells hold as many offsets)
+        steps = np.arange(-grid, grid + step / 2, step)
+        pts = np.array(np.meshgrid(*([steps] * k), indexing="ij")).reshape(k, -1).T
+        # (on a sample of the pixels: the grid only finds the basins)
+        few = np.linspace(0, len(z) - 1, min(len(z), GRID_PIXELS)).astype(int)
+        cost = np.array([float((_misfit(model, z[few], yx[few], axes, s0, s0[list(axes)] + q)[0] ** 2).sum())
+                         for q in pts]).reshape([len(steps)] * k)
+        low = ndimage.minimum_filter(cost, size=3, mode="nearest") == cost
+        cells = np.argwhere(low)
+        cells = cells[np.argsort(cost[tuple(cells.T)])][:BASINS]
+        starts = []
+        for cell in cells:
+            s = s0.copy()
+            s[list(axes)] += steps[cell]
+            starts.append(s)
+    fits = [_refine(model, z, yx, axes, s) for s in starts]
+    costs = np.array([f[0] for f in fits])
+    i = int(np.argmin(costs))
+    _, s_best, sd, beta = fits[i]
+    # another basin nearly as deep: a period of the slide, or nothing that moves
+    for (c, s, _, _) in fits:
+        if np.linalg.norm(s - s_best) > 0.75 and c < (1 + AMBIGUOUS) * costs[i]:
+            return None
+    if not np.all(sd < (SURE if sure is None else sure)) or abs(beta) < 1e-6 or np.any(np.abs(s_best) > MAX_SHIFT):
+        return None
+    out = [np.nan, np.nan]
+    for ax in axes:
+        out[ax] = float(s_best[ax])
+    return out
+
+
+
+def image_model(img: np.ndarray):
+    """``img`` (``(h, w)``) between its pixels (a cubic spline), at ``(P, 2)`` positions."""
+    coef = ndimage.spline_filter(np.asarray(img, np.float64), order=3, mode="nearest")
+    return lambda p: ndimage.map_coordinates(coef, [p[:, 0], p[:, 1]], order=3, mode="nearest", prefilter=False)
+
+
+def image_offset(ref: np.ndarray, img: np.ndarray, margin: int = 4, sure: float | None = None, model=None):
+    """``img``'s offset from ``ref`` (two images of one scene, up to gain and level), or None if unsure:
+    phase correlation to a tenth of a pixel (scikit-image), refined by :func:`fit_shift` over the image.
+    ``model``: :func:`image_model` of ``ref``, when already made."""
+    from skimage.filters import window
+
+    win = window("hann", ref.shape)
+    s, _, _ = phase_cross_correlation((ref - ref.mean()) * win, (img - img.mean()) * win, upsample_factor=10,
+                                      normalization=None)
+    h, w = ref.shape
+    # the pixels where the image has detail (its edges) carry the offset; the others add only noise
+    g = np.hypot(*np.gradient(ref))[margin:h - margin, margin:w - margin].ravel()
+    pick = np.argsort(g)[::-1][:max(IMAGE_PIXELS, g.size // 16)]
+    yy, xx = np.mgrid[margin:h - margin, margin:w - margin]
+    yx = np.column_stack([yy.ravel(), xx.ravel()]).astype(np.float64)[pick]
+    return fit_shift(model or image_model(ref), img[margin:h - margin, margin:w - margin].ravel()[pick], yx, (0, 1),
+                     start=-np.asarray(s, float), sure=sure)
+
+
+def find_bump(off: np.ndarray) -> tuple[int, int, float, float] | None:
+    """Where the offsets ``(S, 2)`` (NaN: not measured) step by more than :data:`BUMP` px and
+    :data:`BUMP_SPREAD` times their spread on each side: ``(last photo measured before, first photo measured
+    after, dy, dx)``, or None.
+
+    A change point: the split of the sequence that leaves the least absolute deviation of each axis's
+    offsets from its side's median (an axis measured on one side only says nothing of the split). The bump
+    happened after the last photo measured before it and by the first measured after.
+    """
+    S = len(off)
+    ok = np.isfinite(off)
+    seen = np.flatnonzero(ok.any(axis=1))
+    if len(seen) < 6:
+        return None
+
+    def sides(k):
+        cost, step, spread = 0.0, np.zeros(2), []
+        for ax in (0, 1):
+            a, b = off[:k, ax][ok[:k, ax]], off[k:, ax][ok[k:, ax]]
+            if len(a) < 2 or len(b) < 2:
+                v = off[ok[:, ax], ax]
+                cost += np.abs(v - np.median(v)).sum() if len(v) else 0.0
+                continue
+            ma, mb = np.median(a), np.median(b)
+            cost += np.abs(a - ma).sum() + np.abs(b - mb).sum()
+            step[ax] = mb - ma
+            spread += [np.abs(a - ma), np.abs(b - mb)]
+        return cost, step, 1.4826 * np.median(np.concatenate(spread)) if spread else np.inf
+
+    # one split per run between measured photos (the earliest: the bump can be no earlier than that)
+    ks = [int(j) + 1 for j in seen[:-1]]
+    costs = [sides(k)[0] for k in ks]
+    k = ks[int(np.argmin(costs))]
+    _, step, spread = sides(k)
+    size = float(np.hypot(*step))
+    if size <= BUMP or size <= BUMP_SPREAD * max(spread, 0.01):
+        return None
+    return int(seen[seen < k].max()), int(seen[seen >= k].min()), float(step[0]), float(step[1])
