@@ -17,8 +17,6 @@ from scipy import ndimage
 
 from envmatte.errors import CaptureError
 
-from envmatte.simulate import plan as plan_mod
-
 from . import order, photos, register, shift
 
 #: What ``--order-check`` may say: refuse a capture the check finds out of order (strict), warn and import it
@@ -27,20 +25,15 @@ ORDER_CHECKS = ("strict", "warn", "off")
 #: Offsets are applied when they spread (rms about their median) by more than this many pixels: below it lies the
 #: measurement's own error on still photographs.
 SHAKE_MIN = 0.08
+#: Background pixels the offsets are fitted on (at most; spread over the image).
+BACKGROUND = 4000
 #: Photos (of most contrast on the background, spread over the sequence) the blur and the camera-to-monitor
 #: map are fitted to, and that tell a still camera.
 SAMPLE = 24
 #: A measured offset this many robust deviations from its side's median is an outlier (not used).
 OUTLIER = 5.0
-#: Blocks across the monitor, and how uniform (std of the block means) a slide must be over them, for its
-#: photo to join the average that ties the solid photos' frame to the pattern photos'.
-BLOCKS = 16
-TIE_UNIFORM = 0.1
-#: The tie's standard error may reach this (px): it averages photos whose own offsets are not measured, so it
-#: is no surer than their mean shake anyway.
-TIE_SURE = 0.05
-#: Fewest photos averaged for the tie.
-TIE_MIN = 6
+#: The reference pass is moved onto the object pass's frame when they lie this far apart (px).
+TIE_MIN_PX = 0.02
 
 
 def _candidates(lin, lohi, clipped):
@@ -61,63 +54,6 @@ def _candidates(lin, lohi, clipped):
     top = np.nanmedian(np.where(x >= a + 0.9 * b, x, np.nan), axis=1)[:, None]
     bottom = np.nanmedian(np.where(x <= a + 0.1 * b, x, np.nan), axis=1)[:, None]
     return cand, (x - bottom) / (top - bottom)
-
-
-def _level(slide: dict) -> float:
-    """A solid slide's level (the ramp's, the white's value, the black's 0); 0 for any other."""
-    if slide["role"] == "response":
-        return float(slide["level"])
-    e = slide["entry"]
-    return float(e.get("value", 1.0)) if e["family"] == "solid" else 0.0
-
-
-def _solid_offsets(lin, solid, pattern, known, slides, n):
-    """The solid photos' offsets, in the pattern photos' frame where it can be found; ``(offsets, tie)``.
-
-    Their background is uniform, so they are registered on what the object shows, each (divided by its level)
-    against their median (:func:`shift.image_offset`, two rounds). The pattern photos whose slides are
-    uniform over blocks of 1/16 of the monitor (within :data:`TIE_UNIFORM`), moved back by what is known of
-    their offsets (``known``: :func:`_filled`), average to the object in front of a uniform grey: it shows the
-    object as a solid slide does, and its offset from the solid photos' median ties the two frames (``tie``,
-    or None). Most such slides are fine detail whose own offsets are not measured, so the tie is no surer than
-    their mean shake (about the shake over the square root of their number).
-    """
-    out = np.full((len(solid), 2), np.nan)
-    if len(solid) < 2:
-        return out, None
-    h = lin.shape[0]
-    imgs = [lin.rows(0, h, [j])[..., 0].mean(axis=-1) / _level(slides[j]) for j in solid]
-    rel = np.zeros((len(solid), 2))
-    for _ in range(2):
-        ref = np.median([ndimage.shift(im, -o, order=3, mode="nearest") for im, o in zip(imgs, rel, strict=True)],
-                        axis=0)
-        model = shift.image_model(ref)
-        got = [shift.image_offset(ref, im, model=model) for im in imgs]
-        ok = np.array([g is not None for g in got])
-        if not ok.any():
-            return out, None
-        rel = np.array([g if g is not None else [0.0, 0.0] for g in got])
-        rel[ok] -= np.median(rel[ok], axis=0)
-    out[ok] = rel[ok]
-    # the pattern photos whose slides are uniform at the scale of a few camera pixels: the object in front of
-    # them averages to the object in front of a uniform grey
-    b = max(1, n // BLOCKS)
-    use, blocks = [], []
-    for j in pattern:
-        img = np.asarray(plan_mod.image(slides[j]["entry"], n), float).reshape(n, n, -1).mean(axis=-1)
-        bl = img[:n // b * b, :n // b * b].reshape(n // b, b, n // b, b).mean(axis=(1, 3))
-        if bl.std() < TIE_UNIFORM:
-            use.append(j)
-            blocks.append(bl)
-    if len(use) < TIE_MIN or np.std(np.mean(blocks, axis=0)) > TIE_UNIFORM / 2:
-        return out, None
-    avg = np.mean([ndimage.shift(lin.rows(0, h, [j])[..., 0].mean(axis=-1), -known[j], order=3, mode="nearest")
-                   for j in use], axis=0)
-    tie = shift.image_offset(ref, avg, sure=TIE_SURE, model=model)
-    if tie is None:
-        return out, None
-    out -= tie
-    return out, [round(float(v), 4) for v in tie]
 
 
 def _filled(off: np.ndarray, bump, ref: np.ndarray | None = None) -> np.ndarray:
@@ -160,23 +96,48 @@ def _clean(off: np.ndarray) -> tuple[np.ndarray, object]:
     return off, shift.find_bump(off)
 
 
-def _pattern_offsets(pred, zb, yb, photos, sigma) -> np.ndarray:
+def _pattern_offsets(pred, zb, yb, photos, sigma) -> tuple[np.ndarray, np.ndarray]:
+    """The photos' offsets about their median, and the median (the offset of the photos' frame in the map's)."""
     off = np.full((len(pred.slides), 2), np.nan)
     for j in photos:
         o = register.fit_offset(pred, j, zb[:, j], yb, sigma)
         if o is not None:
             off[j] = o
     off[np.abs(off) >= shift.MAX_SHIFT - 1e-3] = np.nan  # a fit that ran to the bound found nothing
-    return off - (np.nanmedian(off, axis=0) if np.isfinite(off).any() else 0.0)
+    m = np.nan_to_num(np.nanmedian(off, axis=0)) if np.isfinite(off).any() else np.zeros(2)
+    return off - m, m
+
+
+def _background(H, found, cand, shape, n) -> np.ndarray:
+    """Rows of ``cand`` that see the monitor directly, spread over the image (at most :data:`BACKGROUND`).
+
+    The decoded pixels whose cells the camera-to-monitor map ``H`` puts them in (within a cell), and the
+    undecoded ones between them (a stripe's edge reads neither black nor white: those pixels place the
+    stripes), but none next to a pixel decoded elsewhere (it sees the monitor through the object).
+    """
+    h, w = shape
+    r, c, ok = found["spots"]
+    cells = {a: 2 ** v[1] for a, v in found["levels"].items()}
+    y, x = cand // w, cand % w
+    uv = H(np.column_stack([x, y]).astype(np.float64))
+    agree = ok & (np.abs(np.floor(uv[:, 1] / (n / cells["row"])) - r) <= 1) & (
+        np.abs(np.floor(uv[:, 0] / (n / cells["col"])) - c) <= 1)
+    img = np.zeros((h, w), np.int8)  # 1: agrees, -1: decoded elsewhere, 0: not decoded or not a candidate
+    img[y[ok], x[ok]] = -1
+    img[y[agree], x[agree]] = 1
+    near_object = ndimage.binary_dilation(img == -1, iterations=1)
+    between = ndimage.binary_dilation(img == 1, iterations=1) & ~near_object
+    keep = np.flatnonzero(agree | (~ok & between[y, x]))
+    return keep[np.linspace(0, len(keep) - 1, min(len(keep), BACKGROUND)).astype(int)]
 
 
 def _offsets(lin, found, cand, z, slides, n, gamma, names):
-    """Each photo's camera offset (:mod:`capture.register`) and the record of it; ``(offsets or None, info)``.
+    """Each photo's camera offset (:mod:`capture.register`); ``(offsets or None, record, (map, background))``.
 
     The blur and the camera-to-monitor map are fitted to a sample of the pattern photos of most contrast,
     spread over the sequence; when their offsets spread by no more than :data:`SHAKE_MIN` and show no bump,
     the camera is taken as still (the record says so) and nothing else is measured. Otherwise every pattern
-    photo's offset, then the solid photos' (:func:`_solid_offsets`).
+    photo's offset, then the solid photos' (:func:`register.solid_offsets`).
     """
     h, w = lin.shape[:2]
     flat = cand[found["rows"]]
@@ -184,34 +145,34 @@ def _offsets(lin, found, cand, z, slides, n, gamma, names):
     r, c = found["cells"]
     got = register.homography(yx, r, c, n, {a: 2 ** v[1] for a, v in found["levels"].items()})
     if got is None:
-        return None, {"measured": False, "why": "the decoded pixels lie on no one plane (no background seen)"}
+        return None, {"measured": False, "why": "the decoded pixels lie on no one plane (no background seen)"}, None
     H, inl = got
     S = min(z.shape[1], len(slides))
     pred = register.Predictor(slides[:S], n, H, yx[inl], gamma)
-    zb, yb = z[found["rows"]][inl][:, :S], yx[inl]
-    # (not the stripes the spots were decoded from: the pixels were chosen for reading them clearly, so none
-    # of them lies on their edges)
-    decoding = set(order.stripe_slides(slides))
-    vary = [j for j in range(S) if pred.varies(j) and j not in decoding]
+    rows = _background(H, found, cand, (h, w), n)
+    zb, yb = z[rows][:, :S], np.column_stack([cand[rows] // w, cand[rows] % w]).astype(np.float64)
+    vary = [j for j in range(S) if pred.varies(j)]
     # the sample: in each sixth of the sequence, the photos whose slides vary most over the background
     spread = np.array([pred(j, yb, 0.0).std() for j in vary])
     sample = sorted(vary[k] for part in np.array_split(np.arange(len(vary)), 6)
                     for k in part[np.argsort(spread[part])[::-1][:SAMPLE // 6]])
     sigma = register.fit_blur(pred, zb, yb, sample) if sample else 0.0
-    first = _pattern_offsets(pred, zb, yb, sample, sigma)
+    first, _ = _pattern_offsets(pred, zb, yb, sample, sigma)
     placed = [j for j in sample if np.isfinite(first[j]).any()]
     if placed:
         # the blur again over those measured, at their offsets, and the map refitted to them
         sigma = register.fit_blur(pred, zb, yb, placed, first)
         register.refine(pred, zb, yb, {j: first[j] for j in placed}, sigma)
-    off, bump = _clean(_pattern_offsets(pred, zb, yb, sample, sigma))
+    off, m = _pattern_offsets(pred, zb, yb, sample, sigma)
+    off, bump = _clean(off)
     still = bump is None and _rms(off, None) <= SHAKE_MIN
-    solid = [j for j in range(S) if not pred.varies(j) and _level(slides[j]) >= register.SOLID_MIN]
+    solid = [j for j in range(S) if not pred.varies(j) and register.level(slides[j]) >= register.SOLID_MIN]
     tie = None
     if not still:
-        off, _ = _clean(_pattern_offsets(pred, zb, yb, vary, sigma))
+        off, m = _pattern_offsets(pred, zb, yb, vary, sigma)
+        off, _ = _clean(off)
         # the solid photos, tied to the pattern photos moved back by all that is known of their offsets
-        off[solid], tie = _solid_offsets(lin, solid, vary, _filled(off, shift.find_bump(off)), slides, n)
+        off[solid], tie = register.solid_offsets(lin, solid, vary, _filled(off, shift.find_bump(off)), slides, n)
         off, bump = _clean(off)
     measured = np.isfinite(off)
     seen = measured.any(axis=1)
@@ -220,17 +181,40 @@ def _offsets(lin, found, cand, z, slides, n, gamma, names):
     info = {"measured": True, "photos_measured": int(seen.sum()), "still": bool(still),
             "solid_measured": int(measured[solid].any(axis=1).sum()) if solid else 0, "solid_tie": tie,
             "blur_px": round(sigma, 3), "rms_px": round(rms, 4), "applied": bool(rms > SHAKE_MIN or bump),
-            "background_pixels": int(inl.sum()),
+            "background_pixels": int(len(rows)),
             "offsets": [[round(float(v), 4) if m else None for v, m in zip(o, ok, strict=True)]
                         for o, ok in zip(off, measured, strict=True)]}
     if bump is not None:
         info["bump"] = {"after": bump[0], "photo": bump[1], "name": names[bump[1]], "dy": round(bump[2], 3),
                         "dx": round(bump[3], 3)}
+    # the map, for tying the passes together (:func:`register.pass_offset`): the photos moved back see the
+    # monitor through it moved by the median offset
+    view = (pred.H, m, yb)
     if not info["applied"]:
-        return None, info
+        return None, info, view
     full = np.zeros((lin.shape[3], 2))
     full[:S] = off
-    return full, info
+    return full, info, view
+
+
+def tie_passes(found, rfound, ref_lin) -> tuple[object, dict | None]:
+    """The reference pass moved into the object pass's frame: ``(ref_lin, record or None)``.
+
+    Both passes see the monitor's background through the camera-to-monitor map of their own (registered)
+    frame; the offset between the maps (:func:`register.pass_offset`) is how far the camera moved between
+    the passes (the object taken away, say), applied beyond :data:`TIE_MIN_PX`.
+    """
+    if not found or not rfound or found.get("view") is None or rfound.get("view") is None:
+        return ref_lin, None
+    (H, m, _), (H_ref, m_ref, yb) = found["view"], rfound["view"]
+    d = register.pass_offset(H, m, H_ref, m_ref, yb)
+    if d is None:
+        return ref_lin, {"measured": False}
+    applied = bool(np.hypot(*d) > TIE_MIN_PX)
+    if applied:
+        base = np.zeros((ref_lin.shape[3], 2)) if ref_lin.offsets is None else ref_lin.offsets
+        ref_lin = ref_lin.shifted(base + d)
+    return ref_lin, {"measured": True, "dy": round(float(d[0]), 4), "dx": round(float(d[1]), 4), "applied": applied}
 
 
 def _verdict(found, slides, names, what, mode) -> dict:
@@ -267,7 +251,8 @@ def check_pass(lin, slides, n, names, what, gamma=1.0, clipped=None, mode="stric
     """Check a pass's photos against its slides, registering them on the way; ``(evidence, found, cand, lin)``.
 
     ``evidence`` goes into the manifest (with ``registration``: :func:`_offsets`'s record); ``found`` is the
-    check's result (:func:`order.check`; None when ``mode`` is off), ``cand`` the flat pixels its rows index,
+    check's result (:func:`order.check`, with ``view``: the camera-to-monitor map and the background pixels it
+    was fitted on, or None; None when ``mode`` is off), ``cand`` the flat pixels its rows index,
     ``lin`` the photos moved back by their offsets (as given when none were applied). Raises CaptureError for
     a wrong count, and in strict mode for photos out of place or a bumped camera.
     """
@@ -279,14 +264,15 @@ def check_pass(lin, slides, n, names, what, gamma=1.0, clipped=None, mode="stric
     lohi = lin.span() if lohi is None else lohi
     cand, z = _candidates(lin, lohi, clipped)
     found = order.check(z, slides, n, names, gamma)
-    reg = {"measured": False, "why": "the stripes did not decode"}
+    reg, view = {"measured": False, "why": "the stripes did not decode"}, None
     if found["pixels"] and len(names) == len(slides):
-        off, reg = _offsets(lin, found, cand, z, slides, n, gamma, names)
+        off, reg, view = _offsets(lin, found, cand, z, slides, n, gamma, names)
         if off is not None:
             lin = lin.shifted(off)
             # (each pixel's span as before: a fraction of a pixel's move changes it little)
             cand, z = _candidates(lin, lohi, clipped)
             found = order.check(z, slides, n, names, gamma)
+    found["view"] = view
     evidence = _verdict(found, slides, names, what, mode)
     evidence["registration"] = reg
     if "bump" in reg:

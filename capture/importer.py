@@ -208,6 +208,9 @@ def import_capture(src, out: str | os.PathLike, manifest: str | os.PathLike, *, 
         checks["reference"], rfound, rcand, ref_lin = checked.check_pass(ref_lin, rslides, n, rnames,
                                                                          "reference pass", g_display,
                                                                          mode=order_check)
+        ref_lin, between = checked.tie_passes(found, rfound, ref_lin)
+        if between is not None:
+            checks["reference"]["registration"]["to_object_pass"] = between
         rgains, rflicker = _gains(ref_lin, rfound, rcand, rslides)
         fams = [s["entry"]["family"] for s in rslides]
         if "black" not in fams or "solid" not in fams:

@@ -232,8 +232,8 @@ def describe(slide: dict) -> str:
 
 
 def _reading(z, slides, n, shift, gamma):
-    """The stripes read ``shift`` photos off: ``(fit, pixels used, err, beta, same, (B, mu), contrast, cells)``
-    or None; ``cells`` ``(r, c, levels)`` the used pixels' cells, for :func:`predict`."""
+    """The stripes read ``shift`` photos off: ``(fit, pixels used, err, beta, same, (B, mu), contrast,
+    (spots, levels))`` or None; ``spots`` every row's :func:`decode_spots`."""
     contrast = stripe_contrast(z, slides, shift)
     if contrast is None:
         return None
@@ -243,11 +243,13 @@ def _reading(z, slides, n, shift, gamma):
     d = decode_spots(z, slides, n, shift, resolved)
     if d is None or d[2].sum() < MIN_PIXELS:
         return None
-    use = np.flatnonzero(d[2])[:PIXELS]
+    # (spread over the image: the candidates are in raster order)
+    ok = np.flatnonzero(d[2])
+    use = ok[np.linspace(0, len(ok) - 1, min(len(ok), PIXELS)).astype(int)]
     levels = {a: (v["levels"], v["resolved"]) for a, v in contrast.items()}
     B, mu = predict(slides, n, d[0][use], d[1][use], levels, gamma)
     err, beta, same = match(z[use], B, mu)
-    return float(np.median(err.min(axis=1))), use, err, beta, same, (B, mu), contrast, (d[0][use], d[1][use], levels)
+    return float(np.median(err.min(axis=1))), use, err, beta, same, (B, mu), contrast, (d, levels)
 
 
 def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: float = 1.0) -> dict:
@@ -262,8 +264,9 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
     (per axis the levels resolved and each level's share of clear readings), ``shift``, ``best`` (each
     photo's best slide), and for the pixels used ``rows`` (into ``z``), ``pred`` and ``rough`` (the slides'
     predictions and how uneven each is around the pixel: :func:`predict`), ``cells`` (their decoded row and
-    column cells, at ``levels`` ``{axis: (stripe levels, levels read)}``) and ``beta`` (each photo's kept
-    contrast of its own slide).
+    column cells, at ``levels`` ``{axis: (stripe levels, levels read)}``), ``spots`` (every row's cells and
+    whether they read clearly: :func:`decode_spots`) and ``beta`` (each photo's kept contrast of its own
+    slide).
     """
     P, S = z.shape
     found = None
@@ -281,7 +284,8 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
         contrast = stripe_contrast(z, slides)
         return {"pixels": 0, "problems": [], "best": None, "told_apart": 0, "vague": list(range(min(S, len(slides)))),
                 "stripes": contrast, "shift": None}
-    (_, use, err, beta, same, (B, mu), contrast, (r, c, levels)), shift = found
+    (_, use, err, beta, same, (B, mu), contrast, (spots, levels)), shift = found
+    r, c = spots[0][use], spots[1][use]
     rough = predict(slides, n, r, c, levels, gamma, rough=True)[1]  # (only the chosen reading's: for the gains)
     # a slide is evidence against a photo's place only through what the photo shows of it: its level (a solid
     # slide) or its detail (kept at least BETA_MIN); a slide whose detail the photo lacks fits only its mean,
@@ -329,5 +333,5 @@ def check(z: np.ndarray, slides: list[dict], n: int, names: list[str], gamma: fl
     return {"pixels": len(use), "problems": summary + problems, "best": best.tolist(), "told_apart": S0 - len(vague),
             "vague": vague,
             "stripes": contrast, "shift": shift, "rows": use, "pred": B, "rough": rough, "cells": (r, c),
-            "levels": levels,
+            "levels": levels, "spots": spots,
             "beta": np.array([beta[i, i] for i in range(S0)])}

@@ -26,7 +26,7 @@ from skimage.transform import ProjectiveTransform
 
 from envmatte.simulate import plan as plan_mod
 
-from .shift import GRID, GRID_SPAN, affine_fit, fit_shift
+from .shift import GRID, GRID_SPAN, affine_fit, fit_shift, image_model, image_offset
 
 #: Least share of the fitted pixels RANSAC must find on one plane for the background to be used.
 MIN_INLIERS = 0.2
@@ -44,6 +44,15 @@ INFORMATIVE = 0.05
 MIN_INFORMATIVE = 20
 #: Points per texel at which a profile's squares of light are blurred (1-D slides).
 SUB = 8
+#: Blocks across the monitor, and how uniform (std of the block means) a slide must be over them, for its
+#: photo to join the average that ties the solid photos' frame to the pattern photos'.
+BLOCKS = 16
+TIE_UNIFORM = 0.1
+#: The tie's standard error may reach this (px): it averages photos whose own offsets are not measured, so it
+#: is no surer than their mean shake anyway.
+TIE_SURE = 0.05
+#: Fewest photos averaged for the tie.
+TIE_MIN = 6
 #: Solid photos this dim (share of white) are not registered: their image is mostly noise.
 SOLID_MIN = 0.2
 
@@ -67,6 +76,22 @@ def homography(yx: np.ndarray, r: np.ndarray, c: np.ndarray, n: int, cells: dict
         return None
     H = ProjectiveTransform.from_estimate(src[inl], dst[inl])  # over every inlier: the cells' quantisation averages out
     return (H, inl) if H else None
+
+
+def pass_offset(H, m, H_ref, m_ref, yx: np.ndarray):
+    """The camera's move ``s`` ``(dy, dx)`` from one pass's frame to another's, or None when it cannot be fitted.
+
+    A pass whose photos were moved back about their median offset ``m`` sees the monitor through
+    ``p -> H(p - m)``; the move is the ``s`` with ``H_ref(p - m_ref) = H(p - m - s)`` over the second pass's
+    background pixels ``yx`` (least squares, in texels).
+    """
+    target = H_ref((yx - m_ref)[:, ::-1].astype(np.float64))
+
+    def resid(s):
+        return (H((yx - m - s)[:, ::-1].astype(np.float64)) - target).ravel()
+
+    fit = optimize.least_squares(resid, np.zeros(2), x_scale=0.1)
+    return fit.x if fit.success and np.all(np.abs(fit.x) < 20) else None
 
 
 def _jacobian(H, yx: np.ndarray) -> np.ndarray:
@@ -222,3 +247,58 @@ def fit_offset(pred: Predictor, j: int, z: np.ndarray, yx: np.ndarray, sigma: fl
     return fit_shift(lambda p: pred(j, p, sigma), z, yx, axes, grid=GRID_SPAN)
 
 
+def level(slide: dict) -> float:
+    """A solid slide's level (the ramp's, the white's value, the black's 0); 0 for any other."""
+    if slide["role"] == "response":
+        return float(slide["level"])
+    e = slide["entry"]
+    return float(e.get("value", 1.0)) if e["family"] == "solid" else 0.0
+
+
+def solid_offsets(lin, solid, pattern, known, slides, n):
+    """The solid photos' offsets, in the pattern photos' frame where it can be found; ``(offsets, tie)``.
+
+    Their background is uniform, so they are registered on what the object shows, each (divided by its level)
+    against their median (:func:`image_offset`, two rounds). The pattern photos whose slides are
+    uniform over blocks of 1/16 of the monitor (within :data:`TIE_UNIFORM`), moved back by what is known of
+    their offsets (``known``: filled in as :func:`capture.checked._filled` does), average to the object in front of a uniform grey: it shows the
+    object as a solid slide does, and its offset from the solid photos' median ties the two frames (``tie``,
+    or None). Most such slides are fine detail whose own offsets are not measured, so the tie is no surer than
+    their mean shake (about the shake over the square root of their number).
+    """
+    out = np.full((len(solid), 2), np.nan)
+    if len(solid) < 2:
+        return out, None
+    h = lin.shape[0]
+    imgs = [lin.rows(0, h, [j])[..., 0].mean(axis=-1) / level(slides[j]) for j in solid]
+    rel = np.zeros((len(solid), 2))
+    for _ in range(2):
+        ref = np.median([ndimage.shift(im, -o, order=3, mode="nearest") for im, o in zip(imgs, rel, strict=True)],
+                        axis=0)
+        model = image_model(ref)
+        got = [image_offset(ref, im, model=model) for im in imgs]
+        ok = np.array([g is not None for g in got])
+        if not ok.any():
+            return out, None
+        rel = np.array([g if g is not None else [0.0, 0.0] for g in got])
+        rel[ok] -= np.median(rel[ok], axis=0)
+    out[ok] = rel[ok]
+    # the pattern photos whose slides are uniform at the scale of a few camera pixels: the object in front of
+    # them averages to the object in front of a uniform grey
+    b = max(1, n // BLOCKS)
+    use, blocks = [], []
+    for j in pattern:
+        img = np.asarray(plan_mod.image(slides[j]["entry"], n), float).reshape(n, n, -1).mean(axis=-1)
+        bl = img[:n // b * b, :n // b * b].reshape(n // b, b, n // b, b).mean(axis=(1, 3))
+        if bl.std() < TIE_UNIFORM:
+            use.append(j)
+            blocks.append(bl)
+    if len(use) < TIE_MIN or np.std(np.mean(blocks, axis=0)) > TIE_UNIFORM / 2:
+        return out, None
+    avg = np.mean([ndimage.shift(lin.rows(0, h, [j])[..., 0].mean(axis=-1), -known[j], order=3, mode="nearest")
+                   for j in use], axis=0)
+    tie = image_offset(ref, avg, sure=TIE_SURE, model=model)
+    if tie is None:
+        return out, None
+    out -= tie
+    return out, [round(float(v), 4) for v in tie]

@@ -17,6 +17,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
 from envmatte.extract.separability import ambiguous
 from envmatte.simulate import backdrops
@@ -35,13 +36,18 @@ from .transport_metrics import transport_errors
 FRAMES_PER_MINUTE = 120
 
 
-def composite_errors(matte, acq: Acquisition, mask: np.ndarray, per_channel: bool = False) -> list:
+def composite_errors(matte, acq: Acquisition, mask: np.ndarray, per_channel: bool = False,
+                     lens: float | None = None) -> list:
     """MSE over ``mask`` of the matte's composite against each ground-truth checkerboard render.
 
-    With ``per_channel``, one list of per-channel MSEs per checkerboard.
+    With ``per_channel``, one list of per-channel MSEs per checkerboard. ``lens``: the truth renders as a lens
+    of that Gaussian blur (camera pixels) would photograph them (a blurred capture is a matte of the blurred
+    transport: no method composites sharper than the camera that captured it).
     """
     truth = acq.truth
     gt = truth["checker"][:]
+    if lens:
+        gt = ndimage.gaussian_filter(gt, (lens, lens, 0, 0), mode="nearest")
     n = int(acq.manifest["n"])
     out = []
     for j, entry in enumerate(acq.manifest["truth"]["checkerboards"]):
@@ -217,7 +223,7 @@ def source_errors(matte, acq: Acquisition, channel: int = 0, per_pixel: bool = F
     return out
 
 
-def evaluate(matte, acquisition, oracle: bool = True) -> dict:
+def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None) -> dict:
     """All metrics of a matte against the ground truth of its (simulated) acquisition; for an imported real
     capture (no ground truth), its composites against the photographed checkerboards
     (:func:`evaluate.photo_checks.photo_errors`).
@@ -242,7 +248,9 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
         truth's ghost pixels and the flag against them, :func:`evaluate.separability.flag_scores`), ``m``, ``sigma``, ``k`` (per channel, as the paper
         counts), ``captures`` (times the pattern sequence is shown: once per
         display primary), ``images`` (m x captures), ``acquisition_minutes``
-        (images / 120), ``extract_seconds``.
+        (images / 120), ``extract_seconds``; with ``lens`` (a Gaussian blur, camera pixels: the capture's lens)
+        also ``lens_mse`` and ``lens_mse_per_checkerboard``, against the truth through that lens
+        (:func:`composite_errors`), and ``lens_px``.
     """
     from .photo_checks import has_checks, photo_errors
 
@@ -266,6 +274,10 @@ def evaluate(matte, acquisition, oracle: bool = True) -> dict:
     out = {"mse": mse, "mse_per_checkerboard": per.mean(axis=1).tolist(),
            "mse_per_channel": per.mean(axis=0).tolist(), "psnr": psnr(mse),
            "noise_floor_mse": float(np.mean(acq.manifest["truth"]["noise_floor_mse"]))}
+    if lens:
+        blurred = np.array(composite_errors(matte, acq, mask, per_channel=True, lens=lens))
+        out.update(lens_mse=float(blurred.mean()), lens_mse_per_checkerboard=blurred.mean(axis=1).tolist(),
+                   lens_px=float(lens))
     out["channels"] = list(acq.manifest["channels"])
     out.update(colour_errors(matte, acq, mask))
     if oracle:

@@ -65,7 +65,9 @@ def tiles(shape, chunks):
 
 
 def compute_mask(acq, threshold: float = mask_mod.MASK_THRESHOLD) -> np.ndarray:
-    """Object mask from the stripe frames and their backdrop-only references (Section 3)."""
+    """Object mask from the stripe frames and their backdrop-only references (Section 3); for a camera the
+    import found moving, over the stripe levels whose passes agree on the background
+    (:func:`extract.mask.agreeing`)."""
     ref = acq.reference
     ref_entries = acq.manifest.get("reference")
     if ref is None or not ref_entries:
@@ -78,14 +80,17 @@ def compute_mask(acq, threshold: float = mask_mod.MASK_THRESHOLD) -> np.ndarray:
         raise AcquisitionError(msg)
     fi, ri = (np.array(x) for x in zip(*pairs, strict=True))
     h, w, _ = acq.shape
-    diff = np.zeros((h, w))
+    diff = np.zeros((h, w, len(pairs)))
     for y0, y1, x0, x1 in tiles(acq.frames.shape, acq.frames.chunks):
         a = acq.frames[y0:y1, x0:x1][..., fi]
         b = ref[y0:y1, x0:x1][..., ri]
         check_finite(a, y0, x0, "frames")
         check_finite(b, y0, x0, "reference frames")
-        diff[y0:y1, x0:x1] = np.abs(a - b).max(axis=(2, 3))
-    return mask_mod.object_mask(diff, threshold)
+        diff[y0:y1, x0:x1] = np.abs(a - b).max(axis=2)
+    # the stripe levels both passes agree on away from the object, when the camera moved (else all)
+    resolved = (mask_mod.agreeing(diff, [int(ref_entries[r]["level"]) for r in ri], threshold)
+                if mask_mod.camera_moved(acq.manifest) else np.ones(len(pairs), bool))
+    return mask_mod.object_mask(diff[..., resolved].max(axis=2), threshold)
 
 
 #: The batch solver a forked worker process runs (set in the parent before the fork: never pickled).

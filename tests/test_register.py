@@ -123,3 +123,38 @@ def test_a_bumped_tripod_is_named(world):
     b = a.manifest["capture"]["order_check"]["object"]["registration"]["bump"]
     assert b["after"] < 70 <= b["photo"]
     assert b["dy"] == pytest.approx(3.0, abs=0.5) and b["dx"] == pytest.approx(-2.0, abs=0.5)
+
+
+def test_the_reference_pass_is_tied_to_the_object_pass(world):
+    """Shake of 0.3 px in both passes and the camera moved by (1, -0.5) px between them: the reference pass's
+    offsets are measured on its stripes and it is moved onto the object pass's frame, to 0.08 px of the drawn
+    move between the two frames; the mask then is nearly a still camera's (IoU within 0.05)."""
+    from envmatte.evaluate.metrics import mask_iou
+    from envmatte.extract.pipeline import extract
+
+    kw = {"rig": {"shake": 0.3, "blur": 0.3}}
+    p = shoot(world, "passes", passes=("object",), **kw)
+    ref_kw = {"rig": {"shake": 0.3, "blur": 0.3, "bump": [0, 1.0, -0.5]}}
+    p.update(shoot(world, "passes", passes=("reference",), **ref_kw))
+    a = open_acquisition(import_capture(p["object"], world["root"] / "passes" / "acq", world["bd"] / "manifest.json",
+                                        reference=p["reference"]))
+    checks = a.manifest["capture"]["order_check"]
+    between = checks["reference"]["registration"]["to_object_pass"]
+    assert between["applied"]
+    # each pass's frame is the median offset of its measured pattern photos (its solid photos are tied to it);
+    # each median is found to 0.03 px or so, hence 0.08 px for the two
+    frame = {}
+    for name, k in (("object", kw), ("reference", ref_kw)):
+        got, truth = _measured(checks[name]["registration"]), _truth(world, k, name)
+        pattern = np.array([s["role"] != "response" and s.get("entry", {}).get("family") not in ("solid", "black")
+                            for s in world["slides"][name]])
+        frame[name] = [np.median(truth[pattern & np.isfinite(got[:, ax]), ax]) for ax in (0, 1)]
+    want = np.subtract(frame["reference"], frame["object"])
+    assert [between["dy"], between["dx"]] == pytest.approx(want, abs=0.08)
+    # the mask: as good as a still camera's through the same lens (left unregistered: 0.34 here)
+    still = shoot(world, "passes-still", rig={"blur": 0.3})
+    b = open_acquisition(import_capture(still["object"], world["root"] / "passes-still" / "acq",
+                                        world["bd"] / "manifest.json", reference=still["reference"]))
+    truth_mask = world["acq"].truth["mask"][:]
+    iou = {k: mask_iou(extract(x, method="qian", progress=False).mask, truth_mask) for k, x in (("moved", a), ("still", b))}
+    assert iou["moved"] > iou["still"] - 0.05  # (the passes tied to 0.05 px: sharp stripe edges still differ a little)

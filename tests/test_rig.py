@@ -140,6 +140,22 @@ def test_flicker_is_measured_and_divided_out(world):
     assert ok.mean() > 0.3 and np.corrcoef(got[ok], truth[ok])[0, 1] > 0.8
 
 
+def test_a_blurred_capture_is_scored_through_its_lens(world):
+    """Blur of 1 px: the matte composites the truth as that lens photographs it far better than the sharp truth
+    (no method composites sharper than its camera), and a lens of 0 changes nothing."""
+    from envmatte.evaluate.metrics import evaluate
+    from envmatte.extract.pipeline import extract
+
+    p = shoot(world, "blur-1", rig={"blur": 1.0})
+    a = open_acquisition(import_capture(p["object"], world["root"] / "blur-1" / "acq", world["bd"] / "manifest.json",
+                                        reference=p["reference"]))
+    matte = extract(a, method="qian", progress=False)
+    r = evaluate(matte, world["acq"], oracle=False, lens=1.0)
+    assert r["lens_px"] == 1.0 and r["lens_mse"] < 0.6 * r["mse"]
+    sharp = evaluate(extract(world["acq"], method="qian", progress=False), world["acq"], oracle=False, lens=None)
+    assert "lens_mse" not in sharp
+
+
 def test_raw_photographs_import_linearly(world):
     """Bayer DNGs (14-bit, black level 512, red and blue at 0.55 and 0.7 of green) decode through rawpy to the
     linear values the camera saw, each 2 x 2 cell of the mosaic one pixel, and import to the simulator's frames."""

@@ -11,7 +11,7 @@ def _evaluate(args) -> int:
     from envmatte.evaluate.metrics import evaluate
     from envmatte.extract.matte import load_matte
 
-    metrics = evaluate(load_matte(args.matte), args.acquisition, oracle=not args.no_oracle)
+    metrics = evaluate(load_matte(args.matte), args.acquisition, oracle=not args.no_oracle, lens=args.lens_blur)
     if args.json:
         print(json.dumps(metrics))
         return 0
@@ -78,6 +78,9 @@ def register(sub) -> None:
     p.add_argument("acquisition")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.add_argument("--no-oracle", action="store_true", help="skip the separable-oracle floors")
+    p.add_argument("--lens-blur", type=float, metavar="SIGMA",
+                   help="also score against the truth as a lens of this Gaussian blur (camera pixels) photographs "
+                        "it (lens_mse): a blurred capture cannot composite sharper than its camera")
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser("sweep", help="run a sweep file's grid (cached, resumable) into a results table")
