@@ -26,7 +26,7 @@ ORDER_CHECKS = ("strict", "warn", "off")
 #: measurement's own error on still photographs.
 SHAKE_MIN = 0.08
 #: Background pixels the offsets are fitted on (at most; spread over the image).
-BACKGROUND = 4000
+BACKGROUND = 2000
 #: Photos (of most contrast on the background, spread over the sequence) the blur and the camera-to-monitor
 #: map are fitted to, and that tell a still camera.
 SAMPLE = 24
@@ -265,7 +265,9 @@ def check_pass(lin, slides, n, names, what, gamma=1.0, clipped=None, mode="stric
     cand, z = _candidates(lin, lohi, clipped)
     found = order.check(z, slides, n, names, gamma)
     reg, view = {"measured": False, "why": "the stripes did not decode"}, None
-    if found["pixels"] and len(names) == len(slides):
+    if found["pixels"] and len(names) == len(slides) and found["shift"] != 0:
+        reg = {"measured": False, "why": "the stripes read off their places: the photos are not the slides in order"}
+    elif found["pixels"] and len(names) == len(slides):
         off, reg, view = _offsets(lin, found, cand, z, slides, n, gamma, names)
         if off is not None:
             lin = lin.shifted(off)

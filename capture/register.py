@@ -85,6 +85,8 @@ def pass_offset(H, m, H_ref, m_ref, yx: np.ndarray):
     ``p -> H(p - m)``; the move is the ``s`` with ``H_ref(p - m_ref) = H(p - m - s)`` over the second pass's
     background pixels ``yx`` (least squares, in texels).
     """
+    if len(yx) < 8:
+        return None
     target = H_ref((yx - m_ref)[:, ::-1].astype(np.float64))
 
     def resid(s):
@@ -119,9 +121,17 @@ class Predictor:
         self._cache: dict = {}
 
     def _emission(self, j: int):
-        if ("e", j) not in self._cache:
-            self._cache["e", j] = self._emit(j)
-        return self._cache["e", j]
+        # (a profile is kept; a full image is made again when asked: a plan of many images would not fit)
+        if ("e", j) in self._cache:
+            return self._cache["e", j]
+        got = self._emit(j)
+        self._cache["kind", j] = got[0]
+        if got[0] != "image":
+            self._cache["e", j] = got
+        return got
+
+    def _kind(self, j: int) -> str:
+        return self._cache["kind", j] if ("kind", j) in self._cache else self._emission(j)[0]
 
     def _emit(self, j: int):
         s = self.slides[j]
@@ -136,7 +146,7 @@ class Predictor:
         return "image", img.mean(axis=-1) if img.ndim == 3 else img
 
     def varies(self, j: int) -> bool:
-        return self._emission(j)[0] != "const"
+        return self._kind(j) != "const"
 
     def fine_share(self, j: int) -> float:
         """The share of a row or column slide's variance at periods under :data:`MIN_PERIOD` camera pixels
@@ -152,7 +162,7 @@ class Predictor:
         """The camera axes (0: y, 1: x) along which slide ``j``'s background moves when the camera does: both
         for a pattern, the one its varying monitor axis runs along most for a profile of rows or columns (a
         shift along its lines changes nothing)."""
-        kind = self._emission(j)[0]
+        kind = self._kind(j)
         if kind == "const":
             return ()
         if kind in ("row", "col"):
@@ -161,25 +171,28 @@ class Predictor:
 
     def __call__(self, j: int, yx: np.ndarray, sigma: float) -> np.ndarray:
         """Slide ``j``'s blurred emission seen at camera positions ``yx`` ``(P, 2)`` (fractional pixels)."""
-        kind, e = self._emission(j)
+        kind = self._kind(j)
         if kind == "const":
-            return np.full(len(yx), e)
+            return np.full(len(yx), self._emission(j)[1])
         uv = self.H(np.asarray(yx, np.float64)[:, ::-1]) - 0.5  # texel centres at integers
-        var = sigma**2 + 1.0 / 12.0
-        key = (j, round(sigma, 4))
-        if kind in ("row", "col"):
-            axis = 1 if kind == "row" else 0
-            if key not in self._cache:
+        sd = np.sqrt(sigma**2 + 1.0 / 12.0)
+        key = round(sigma, 4)
+        # (each slide's latest blur only: the fits ask one blur many times, the blur's own fit many blurs once)
+        if self._cache.get(("blur", j), (None,))[0] != key:
+            e = self._emission(j)[1]
+            if kind in ("row", "col"):
                 # the monitor shows each texel as a square of constant light: its profile at SUB points per
                 # texel, then blurred (in those points)
-                fine = np.repeat(e, SUB)
-                self._cache[key] = ndimage.gaussian_filter1d(fine, np.sqrt(var) * self.scale[axis] * SUB,
-                                                             mode="nearest")
-            return np.interp((uv[:, axis] + 0.5) * SUB - 0.5, np.arange(self.n * SUB), self._cache[key])
-        if key not in self._cache:
-            self._cache[key] = ndimage.gaussian_filter(e, (np.sqrt(var) * self.scale[1], np.sqrt(var) * self.scale[0]),
-                                                       mode="nearest")
-        return ndimage.map_coordinates(self._cache[key], [uv[:, 1], uv[:, 0]], order=1, mode="nearest")
+                b = ndimage.gaussian_filter1d(np.repeat(e, SUB), sd * self.scale[1 if kind == "row" else 0] * SUB,
+                                              mode="nearest")
+            else:
+                b = ndimage.gaussian_filter(e, (sd * self.scale[1], sd * self.scale[0]), mode="nearest")
+            self._cache["blur", j] = (key, b)
+        b = self._cache["blur", j][1]
+        if kind in ("row", "col"):
+            axis = 1 if kind == "row" else 0
+            return np.interp((uv[:, axis] + 0.5) * SUB - 0.5, np.arange(self.n * SUB), b)
+        return ndimage.map_coordinates(b, [uv[:, 1], uv[:, 0]], order=1, mode="nearest")
 
 
 def refine(pred: Predictor, z: np.ndarray, yx: np.ndarray, offsets: dict[int, np.ndarray], sigma: float):
@@ -261,9 +274,10 @@ def solid_offsets(lin, solid, pattern, known, slides, n):
     Their background is uniform, so they are registered on what the object shows, each (divided by its level)
     against their median (:func:`image_offset`, two rounds). The pattern photos whose slides are
     uniform over blocks of 1/16 of the monitor (within :data:`TIE_UNIFORM`), moved back by what is known of
-    their offsets (``known``: filled in as :func:`capture.checked._filled` does), average to the object in front of a uniform grey: it shows the
+    their offsets (``known``: filled in as :func:`capture.checked._filled` does), average to the object in
+    front of a uniform grey: it shows the
     object as a solid slide does, and its offset from the solid photos' median ties the two frames (``tie``,
-    or None). Most such slides are fine detail whose own offsets are not measured, so the tie is no surer than
+    or None: then no solid photo's offset is used). Most such slides are fine detail whose own offsets are not measured, so the tie is no surer than
     their mean shake (about the shake over the square root of their number).
     """
     out = np.full((len(solid), 2), np.nan)
@@ -272,7 +286,7 @@ def solid_offsets(lin, solid, pattern, known, slides, n):
     h = lin.shape[0]
     imgs = [lin.rows(0, h, [j])[..., 0].mean(axis=-1) / level(slides[j]) for j in solid]
     rel = np.zeros((len(solid), 2))
-    for _ in range(2):
+    for rnd in range(2):
         ref = np.median([ndimage.shift(im, -o, order=3, mode="nearest") for im, o in zip(imgs, rel, strict=True)],
                         axis=0)
         model = image_model(ref)
@@ -281,8 +295,8 @@ def solid_offsets(lin, solid, pattern, known, slides, n):
         if not ok.any():
             return out, None
         rel = np.array([g if g is not None else [0.0, 0.0] for g in got])
-        rel[ok] -= np.median(rel[ok], axis=0)
-    out[ok] = rel[ok]
+        if rnd == 0:  # (the last round's offsets stay against its ``ref``, which the tie is measured against)
+            rel[ok] -= np.median(rel[ok], axis=0)
     # the pattern photos whose slides are uniform at the scale of a few camera pixels: the object in front of
     # them averages to the object in front of a uniform grey
     b = max(1, n // BLOCKS)
@@ -293,6 +307,8 @@ def solid_offsets(lin, solid, pattern, known, slides, n):
         if bl.std() < TIE_UNIFORM:
             use.append(j)
             blocks.append(bl)
+    # without a tie the solid photos' offsets are in a frame of their own: none is used (each keeps the median
+    # of its side, as a photo that shows nothing of its offset)
     if len(use) < TIE_MIN or np.std(np.mean(blocks, axis=0)) > TIE_UNIFORM / 2:
         return out, None
     avg = np.mean([ndimage.shift(lin.rows(0, h, [j])[..., 0].mean(axis=-1), -known[j], order=3, mode="nearest")
@@ -300,5 +316,5 @@ def solid_offsets(lin, solid, pattern, known, slides, n):
     tie = image_offset(ref, avg, sure=TIE_SURE, model=model)
     if tie is None:
         return out, None
-    out -= tie
+    out[ok] = rel[ok] - tie
     return out, [round(float(v), 4) for v in tie]

@@ -127,14 +127,18 @@ def fit_shift(model, z: np.ndarray, yx: np.ndarray, axes: tuple[int, ...], start
             s = s0.copy()
             s[list(axes)] += steps[cell]
             starts.append(s)
-    fits = [_refine(model, z, yx, axes, s) for s in starts]
-    costs = np.array([f[0] for f in fits])
-    i = int(np.argmin(costs))
-    _, s_best, sd, beta = fits[i]
-    # another basin nearly as deep: a period of the slide, or nothing that moves
-    for (c, s, _, _) in fits:
-        if np.linalg.norm(s - s_best) > 0.75 and c < (1 + AMBIGUOUS) * costs[i]:
-            return None
+    if len(starts) > 1:
+        # the basins compared on the grid's sample of the pixels; the deepest then refined on them all
+        few = np.linspace(0, len(z) - 1, min(len(z), GRID_PIXELS)).astype(int)
+        fits = [_refine(model, z[few], yx[few], axes, s) for s in starts]
+        costs = np.array([f[0] for f in fits])
+        i = int(np.argmin(costs))
+        # another basin nearly as deep: a period of the slide, or nothing that moves
+        for (c, s, _, _) in fits:
+            if np.linalg.norm(s - fits[i][1]) > 0.75 and c < (1 + AMBIGUOUS) * costs[i]:
+                return None
+        starts = [fits[i][1]]
+    _, s_best, sd, beta = _refine(model, z, yx, axes, starts[0])
     if not np.all(sd < (SURE if sure is None else sure)) or abs(beta) < 1e-6 or np.any(np.abs(s_best) > MAX_SHIFT):
         return None
     out = [np.nan, np.nan]

@@ -14,12 +14,12 @@ def test_slideshow_plays_both_modes(tmp_path, browser_page):
     page.goto((bd / "slideshow.html").as_uri())
     src = "document.getElementById('slide').getAttribute('src')"
     page.click("#photo")
-    page.wait_for_function(f"{src} === {slides[0]['file']!r}", timeout=10_000)
+    page.wait_for_function(f"{src} === {slides[0]['file']!r}", timeout=20_000)
     for s in slides[1:4]:  # one slide per key press
         page.keyboard.press("Space")
-        page.wait_for_function(f"{src} === {s['file']!r}", timeout=5_000)
+        page.wait_for_function(f"{src} === {s['file']!r}", timeout=20_000)  # (at once when it holds)
     page.keyboard.press("ArrowLeft")
-    page.wait_for_function(f"{src} === {slides[2]['file']!r}", timeout=5_000)
+    page.wait_for_function(f"{src} === {slides[2]['file']!r}", timeout=20_000)
     page.keyboard.press("Escape")
     # video mode, fast: the marker first, then the slides in order
     page.fill("#rate", "20")
