@@ -64,11 +64,6 @@ def _stripes(slides, axis) -> list[int]:
                  and s["entry"]["axis"] == axis and not s["entry"].get("inverse"))
 
 
-def stripe_slides(slides) -> list[int]:
-    """The slides the spots are decoded from (both axes)."""
-    return _stripes(slides, "row") + _stripes(slides, "col")
-
-
 def _cells(n: int, L: int, used: int) -> np.ndarray:
     """Each monitor line's cell at the ``used``-th of ``L`` stripe levels (``2**used`` cells across)."""
     return ((np.arange(n) * 2**L) // n) >> (L - used)
