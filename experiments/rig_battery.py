@@ -11,7 +11,8 @@ transport (with the object, and without it for the reference pass) by
 method and scored against the simulated scene's ground truth
 (``envmatte evaluate MATTE SIM``'s ``mse``); the table gives each MSE over the
 ideal photographs' (the first row: 16-bit PNG, light at 0.8 of full scale),
-the simulator's own acquisition's score beside it, and the low-confidence share.
+the simulator's own acquisition's score beside it, a blurred capture's score against
+the truth through the same lens (``--lens-blur``), and the low-confidence share.
 
     .venv/bin/python experiments/rig_battery.py -o out/rig-battery            # every case, qian and qian-coherent
     .venv/bin/python experiments/rig_battery.py -o out/rig-battery --cases ideal blur-0.7 --methods qian
@@ -138,28 +139,35 @@ def run_case(w: dict, name: str, case: dict, root: Path, methods: list[str]) -> 
     for method in methods:
         t0 = time.perf_counter()
         matte = extract(a, method=method, progress=False)
-        r = evaluate(matte, w["acq"])
-        row[method] = {"mse": r["mse"], "low_confidence": r["low_confidence"], "mask_iou": r.get("mask_iou"),
-                       "seconds": round(time.perf_counter() - t0, 1)}
+        # a blurred capture is scored also against the truth through its lens (no camera composites sharper)
+        lens = case.get("rig", {}).get("blur")
+        r = evaluate(matte, w["acq"], lens=lens)
+        row[method] = {"mse": r["mse"], "lens_mse": r.get("lens_mse"), "low_confidence": r["low_confidence"],
+                       "mask_iou": r.get("mask_iou"), "seconds": round(time.perf_counter() - t0, 1)}
     return row
 
 
 def table(rows: list[dict], methods: list[str], own: dict) -> str:
     ideal = next(r for r in rows if r["case"] == "ideal")
     head = "| case | imported | order | photos told apart | shake registered | " + " | ".join(
-        f"`{m}` MSE (x ideal) | `{m}` low conf." for m in methods) + " |"
-    lines = [head, "|" + "---|" * (5 + 2 * len(methods))]
+        f"`{m}` MSE (x ideal) | `{m}` through the lens (x ideal) | `{m}` low conf." for m in methods) + " |"
+    lines = [head, "|" + "---|" * (5 + 3 * len(methods))]
     lines.append("| simulator's own acquisition | | | | | " + " | ".join(
-        f"{own[m]['mse']:.4f} ({own[m]['mse'] / ideal[m]['mse']:.2f}x) | {own[m]['low_confidence']:.0%}"
+        f"{own[m]['mse']:.4f} ({own[m]['mse'] / ideal[m]['mse']:.2f}x) | | {own[m]['low_confidence']:.0%}"
         for m in methods) + " |")
+
+    def lens(m, r):
+        v = r[m].get("lens_mse")
+        return "" if v is None else f"{v:.4f} ({v / ideal[m]['mse']:.2f}x)"
+
     for r in rows:
         if not r["imported"]:
             said = r["error"].splitlines()
             lines.append(f"| {r['case']} | **refused** | {said[min(1, len(said) - 1)].strip()[:80]} | | |"
-                         + " | |" * len(methods))
+                         + " | | |" * len(methods))
             continue
-        cells = [f"{r[m]['mse']:.4f} ({r[m]['mse'] / ideal[m]['mse']:.2f}x) | {r[m]['low_confidence']:.0%}"
-                 for m in methods]
+        cells = [f"{r[m]['mse']:.4f} ({r[m]['mse'] / ideal[m]['mse']:.2f}x) | {lens(m, r)} | "
+                 f"{r[m]['low_confidence']:.0%}" for m in methods]
         reg = r.get("registration") or {}
         moved = (f"{reg['rms_px']:.2f} px, {reg['photos_measured']} photos" if reg.get("applied") else
                  "no" if reg.get("rms_px") is not None else "not checked")

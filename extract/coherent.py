@@ -150,7 +150,7 @@ def first_batch(sig, patterns, ambient, max_lines, noise, gamma: float = GAMMA) 
         for a, axis in enumerate(AXES):
             idx, tab = patterns[axis]
             for i in np.flatnonzero(rho > 0):
-                var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i])) ** 2
+                var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i], rho[i])) ** 2
                 v, res = fit(tab, sig[i, ch, idx] - F[i], var, gamma=gamma)
                 order, wts = _lines(v, max_lines)
                 out[f"{axis}_index"][i, ch, :len(order)], out[f"{axis}_weight"][i, ch, :len(order)] = order, wts
@@ -196,7 +196,7 @@ def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise, gamm
                 reach = int(np.ceil(scale)) + 1  # the neighbours' rows, and as far around them as they spread
                 found = np.unique(index[near][weight[near] > 0])
                 support = np.unique(np.clip(found[:, None] + np.arange(-reach, reach + 1), 0, n - 1))
-                var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i])) ** 2
+                var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i], rho[i])) ** 2
                 v, res = fit(tab, sig[i, ch, idx] - F[i], var, cols=support, gamma=gamma)
                 if res <= first["residual"][rows[i], ch, a] + ACCEPT:
                     order, wts = _lines(v, max_lines)

@@ -107,9 +107,9 @@ def fine_boxes(x: np.ndarray, cand: np.ndarray, Gf: int, n: int, threshold: floa
     return box, out
 
 
-def _noise(y: np.ndarray, level: np.ndarray, model):
-    """Each pixel's relative residual the camera's noise alone leaves (None without a noise model)."""
-    return None if model is None else noise_floor(y, level, model)
+def _noise(y: np.ndarray, level: np.ndarray, rho: np.ndarray, model):
+    """Each pixel's relative residual the noise alone leaves (None without a noise model)."""
+    return None if model is None else noise_floor(y, level, model, rho)
 
 
 def solve_batch(sig: np.ndarray, fams: dict, ambient: tuple, n: int, opts: dict) -> dict:
@@ -129,14 +129,15 @@ def solve_batch(sig: np.ndarray, fams: dict, ambient: tuple, n: int, opts: dict)
         F, rho = mask_mod.ambient_and_attenuation(s[:, black], s[:, solid], b)
         dc = (F + rho / 2)[:, None]
         yc = s[:, ic] - dc
-        rc = adadgs(coarse_op, yc, noise=_noise(yc, dc[:, 0], opts["noise"]), **opts["solver_options"])
+        rc = adadgs(coarse_op, yc, noise=_noise(yc, dc[:, 0], rho, opts["noise"]), **opts["solver_options"])
         cand, valid = candidates(rc.X, Gc, f, opts["max_coarse"], opts["coarse_threshold"])
         for p0 in range(0, P, FINE_BATCH):
             sl = slice(p0, p0 + FINE_BATCH)
             A = A_f[:, cand[sl]].transpose(1, 0, 2) * valid[sl, None, :]  # (p, M_f, candidates)
             yf = s[sl][:, jf] - dc[sl]
             grid = (cand.shape[1] // (f * f), f, f)  # each candidate coarse block's fine blocks
-            rf = adadgs(BlockOperator(A, grid), yf, noise=_noise(yf, dc[sl, 0], opts["noise"]), **opts["solver_options"])
+            rf = adadgs(BlockOperator(A, grid), yf, noise=_noise(yf, dc[sl, 0], rho[sl], opts["noise"]),
+                        **opts["solver_options"])
             x = np.where(rho[sl, None] > 0, rf.X, 0.0)  # no light from the backdrop: W = 0
             out["box_index"][sl, ch], out["box_weight"][sl, ch] = fine_boxes(x, cand[sl], Gf, n, opts["threshold"], R)
             out["residual"][sl, ch] = np.stack([rc.residual[sl], rf.residual], axis=1)

@@ -81,11 +81,12 @@ class FrequencyOptions:
         return self.families["row"][0].n
 
 
-def noise_floor(y: np.ndarray, level: np.ndarray, model) -> np.ndarray:
-    """Relative residual ``sqrt(M) sigma / ||y||`` the camera's noise alone leaves in ``y`` (B, M), ``sigma`` at
-    intensity ``level`` by ``model`` (:class:`extract.noise.NoiseModel`)."""
+def noise_floor(y: np.ndarray, level: np.ndarray, model, rho=0.0) -> np.ndarray:
+    """Relative residual ``sqrt(M) sigma / ||y||`` the noise alone leaves in ``y`` (B, M), ``sigma`` at
+    intensity ``level`` and attenuation ``rho`` by ``model`` (:class:`extract.noise.NoiseModel`: the camera's
+    noise and the backdrops' quantisation)."""
     norm = np.linalg.norm(y, axis=1)
-    return np.sqrt(y.shape[1]) * model.std(level) / np.where(norm > 0, norm, np.inf)
+    return np.sqrt(y.shape[1]) * model.std(level, rho) / np.where(norm > 0, norm, np.inf)
 
 
 def _axis(s: np.ndarray, dc: np.ndarray, rho: np.ndarray, fams: list[Family], Q, opts: FrequencyOptions):
@@ -93,7 +94,7 @@ def _axis(s: np.ndarray, dc: np.ndarray, rho: np.ndarray, fams: list[Family], Q,
     Xq, res, cap = [], [], []
     for fam in fams:
         y = s[:, fam.index] - dc[:, None]
-        noise = noise_floor(y, dc, opts.noise) if opts.noise is not None else None
+        noise = noise_floor(y, dc, opts.noise, rho) if opts.noise is not None else None
         X, r, capped = opts.transform(y, fam, noise)
         Xq.append(X)
         res.append(r)

@@ -19,6 +19,15 @@ intensities, so both are determined.
 
 A user who knows the camera passes its sensor table, or a single number: the noise's standard deviation,
 the same at every intensity.
+
+The backdrops themselves are not exact either: a monitor shows ``2^bits`` codes, so a cosine of Eq. (2)
+written as 8-bit codes differs from the pattern values the operators assume by about 0.0017 of full white (rms,
+pre-compensated for gamma 2.2). That error is the same in both passes, so the difference above cannot see it,
+yet it is a floor no fit should go below: without it a noise-free 16-bit camera left 73% of the sphere's pixels
+fitting quantisation up to the most groups the frames allow (low confidence), where the simulator's exact
+backdrops left 19%. :func:`backdrop_error` computes it from the display the acquisition records (bits, gamma,
+pre-compensation: the user's own slides, not a simulator setting) and the frames' own patterns; a pixel's
+frames carry at most ``rho`` times it (a weighted mean of texels' errors, the weights summing to one).
 """
 
 from __future__ import annotations
@@ -31,6 +40,8 @@ from scipy.optimize import nnls
 from scipy.special import bdtr
 
 from envmatte.errors import AcquisitionError
+from envmatte.simulate import devices
+from envmatte.simulate import plan as plan_mod
 
 from .stream import tiles
 
@@ -40,11 +51,15 @@ SAMPLE = 4000
 MIN_BACKGROUND = 200
 #: The margin around the mask left out (pixels, and a fraction of the image side; the larger).
 MARGIN, MARGIN_FRACTION = 3, 0.05
+#: Pattern frames :func:`backdrop_error` reads.
+PATTERN_SAMPLE = 8
+#: Families whose frames show only black and white (no quantisation error), left out of the error's mean.
+BINARY = ("black", "solid", "stripes")
 
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """``var(x) = shot x + read`` (intensities in frame units).
+    """``var(x, rho) = shot x + read + (rho pattern)^2`` (intensities in frame units).
 
     Attributes
     ----------
@@ -54,26 +69,31 @@ class NoiseModel:
         ``'estimated'`` (from the frames), ``'sensor'`` (a sensor table) or ``'given'`` (a standard deviation).
     pixels : int
         Pixels the estimate used (0 unless estimated).
+    pattern : float
+        The backdrops' own rms error (:func:`backdrop_error`, in units of the monitor's white); a pixel of
+        attenuation ``rho`` sees at most ``rho`` times it.
     """
 
     shot: float
     read: float
     source: str
     pixels: int = 0
+    pattern: float = 0.0
 
     @property
     def silent(self) -> bool:
-        """No noise at all (a simulated ideal camera): the solvers then fit as closely as they can."""
-        return self.shot <= 0 and self.read <= 0
+        """No noise at all (a simulated ideal camera and display): the solvers then fit as closely as they can."""
+        return self.shot <= 0 and self.read <= 0 and self.pattern <= 0
 
-    def std(self, x) -> np.ndarray:
-        """The noise's standard deviation at intensity ``x``."""
-        return np.sqrt(np.clip(self.shot * np.clip(np.asarray(x, dtype=float), 0.0, None) + self.read, 0.0, None))
+    def std(self, x, rho=0.0) -> np.ndarray:
+        """The noise's standard deviation at intensity ``x``, for a pixel of attenuation ``rho``."""
+        cam = self.shot * np.clip(np.asarray(x, dtype=float), 0.0, None) + self.read
+        return np.sqrt(np.clip(cam + (np.asarray(rho, dtype=float) * self.pattern) ** 2, 0.0, None))
 
     def record(self) -> dict:
         """JSON-able, for the matte's ``meta``."""
         return {"model": "poisson-gaussian", "shot": self.shot, "read": self.read, "source": self.source,
-                "pixels": self.pixels}
+                "pixels": self.pixels, "pattern": self.pattern}
 
     @classmethod
     def from_sensor(cls, s: dict) -> NoiseModel:
@@ -83,6 +103,40 @@ class NoiseModel:
         # noise_std is exactly sqrt(shot x + read): read it off at two intensities
         v0, v1 = float(noise_std(0.0, s)) ** 2, float(noise_std(1.0, s)) ** 2
         return cls(shot=v1 - v0, read=v0, source="sensor")
+
+
+def backdrop_error(manifest: dict, sample: int = PATTERN_SAMPLE) -> float:
+    """RMS difference between the light a display shows for the frames' patterns and the pattern values.
+
+    Parameters
+    ----------
+    manifest : dict
+        An acquisition's manifest: its ``display`` (``bits``; ``gamma`` and ``precompensate`` or an import's
+        ``precompensated``) and ``frames``. Slides not pre-compensated are linearised by the response ramp,
+        which leaves the codes' own rounding: gamma 1 for the error.
+    sample : int
+        Pattern frames read, spread over the acquisition (black, white and stripe frames have no error).
+
+    Returns
+    -------
+    float
+        0 for an unquantised display (the simulator's default) or no pattern frames.
+    """
+    d = manifest.get("display") or {}
+    bits = int(d.get("bits") or 0)
+    pattern = [e for e in manifest["frames"] if e["family"] not in BINARY]
+    if not bits or not pattern:
+        return 0.0
+    pre = bool(d.get("precompensate", d.get("precompensated", False)))
+    shown = {"gamma": (d.get("gamma") or 1.0) if pre else 1.0, "bits": bits, "black_level": 0.0, "precompensate": pre}
+    n = int(manifest["n"])
+    sq, count = 0.0, 0
+    for j in np.linspace(0, len(pattern) - 1, min(sample, len(pattern))).round().astype(int):
+        kind, v = plan_mod.profile(pattern[j], n)
+        v = np.asarray(plan_mod.image(pattern[j], n) if kind in ("diag", "anti") else v, dtype=float)
+        sq += float(np.sum((devices.show(v, shown) - np.clip(v, 0.0, 1.0)) ** 2))
+        count += v.size
+    return float(np.sqrt(sq / count))
 
 
 #: Median of the chi-square distribution with one degree of freedom: median(z^2) = 0.4549 var(z) for Gaussian z.

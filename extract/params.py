@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -12,7 +13,7 @@ from envmatte.registry import Parameter
 
 from . import coherent, weights
 from .frequency import MAX_LINES
-from .noise import NoiseModel, estimate_noise
+from .noise import NoiseModel, backdrop_error, estimate_noise
 from .solvers import SOLVERS
 
 
@@ -21,23 +22,26 @@ def sensor_model(acq, model, fg: np.ndarray | None = None):
 
     ``model``: ``'estimate'`` (from the frames, :func:`extract.noise.estimate_noise`; needs ``fg``), a sensor
     table the caller passes (for a simulation, the camera its scene used: the extraction itself reads no
-    setting of the simulator), a number (the noise's standard deviation at every intensity) or None. An
-    ideal sensor gives None.
+    setting of the simulator), a number (the noise's standard deviation at every intensity) or None (no noise
+    stop). Any but None also carries the backdrops' own quantisation error (:func:`extract.noise.backdrop_error`,
+    from the display the acquisition records); an ideal sensor with exact backdrops gives a silent model.
     """
     from envmatte.simulate.devices import check_sensor, is_ideal_sensor
 
     if model is None:
         return None
+    camera = NoiseModel(0.0, 0.0, "given")
     if model == "estimate":
         try:
-            return estimate_noise(acq, fg)
+            camera = estimate_noise(acq, fg)
         except AcquisitionError as err:  # e.g. mask='all': no pixel the object leaves alone
-            warnings.warn(f"no noise stop: {err}", stacklevel=3)
-            return None
-    if isinstance(model, (int, float)):
-        return NoiseModel(0.0, float(model) ** 2, "given") if model > 0 else None
-    check_sensor(model)
-    return None if is_ideal_sensor(model) else NoiseModel.from_sensor(model)
+            warnings.warn(f"no camera noise estimate: {err}", stacklevel=3)
+    elif isinstance(model, (int, float)):
+        camera = NoiseModel(0.0, float(model) ** 2, "given")
+    else:
+        check_sensor(model)
+        camera = NoiseModel(0.0, 0.0, "sensor") if is_ideal_sensor(model) else NoiseModel.from_sensor(model)
+    return dataclasses.replace(camera, pattern=backdrop_error(acq.manifest))
 
 
 def noise_stop(model):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from envmatte.extract.noise import NoiseModel, estimate_noise, fit_variance
+from envmatte.extract.noise import NoiseModel, backdrop_error, estimate_noise, fit_variance
 from envmatte.extract.params import sensor_model
 from envmatte.simulate import acquisition, devices, plan
 
@@ -68,7 +68,29 @@ def test_sensor_tables_and_numbers(tmp_path, rng):
     assert sensor_model(acq, 0.01).std(0.7) == pytest.approx(0.01)
     assert sensor_model(acq, None) is None
     # every pixel "object": nothing to estimate from, so a warning and no stop (never a made-up level)
-    with pytest.warns(UserWarning, match="no noise stop.*at least 200 pixels"):
-        assert sensor_model(acq, "estimate", np.ones((40, 40), bool)) is None
+    with pytest.warns(UserWarning, match="no camera noise estimate.*at least 200 pixels"):
+        assert sensor_model(acq, "estimate", np.ones((40, 40), bool)).silent
     with pytest.raises(AcquisitionError, match="at least 200 pixels"):
         estimate_noise(acq, np.ones((40, 40), bool))
+
+
+def test_the_backdrops_quantisation_error():
+    """8-bit codes of a cosine pre-compensated for gamma 2.2, against the linearised rounding: a code's error
+    is uniform over half a step either way, scaled by the transfer's slope ``dp/dc = gamma p^(1 - 1/gamma)``, so
+    ``rms = sqrt(E[slope^2] / 12) / 255`` over the cosine's values (0.0017); uncompensated codes round the
+    value itself (``1 / (255 sqrt 12)``); an unquantised display and black/white frames have none."""
+    n = 256
+    p = plan.make_plan(n, 2, 0.2, seed=0)
+    man = {"n": n, "frames": p.frames, "display": {"gamma": 2.2, "bits": 8, "precompensated": True}}
+    v = 0.5 * (1 + np.cos(np.linspace(0, np.pi, 100001)))
+    expect = np.sqrt(np.mean((2.2 * v ** (1 - 1 / 2.2)) ** 2) / 12) / 255
+    assert backdrop_error(man) == pytest.approx(expect, rel=0.05)
+    assert backdrop_error({**man, "display": {"gamma": 2.2, "bits": 16, "precompensated": True}}) == pytest.approx(
+        expect / 257, rel=0.1)
+    assert backdrop_error({**man, "display": {"gamma": None, "bits": 8, "precompensated": False}}) == pytest.approx(
+        1 / (255 * np.sqrt(12)), rel=0.05)
+    # the simulator's display table (its own key) and its default: no quantisation
+    assert backdrop_error({**man, "display": {"gamma": 1.0, "bits": 0, "black_level": 0.0, "precompensate": False}}) == 0
+    assert backdrop_error({**man, "frames": plan.calibration_frames(n)}) == 0
+    m = NoiseModel(0.0, 1e-6, "given", pattern=0.002)
+    assert m.std(0.5, rho=0.5) == pytest.approx(np.sqrt(1e-6 + 1e-6)) and not NoiseModel(0, 0, "x").std(0.3)

@@ -156,6 +156,25 @@ def test_a_blurred_capture_is_scored_through_its_lens(world):
     assert "lens_mse" not in sharp
 
 
+def test_low_confidence_means_the_same_on_photographs(world):
+    """``qian``'s low-confidence flag on 16-bit photographs of 8-bit slides and on the simulator's exact frames
+    of the same scene agree within 5 points (before the backdrops' quantisation joined the noise floor: 73%
+    against 19% on the battery's sphere, the solver fitting the codes' rounding up to the most groups the frames
+    allow; 84% against 15% here with backdrop_error patched to 0), at the same MSE."""
+    from envmatte.evaluate.metrics import evaluate
+    from envmatte.extract.pipeline import extract
+
+    p = shoot(world, "confidence")
+    a = open_acquisition(import_capture(p["object"], world["root"] / "confidence" / "acq",
+                                        world["bd"] / "manifest.json", reference=p["reference"]))
+    photo, own = (extract(x, method="qian", progress=False) for x in (a, world["acq"]))
+    assert photo.meta["noise_model"]["pattern"] > 0.001 and own.meta["noise_model"]["pattern"] == 0
+    share = [float(m.low_confidence.mean()) for m in (photo, own)]
+    assert abs(share[0] - share[1]) <= 0.05, share
+    mse = [evaluate(m, world["acq"], oracle=False)["mse"] for m in (photo, own)]
+    assert mse[0] <= 1.05 * mse[1], mse
+
+
 def test_raw_photographs_import_linearly(world):
     """Bayer DNGs (14-bit, black level 512, red and blue at 0.55 and 0.7 of green) decode through rawpy to the
     linear values the camera saw, each 2 x 2 cell of the mosaic one pixel, and import to the simulator's frames."""
