@@ -188,6 +188,10 @@ class Parameter:
         ``[acquisition]`` table may set it); ``extract``: only the extraction.
     check : callable, optional
         ``check(value)`` raises ValueError naming the problem.
+    meaning : str, optional
+        What the value is, where methods declare one quantity with their own defaults or docs (e.g.
+        Section 4.3.2's ``T``): a sweep's bare key reaches several methods only if it means the same to each
+        (:meth:`same_as`), and an evaluation finds a method's ``T`` by it.
     """
 
     name: str
@@ -195,6 +199,13 @@ class Parameter:
     doc: str
     stage: str = "extract"
     check: Callable | None = field(default=None, compare=False)
+    meaning: str = ""
+
+    def same_as(self, other: Parameter) -> bool:
+        """Whether the two mean the same quantity: the same declared ``meaning``, or without one, equal."""
+        if self.meaning or other.meaning:
+            return self.name == other.name and self.meaning == other.meaning
+        return self == other
 
     def __post_init__(self):
         if self.stage not in STAGES:

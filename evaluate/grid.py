@@ -4,12 +4,13 @@ A sweep file (TOML)::
 
     [grid]                      # the cross product
     scene = ["sphere"]
-    method = ["qian", "dft"]    # registered names, or module:ATTR / file.py:ATTR references
+    method = ["qian", "dft", "duan"]  # registered names, or module:ATTR / file.py:ATTR references
     k = [1, 2]
     sigma = [0.05, 0.1, 0.2]
-    solver = ["dgs"]
-    threshold = [0.5]
     seed = [0]
+
+    [grid.duan]                 # one method's own values (crossed with the rest for its runs only)
+    threshold = [0.1, 0.2]
 
     [settings]                  # scene overrides shared by every run
     resolution = 96
@@ -22,12 +23,19 @@ A sweep file (TOML)::
     settings = { resolution = 32 }
 
 Grid keys other than the scene, method, seed and variant keys are method
-parameters: a run passes each method only the parameters it declares
-(``envmatte methods --long``), and any other parameter a method declares may
-be a grid key too. A run is skipped, with its reason recorded, when its
-combination is impossible (the method's plan or parameter check refuses it)
-or when it repeats an earlier run because its method ignores the key that
-differs (the DFT method, which takes no ``sigma``, asked for several).
+parameters (``envmatte methods --long``). A bare key reaches only the methods
+that declare it, and only if it means the same to each of them
+(:meth:`envmatte.registry.Parameter.same_as`): ``duan``'s ``threshold`` (a
+fraction of a pixel's strongest block) is not ``qian``'s (Section 4.3.2's
+``T``), so a bare ``threshold`` over both is an error naming them; a
+``[grid.METHOD]`` table gives one method its own. Whatever the grid leaves
+out, a method runs at the default of the parameter that declares it, and each
+run's row shows the value used (None for a method that takes no such
+parameter). A method the registry does not know is an error before any run
+starts. A run is skipped, with its reason recorded, when its combination is
+impossible (the method's plan or parameter check refuses it) or when it
+repeats an earlier run because its method ignores the key that differs (the
+DFT method, which takes no ``sigma``, asked for several).
 """
 
 from __future__ import annotations
@@ -40,11 +48,11 @@ from pathlib import Path
 
 from envmatte.errors import EnvmatteError
 from envmatte.errors import unknown as unknown_names
-from envmatte.extract.methods import get_method
+from envmatte.extract.methods import METHODS, get_method
 
-GRID_KEYS = {"scene": ["sphere"], "method": ["qian"], "k": [2], "sigma": [0.1], "solver": ["dgs"],
-             "threshold": [0.5], "seed": [0], "noise": [0.0], "gamma": ["scene"], "precompensate": ["scene"],
-             "dispersion": [True], "channels": ["scene"]}
+#: Every run has these keys (their defaults here); the other grid keys are method parameters.
+RUN_DEFAULTS = {"scene": ["sphere"], "method": ["qian"], "seed": [0], "noise": [0.0], "gamma": ["scene"],
+                "precompensate": ["scene"], "dispersion": [True], "channels": ["scene"]}
 #: Grid keys that change the scene itself (passed to ``Scene.override``), and their meaning.
 VARIANT_KEYS = {
     "noise": "camera shot noise: its standard deviation at full-scale intensity (0 = the scene's sensor)",
@@ -55,7 +63,7 @@ VARIANT_KEYS = {
                 "(one per display primary)",
 }
 #: Every run has these; the other grid keys are method parameters.
-RUN_KEYS = ("scene", "method", "seed", *VARIANT_KEYS)
+RUN_KEYS = tuple(RUN_DEFAULTS)
 #: A sweep file's top-level keys.
 TOP = {"grid", "settings", "test", "description", "zip"}
 SETTING_KEYS = {"resolution", "backdrop_res", "spp", "truth_spp", "max_depth", "mode", "display", "sensor"}
@@ -67,27 +75,87 @@ class SweepError(EnvmatteError):
 
 @dataclass
 class Sweep:
+    """A validated sweep: ``grid`` the bare keys (run keys with their defaults), ``per_method`` each
+    ``[grid.METHOD]`` table, ``params`` every method parameter the file names (the rows' columns)."""
+
     grid: dict
     settings: dict
     source: str = ""
     path: Path | None = None
     runs: list = field(default_factory=list)
     zipped: list = field(default_factory=list)
+    per_method: dict = field(default_factory=dict)
+    params: list = field(default_factory=list)
 
 
-def _method_keys(methods: list) -> set:
-    """Every parameter the grid's methods declare (so they may be grid keys)."""
-    keys = set()
-    for name in methods:
+def _lists(where: str, table: dict) -> None:
+    for key, values in table.items():
+        if not isinstance(values, list) or not values:
+            msg = f"{where}.{key} must be a non-empty list, got {values!r}"
+            raise SweepError(msg)
+
+
+def _methods(path, names) -> dict:
+    """The grid's methods by name, each looked up now: a typo stops the sweep before any work."""
+    found, bad = {}, []
+    for name in dict.fromkeys(names):
         try:
-            keys |= set(get_method(name).names())
+            found[name] = get_method(name)
         except EnvmatteError:
-            pass  # an unknown method is a skipped run with its reason, not a malformed file
-    return keys
+            bad.append(name)
+    if bad:
+        msg = f"sweep {path}: unknown methods {unknown_names(bad, METHODS)}; known: {', '.join(METHODS)}"
+        raise SweepError(msg)
+    return found
+
+
+def _declared(method, key: str):
+    return next((p for p in method.parameters if p.name == key), None)
+
+
+def _check_params(path, bare: dict, per_method: dict, methods: dict) -> None:
+    """Each ``[grid.METHOD]`` key declared by its method; each bare key declared by some method, and meaning
+    the same to every method it reaches."""
+    for name, table in per_method.items():
+        if name not in methods:
+            msg = (f"sweep {path}: [grid.{name}] names no method of grid.method "
+                   f"{unknown_names([name], methods)}; its methods: {', '.join(methods)}")
+            raise SweepError(msg)
+        bad = [k for k in table if _declared(methods[name], k) is None]
+        if bad:
+            msg = (f"sweep {path}: method {name!r} takes no {unknown_names(bad, methods[name].names())} "
+                   f"(its parameters: {', '.join(methods[name].names())})")
+            raise SweepError(msg)
+        _lists(f"sweep {path}: grid.{name}", table)
+    known = set(RUN_KEYS).union(*(m.names() for m in methods.values()))
+    bad = set(bare) - known
+    if bad:
+        msg = f"sweep {path}: unknown grid keys {unknown_names(bad, known)}; known: {sorted(known)}"
+        raise SweepError(msg)
+    for key in (k for k in bare if k not in RUN_KEYS):
+        reached = [(n, _declared(m, key)) for n, m in methods.items() if key not in per_method.get(n, {})]
+        reached = [(n, p) for n, p in reached if p is not None]
+        groups: list[list] = []
+        for n, p in reached:
+            g = next((g for g in groups if g[0][1].same_as(p)), None)
+            g.append((n, p)) if g else groups.append([(n, p)])
+        if len(groups) > 1:
+            said = "; ".join(f"{', '.join(n for n, _ in g)}: {g[0][1].doc} (default {g[0][1].default!r})"
+                             for g in groups)
+            msg = (f"sweep {path}: grid key {key!r} means different things to its methods ({said}); give each "
+                   f"method its own in a [grid.METHOD] table, e.g. [grid.{groups[-1][0][0]}] {key} = [...]")
+            raise SweepError(msg)
 
 
 def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
-    """Read and validate a sweep file; ``test`` applies its ``[test]`` table."""
+    """Read and validate a sweep file; ``test`` applies its ``[test]`` table.
+
+    Raises
+    ------
+    SweepError
+        For a malformed file, an unknown method or key, or a bare key that means different things to the
+        methods it reaches.
+    """
     path = Path(path)
     if not path.is_file():
         msg = f"sweep file not found: {path}"
@@ -109,24 +177,21 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
     for table in ("grid", "settings"):
         if not isinstance(t.get(table, {}), dict):
             raise SweepError(f"sweep {path}: test.{table} must be a table, got {t[table]!r}")
-    grid = {**GRID_KEYS, **data.get("grid", {})}
+    raw = dict(data.get("grid", {}))
     settings = dict(data.get("settings", {}))
     if test:
-        grid.update(t.get("grid", {}))
+        for key, value in t.get("grid", {}).items():
+            raw[key] = {**raw.get(key, {}), **value} if isinstance(value, dict) else value
         settings.update(t.get("settings", {}))
-    known = set(GRID_KEYS) | _method_keys(grid["method"] if isinstance(grid.get("method"), list) else [])
-    bad = set(grid) - known
-    if bad:
-        msg = f"sweep {path}: unknown grid keys {unknown_names(bad, known)}; known: {sorted(known)}"
-        raise SweepError(msg)
+    per_method = {k: dict(v) for k, v in raw.items() if isinstance(v, dict)}
+    grid = {**RUN_DEFAULTS, **{k: v for k, v in raw.items() if not isinstance(v, dict)}}
+    _lists(f"sweep {path}: grid", grid)
+    methods = _methods(path, grid["method"])
+    _check_params(path, grid, per_method, methods)
     bad = set(settings) - SETTING_KEYS
     if bad:
         msg = f"sweep {path}: unknown settings {unknown_names(bad, SETTING_KEYS)}; known: {sorted(SETTING_KEYS)}"
         raise SweepError(msg)
-    for key, values in grid.items():
-        if not isinstance(values, list) or not values:
-            msg = f"sweep {path}: grid.{key} must be a non-empty list, got {values!r}"
-            raise SweepError(msg)
     zipped = data.get("zip", [])
     if not isinstance(zipped, list) or not all(isinstance(z, str) for z in zipped) or set(zipped) - set(grid):
         msg = f"sweep {path}: zip must list grid keys to vary together, got {zipped!r}"
@@ -134,23 +199,42 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
     if len({len(grid[k]) for k in zipped}) > 1:
         msg = f"sweep {path}: zipped keys {zipped} need lists of equal length, got {[len(grid[k]) for k in zipped]}"
         raise SweepError(msg)
-    return Sweep(grid=grid, settings=settings, source=text, path=path, zipped=list(zipped))
+    params = [k for k in grid if k not in RUN_KEYS]
+    params += [k for table in per_method.values() for k in table if k not in params]
+    return Sweep(grid=grid, settings=settings, source=text, path=path, zipped=list(zipped),
+                 per_method=per_method, params=list(dict.fromkeys(params)))
 
 
-def expand(sweep: Sweep) -> list[dict]:
-    """Every combination of the grid, in file order; ``zip`` keys vary together, not crossed."""
-    order = list(GRID_KEYS) + [k for k in sweep.grid if k not in GRID_KEYS]
-    keys = [k for k in order if k not in sweep.zipped]
-    axes = [[(v,) for v in sweep.grid[k]] for k in keys]
-    if sweep.zipped:
-        keys.append(tuple(sweep.zipped))
-        axes.append(list(zip(*(sweep.grid[k] for k in sweep.zipped), strict=True)))
+def _product(keys: list, axes: list) -> list[dict]:
     runs = []
     for combo in itertools.product(*axes):
         run = {}
         for key, values in zip(keys, combo, strict=True):
             run.update(zip(key if isinstance(key, tuple) else (key,), values, strict=True))
-        runs.append({k: run[k] for k in order})
+        runs.append(run)
+    return runs
+
+
+def expand(sweep: Sweep) -> list[dict]:
+    """Every combination of the grid, in file order; ``zip`` keys vary together, not crossed; a method's
+    ``[grid.METHOD]`` table crossed with its runs. Each run holds every parameter the sweep names: the value
+    its method runs at (the grid's, else the declaring parameter's default), None where it takes none."""
+    order = [*RUN_KEYS, *sweep.params]
+    keys = [k for k in sweep.grid if k not in sweep.zipped]
+    axes = [[(v,) for v in sweep.grid[k]] for k in keys]
+    if sweep.zipped:
+        keys.append(tuple(sweep.zipped))
+        axes.append(list(zip(*(sweep.grid[k] for k in sweep.zipped), strict=True)))
+    runs = []
+    for base in _product(keys, axes):
+        method = get_method(base["method"])
+        own = sweep.per_method.get(base["method"], {})
+        for extra in _product(list(own), [[(v,) for v in values] for values in own.values()]):
+            run = {**base, **extra}
+            for key in sweep.params:
+                p = _declared(method, key)
+                run[key] = None if p is None else run.get(key, p.default)
+            runs.append({k: run[k] for k in order})
     return runs
 
 

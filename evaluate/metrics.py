@@ -19,7 +19,11 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from envmatte.errors import EnvmatteError
+from envmatte.extract.methods import get_method
+from envmatte.extract.params import section_threshold
 from envmatte.extract.separability import ambiguous
+from envmatte.extract.weights import PAPER_THRESHOLD
 from envmatte.simulate import backdrops
 from envmatte.simulate.acquisition import (
     Acquisition,
@@ -169,6 +173,16 @@ def captures(manifest: dict) -> int:
     return max(1, len(primaries))
 
 
+def _section_threshold(meta: dict) -> float:
+    """Section 4.3.2's ``T`` of the method that made a matte (:func:`extract.params.section_threshold`), or
+    the paper's 0.5 for a method that declares none (or that this process cannot load)."""
+    try:
+        T = section_threshold(get_method(meta["method"]), meta)
+    except (KeyError, EnvmatteError):
+        T = None
+    return PAPER_THRESHOLD if T is None else T
+
+
 def psnr(mse: float) -> float:
     """Peak signal-to-noise ratio in dB for intensities in [0, 1]."""
     return float("inf") if mse <= 0 else float(10 * np.log10(1.0 / mse))
@@ -281,7 +295,8 @@ def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None)
     out["channels"] = list(acq.manifest["channels"])
     out.update(colour_errors(matte, acq, mask))
     if oracle:
-        T = matte.meta.get("threshold", 0.5)
+        # the thresholded oracle at the T the method ran at, if it declares Section 4.3.2's (else the paper's)
+        T = _section_threshold(matte.meta)
         out["oracle_mse"] = oracle_floor(acq, 0.0, mask)
         out["oracle_threshold_mse"] = oracle_floor(acq, T, mask)
         out["separability_mse"] = oracle_floor(acq, None, mask)  # the model against the capture itself

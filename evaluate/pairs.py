@@ -15,19 +15,19 @@ from pathlib import Path
 import numpy as np
 
 from .cache import digest, stage, write_json
-from .grid import GRID_KEYS
 
 
-def _twin_key(r: dict) -> tuple:
-    return tuple(str(r.get(k)) for k in GRID_KEYS if k != "dispersion")
-
-
-def score_dispersion_pairs(rows: list[dict], cache: Path) -> None:
+def score_dispersion_pairs(rows: list[dict], cache: Path, keys: list[str]) -> None:
     """Add ``mse_vs_dispersive`` (and ``colour_mse_vs_dispersive``) and ``pair`` to paired rows, in place.
+
+    ``keys``: the rows' run columns; twins agree on all of them but ``dispersion``.
 
     Cached under ``cache/pairs``; also writes the picture of where the two
     composites differ (``cache/pairs/KEY.png``).
     """
+    def _twin_key(r: dict) -> tuple:
+        return tuple(str(r.get(k)) for k in keys if k != "dispersion")
+
     ok = [r for r in rows if r and r.get("status") == "ok"]
     on = {_twin_key(r): r for r in ok if r.get("dispersion") is True}
     for flat in (r for r in ok if r.get("dispersion") is False):

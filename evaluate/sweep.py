@@ -26,7 +26,7 @@ from envmatte.extract.methods import get_method
 
 from .cache import code_digest, digest, git_commit, stage, versions, write_json
 from .grid import (  # noqa: F401
-    GRID_KEYS,
+    RUN_KEYS,
     VARIANT_KEYS,
     Sweep,
     SweepError,
@@ -238,7 +238,7 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
         done = run_local(pairs, settings, mode, cache, vers, progress, workers)
     for (i, _, _), row in zip(todo, done, strict=True):
         rows[i] = row
-    score_dispersion_pairs(rows, cache)
+    score_dispersion_pairs(rows, cache, list(_named(dict.fromkeys([*RUN_KEYS, *sweep.params]))))
     two_region_panels(rows, cache)
     results = write_results(rows, out)
     write_json(out / "provenance.json", _provenance(sweep, vers, scheduler, len(rows)))

@@ -41,8 +41,8 @@ from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
 from .peers import extract_wavelets, haar_frames
 from .peers import refine as refine_haar
-from .params import (CANDIDATES, EBIC_GAMMA, LINES, NOISE_MODEL, SOLVER, SOLVER_OPTIONS, THRESHOLD, K, O,
-                     check_fraction, check_positive, noise_stop, sensor_model)
+from .params import (CANDIDATES, EBIC_GAMMA, LINES, NOISE_MODEL, SECTION_T, SIGMA, SOLVER, SOLVER_OPTIONS,
+                     THRESHOLD, K, O, check_fraction, check_positive, noise_stop, sensor_model)
 from .solvers import SOLVERS
 from .solvers.dgs import load_kernels
 from .stream import ambient_frames
@@ -108,7 +108,7 @@ def _dft(acq, fg, *, threshold, max_lines, progress=True, workers=None, batch=No
 QIAN = Method(
     name="qian", paper="Qian, Gong & Yang, ICCV 2015 (frequency-based environment matting by compressive sensing)",
     captures="cosine row/column backdrops, M of the period's N frame ids per family and phase setting",
-    parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
+    parameters=(K, SIGMA, O, CANDIDATES,
                 SOLVER, THRESHOLD, LINES, SOLVER_OPTIONS, NOISE_MODEL),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian"), extract=_qian,
     assumes="row times column (separable) transport, each sparse in frequency; k phase regions",
@@ -136,7 +136,7 @@ QIAN_COHERENT = Method(
     name="qian-coherent", paper="Qian, Gong & Yang's acquisition (ICCV 2015), recovered beyond its heuristics "
                                 "(envmatte)",
     captures=QIAN.captures,
-    parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture"), O, CANDIDATES,
+    parameters=(K, SIGMA, O, CANDIDATES,
                 LINES, NOISE_MODEL, EBIC_GAMMA),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian-coherent"), extract=_coherent,
     assumes="row times column (separable) transport, non-negative and sparse, continuing the neighbours'")
@@ -268,11 +268,12 @@ def _diagonal(acq, fg, *, base, max_candidates, max_boxes, cells, refit, progres
 QIAN_DIAGONAL = Method(
     name="qian-diagonal", paper="Qian, Gong & Yang's future work (ICCV 2015, Section 6): diagonal patterns (envmatte)",
     captures="qian's row/column backdrops plus cosine backdrops along the diagonals r + c (and/or r - c)",
-    parameters=(K, Parameter("sigma", 0.1, "measurement cost m / 2n of the row and column families", "capture"), O,
+    parameters=(K, SIGMA, O,
                 CANDIDATES, Parameter("diagonals", "diag", "diagonal families: diag (r + c), anti (r - c) or both",
                                       "capture", check_axes),
                 SOLVER, Parameter("threshold", 0.1, "Section 4.3.2's T for the row and column weights (low: a "
-                                  "second region must survive it to be found)", check=check_fraction("threshold")),
+                                  "second region must survive it to be found)", check=check_fraction("threshold"),
+                                  meaning=SECTION_T),
                 LINES, SOLVER_OPTIONS, NOISE_MODEL,
                 Parameter("max_candidates", 256, "candidate texels (rows x columns) per ambiguous pixel",
                           check=check_positive("max_candidates")),

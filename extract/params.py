@@ -77,8 +77,12 @@ K = Parameter("k", 2, "phase regions (1 or even, dividing n; Section 4.1)", "cap
 O = Parameter("o", backdrops.DEFAULT_O, "period offset o in [10, 15] (Section 4.1)", "capture")
 CANDIDATES = Parameter("phase_candidates", phases.CANDIDATES,
                        "valid phase draws among which the best-conditioned is kept (1 = the paper's)", "capture")
+#: What Section 4.3.2's threshold is, whatever default or doc a method gives it (:meth:`Parameter.same_as`).
+SECTION_T = "Section 4.3.2's T: line weights below it, relative to a pixel's largest, are dropped"
 THRESHOLD = Parameter("threshold", weights.PAPER_THRESHOLD,
-                      "T of Section 4.3.2, relative to each pixel's largest line weight", check=_check_threshold)
+                      "T of Section 4.3.2, relative to each pixel's largest line weight", check=_check_threshold,
+                      meaning=SECTION_T)
+SIGMA = Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture")
 LINES = Parameter("max_lines", MAX_LINES, "rows / columns kept per pixel", check=_check_lines)
 
 
@@ -117,3 +121,12 @@ def _check_gamma(value) -> None:
 EBIC_GAMMA = Parameter("ebic_gamma", coherent.GAMMA, "the extended BIC's gamma: a weight stays where it explains "
                        "more than sigma^2 (log M + 2 gamma log J) of the residual, J candidate lines (0: the plain BIC)",
                        check=_check_gamma)
+
+
+def section_threshold(method, options) -> float | None:
+    """The Section 4.3.2 ``T`` a method ran at: ``options``' value of the parameter it declares with that
+    meaning, else that parameter's default (None: the method declares no such threshold)."""
+    for p in method.parameters:
+        if p.meaning == SECTION_T:
+            return float(options.get(p.name, p.default))
+    return None

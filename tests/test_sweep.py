@@ -33,7 +33,10 @@ def test_grid_skips_and_results(tmp_path):
     status = {(r["method"], r["k"], r["sigma_requested"]): (r["status"], r["reason"]) for r in rows}
     assert status[("qian", 2, 0.25)][0] == "ok"
     assert "1 or even" in status[("qian", 3, 0.5)][1]
-    assert status[("dft", 2, 0.25)][0] == "ok" and "one run per" in status[("dft", 2, 0.5)][1]
+    # dft takes no sigma: its rows say so (None), and the second is the first again
+    dft = [r for r in rows if r["method"] == "dft" and r["k"] == 2]
+    assert [r["status"] for r in dft] == ["ok", "skipped"] and "takes no sigma" in dft[1]["reason"]
+    assert all(r["sigma_requested"] is None or r["sigma_requested"] != r["sigma_requested"] for r in dft)
     ok = [r for r in rows if r["status"] == "ok"]
     for r in ok:
         assert r["mse"] > 0 and r["m"] > 0 and r["extract_seconds"] > 0 and r["simulate_seconds"] > 0
