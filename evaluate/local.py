@@ -31,7 +31,8 @@ def run_local(todo, settings, mode, cache, versions, progress, workers: int | No
         done.append(row)
         rank.append(seen.get(key, 0))  # the run's place among its truth's runs
         seen[key] = rank[-1] + 1
-    workers = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     # each truth's first run early: its oracle, computed once on disk, is then ready for the runs after it;
     # the runs not extracted have nothing to score
     order = [i for i in sorted(range(len(done)), key=rank.__getitem__) if done[i]["status"] == "ok"]

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from envmatte.errors import AssumptionError
 from envmatte.extract.methods import get_method
+from envmatte.extract.stream import check_workers
 
 from .cache import code_digest, digest, git_commit, stage, versions, write_json
 from .grid import (  # noqa: F401
@@ -223,6 +224,8 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
     Path
         ``OUT/results.parquet`` (read it with :func:`read_results`).
     """
+    if workers is not None:
+        check_workers(workers)  # before any run starts
     out, settings = Path(out), dict(sweep.settings)
     mode = settings.pop("mode", "transport")
     cache, vers = _cache_dirs(out), versions()

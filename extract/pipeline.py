@@ -17,7 +17,7 @@ from envmatte.simulate.acquisition import Acquisition, open_acquisition
 from . import mask as mask_mod
 from .matte import EnvironmentMatte
 from .methods import get_method
-from .stream import BATCH, compute_mask
+from .stream import BATCH, check_workers, compute_mask
 
 
 def foreground(acq: Acquisition, mask: str | np.ndarray = "stripes",
@@ -84,6 +84,8 @@ def extract(acquisition, method: str = "qian", mask: str | np.ndarray = "stripes
     t_start = time.perf_counter()
     acq = acquisition if isinstance(acquisition, Acquisition) else open_acquisition(acquisition)
     entry = get_method(method)
+    if workers is not None:
+        check_workers(workers)  # before any work: a bad count is the caller's mistake, not a run's failure
     options = entry.options(params)
     entry.needs(acq)
     fg = foreground(acq, mask, mask_threshold)

@@ -106,6 +106,14 @@ def _forked_call(sig, px, with_pixels: bool):
     return _FORKED_SOLVE(sig, px) if with_pixels else _FORKED_SOLVE(sig)
 
 
+def check_workers(workers) -> int:
+    """``workers`` as a count of cores (a positive integer), or a ValueError naming it."""
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        msg = f"workers must be a positive integer (cores to work on), got {workers!r}"
+        raise ValueError(msg)
+    return int(workers)
+
+
 def _executor(workers: int, processes: bool, solve):
     """Threads, or forked processes for a solver that holds the GIL (where the platform can fork)."""
     if processes and workers > 1 and "fork" in multiprocessing.get_all_start_methods():
@@ -156,7 +164,7 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
     F = np.zeros((h, w, c), np.float32)
     rho = np.zeros((h, w, c), np.float32)
     pixels, futures, pending, pending_px = [], [], [], []
-    workers = max(1, os.cpu_count() or 1) if workers is None else max(1, int(workers))
+    workers = max(1, os.cpu_count() or 1) if workers is None else check_workers(workers)
     total = int(fg.sum())
     # enough batches to keep every worker busy to the end (the last batch's time is the idle tail of the others;
     # measured at the paper's scale, qian, two threads: 34.1 s solving in batches of 4096, 31.3 in 2048, 31.0 in

@@ -56,3 +56,16 @@ def test_the_oracles_T_is_the_declared_section_threshold():
     assert section_threshold(get_method("qian-diagonal"), {}) == 0.1
     assert section_threshold(get_method("duan"), {"threshold": 0.1}) is None
     assert section_threshold(get_method("peers"), {"threshold": 0.02}) is None
+
+
+def test_a_count_of_no_cores_is_refused(tmp_path):
+    from envmatte.evaluate.sweep import run_sweep
+    from envmatte.extract.stream import check_workers
+
+    s = g.load_sweep(_sweep(tmp_path, '[grid]\nmethod = ["qian"]\n'))
+    with pytest.raises(ValueError, match="workers must be a positive integer.*got 0"):
+        run_sweep(s, tmp_path / "out", progress=False, workers=0)
+    assert not (tmp_path / "out").exists()  # refused before any work
+    assert check_workers(3) == 3
+    with pytest.raises(ValueError, match="got True"):
+        check_workers(True)
