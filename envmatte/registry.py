@@ -30,7 +30,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import RegistryError
+from .errors import RegistryError, unknown
 
 #: Where a parameter acts: on the backdrops captured, or only on the extraction.
 STAGES = ("capture", "extract")
@@ -41,7 +41,8 @@ def lookup(registry: Mapping, name: str, what: str):
     try:
         return registry[name]
     except (KeyError, TypeError):  # TypeError: not even a name (a list from a file, say)
-        msg = f"unknown {what} {name!r}; known: {sorted(registry)}"
+        said = unknown([name], registry) if isinstance(name, str) else repr(name)
+        msg = f"unknown {what} {said}; known: {sorted(registry)}"
         raise RegistryError(msg) from None
 
 
@@ -245,6 +246,11 @@ class Method:
         ``load()`` readies what its extraction runs on once per process (compiled kernels: numba's
         start-up, 0.3-0.5 s); :func:`extract.pipeline.extract` times it apart from the solve
         (``meta['seconds']['load']``), so the solve's time is the pixels' own.
+    marginals : bool
+        Its mattes hold every pixel's row and column weights (``W_row``, ``W_col``, Eq. (4)): it can be
+        the base a method refining those marginals starts from (``qian-diagonal``'s ``base``).
+    panels : tuple of str
+        Report panels its runs feed (``'two-region'``: a run beside its base's, :mod:`evaluate.two_region`).
     """
 
     name: str
@@ -257,6 +263,8 @@ class Method:
     assumes: str = ""
     refine: Callable | None = field(default=None, compare=False)
     load: Callable | None = field(default=None, compare=False)
+    marginals: bool = False
+    panels: tuple = ()
 
     @property
     def adaptive(self) -> bool:

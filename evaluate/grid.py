@@ -41,6 +41,7 @@ DFT method, which takes no ``sigma``, asked for several).
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import tomllib
 from dataclasses import dataclass, field
@@ -48,10 +49,10 @@ from pathlib import Path
 
 from envmatte.errors import EnvmatteError
 from envmatte.errors import unknown as unknown_names
-from envmatte.extract.methods import METHODS, get_method
+from envmatte.extract.methods import DEFAULT_METHOD, METHODS, get_method
 
 #: Every run has these keys (their defaults here); the other grid keys are method parameters.
-RUN_DEFAULTS = {"scene": ["sphere"], "method": ["qian"], "seed": [0], "noise": [0.0], "gamma": ["scene"],
+RUN_DEFAULTS = {"scene": ["sphere"], "method": [DEFAULT_METHOD], "seed": [0], "noise": [0.0], "gamma": ["scene"],
                 "precompensate": ["scene"], "dispersion": [True], "channels": ["scene"]}
 #: Grid keys that change the scene itself (passed to ``Scene.override``), and their meaning.
 VARIANT_KEYS = {
@@ -142,8 +143,10 @@ def _check_params(path, bare: dict, per_method: dict, methods: dict) -> None:
         if len(groups) > 1:
             said = "; ".join(f"{', '.join(n for n, _ in g)}: {g[0][1].doc} (default {g[0][1].default!r})"
                              for g in groups)
+            name = groups[-1][0][0]
+            table = name if name.replace("-", "").replace("_", "").isalnum() else json.dumps(name)  # TOML's quoting
             msg = (f"sweep {path}: grid key {key!r} means different things to its methods ({said}); give each "
-                   f"method its own in a [grid.METHOD] table, e.g. [grid.{groups[-1][0][0]}] {key} = [...]")
+                   f"method its own in a [grid.METHOD] table, e.g. [grid.{table}] {key} = [...]")
             raise SweepError(msg)
 
 

@@ -18,12 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
+from envmatte.errors import EnvmatteError
+from envmatte.extract.methods import get_method
+
 from .cache import digest, stage, write_json
 from .ghosts import ghost_weights
 from .separability import regions
 
 #: Keys two runs must share to be compared: one transport (scene, seed, variants) and the same row and
 #: column frames (k, sigma).
+#: The report panel this module draws (a method feeds it by naming it in ``Method.panels``).
+PANEL = "two-region"
 SAME = ("scene", "seed", "noise", "gamma", "precompensate", "dispersion", "channels", "k", "sigma_requested")
 
 
@@ -121,13 +126,27 @@ def panel_key(base: dict, diagonal: dict) -> str:
     return digest({"two_region": [base["matte"], diagonal["matte"], diagonal["acquisition"]]})
 
 
+def _feeds(name: str) -> bool:
+    """Whether a run's method declares the two-region panel (``Method.panels``)."""
+    try:
+        return PANEL in get_method(name).panels
+    except EnvmatteError:
+        return False
+
+
+def _base(run: dict) -> str:
+    """The method a panel run refined: its row's ``base``, else its method's default ``base``."""
+    return run.get("base") or next(p.default for p in get_method(run["method"]).parameters if p.name == "base")
+
+
 def panel_pairs(rows: list[dict]) -> list[tuple[dict, dict]]:
-    """``(base run, qian-diagonal run)`` for every ``qian-diagonal`` run whose base method ran on the same
-    scene, variant, ``k`` and ``sigma`` (the row and column frames ``qian-diagonal`` shows too)."""
+    """``(base run, run)`` for every run of a method that declares the two-region panel (``qian-diagonal``)
+    whose base method ran on the same scene, variant, ``k`` and ``sigma`` (the row and column frames the
+    refining method shows too)."""
     ok = [r for r in rows if r and r.get("status") == "ok" and r.get("matte")]
     out = []
-    for d in (r for r in ok if r["method"] == "qian-diagonal"):
-        base = d.get("base") or "qian"
+    for d in (r for r in ok if _feeds(r["method"])):
+        base = _base(d)
         same = [r for r in ok if r["method"] == base and all(str(r.get(k)) == str(d.get(k)) for k in SAME)]
         if same:
             out.append((same[0], d))

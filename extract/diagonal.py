@@ -51,11 +51,6 @@ def diagonal_plan(n: int, seed: int = 0, k: int = 2, sigma: float = 0.1, o: int 
                      diagonals=DIAGONAL_AXES[diagonals])
 
 
-def check_base(v):
-    if v not in ("qian", "qian-coherent"):
-        raise ValueError(f"base must be 'qian' or 'qian-coherent', got {v!r}")
-
-
 def check_refit(v):
     if v not in ("cells", "texels"):
         raise ValueError(f"refit must be 'cells' or 'texels', got {v!r}")

@@ -27,6 +27,7 @@ import inspect
 
 import numpy as np
 
+from envmatte.errors import EnvmatteError
 from envmatte.registry import Method, Parameter, Registry
 from envmatte.simulate import backdrops, phases
 from envmatte.simulate.plan import (make_block_plan, make_haar_plan, make_plan, make_ramp_plan, make_stripe_plan,
@@ -36,7 +37,7 @@ from .cells import CELLS
 from .chuang import extract_gaussians, sweep_frames
 from .chuang_single import extract_single, ramp_frame
 from .coherent import GAMMA, extract_coherent
-from .diagonal import check_axes, check_base, check_refit, diagonal_plan, extract_diagonal, frame_profiles
+from .diagonal import check_axes, check_refit, diagonal_plan, extract_diagonal, frame_profiles
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
 from .peers import extract_wavelets, haar_frames
@@ -112,14 +113,14 @@ QIAN = Method(
                 SOLVER, THRESHOLD, LINES, SOLVER_OPTIONS, NOISE_MODEL),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian"), extract=_qian,
     assumes="row times column (separable) transport, each sparse in frequency; k phase regions",
-    load=load_kernels)
+    load=load_kernels, marginals=True)
 
 DFT = Method(
     name="dft", paper="Zhu & Yang, Pacific Graphics 2004 (frequency-based environment matting)",
     captures="cosine row/column backdrops, every one of the period's N frame ids per family and phase setting",
     parameters=(K, O, CANDIDATES, THRESHOLD, LINES),
     plan=_dft_plan, needs=lambda acq: check_families(acq, complete=True, method="dft"), extract=_dft,
-    assumes="row times column (separable) transport; every frame captured")
+    assumes="row times column (separable) transport; every frame captured", marginals=True)
 
 
 def _coherent(acq, fg, *, max_lines, noise_model, ebic_gamma=GAMMA, progress=True, workers=None,
@@ -139,7 +140,8 @@ QIAN_COHERENT = Method(
     parameters=(K, SIGMA, O, CANDIDATES,
                 LINES, NOISE_MODEL, EBIC_GAMMA),
     plan=_qian_plan, needs=lambda acq: check_families(acq, method="qian-coherent"), extract=_coherent,
-    assumes="row times column (separable) transport, non-negative and sparse, continuing the neighbours'")
+    assumes="row times column (separable) transport, non-negative and sparse, continuing the neighbours'",
+    marginals=True)
 
 
 def frames_needed(*checks):
@@ -254,14 +256,31 @@ PEERS = Method(
     assumes="a sparse Haar wavelet transport, piecewise constant on the finest cells measured (adaptive)",
     refine=refine_haar)
 
+def check_base(name) -> None:
+    """A base for ``qian-diagonal``: a method whose mattes hold row and column weights (``Method.marginals``)."""
+    try:
+        entry = get_method(name)
+    except EnvmatteError as err:
+        raise ValueError(f"base: {err}") from err
+    if not entry.marginals:
+        bases = ", ".join(n for n in METHODS if METHODS.lookup(n).marginals)
+        msg = f"base {name!r} gives no row and column weights to start from; bases: {bases}"
+        raise ValueError(msg)
+
+
 def _diagonal(acq, fg, *, base, max_candidates, max_boxes, cells, refit, progress=True, workers=None, batch=None,
               **qian_options):
-    run = {"progress": progress, "workers": workers, "batch": batch}
-    if base == "qian-coherent":  # its supports, not qian's solver and threshold
-        base = _coherent(acq, fg, max_lines=qian_options["max_lines"], noise_model=qian_options["noise_model"], **run)
-    else:
-        base = _qian(acq, fg, **run, **qian_options)
-    return extract_diagonal(acq, fg, base, max_candidates=max_candidates, max_boxes=max_boxes, cells=cells,
+    """The base method's marginals (with the options it declares alike: the rest at its own defaults), then
+    the diagonal refit of :func:`extract_diagonal`."""
+    entry = get_method(base)
+    entry.needs(acq)
+    if entry.load is not None:
+        entry.load()
+    ours = {p.name: p for p in QIAN_DIAGONAL.parameters}
+    given = {p.name: qian_options[p.name] for p in entry.parameters
+             if p.stage == "extract" and p.name in qian_options and ours[p.name].same_as(p)}
+    marginals = entry.extract(acq, fg, progress=progress, workers=workers, batch=batch, **entry.options(given))
+    return extract_diagonal(acq, fg, marginals, max_candidates=max_candidates, max_boxes=max_boxes, cells=cells,
                             refit=refit, progress=progress, workers=workers, batch=batch)
 
 
@@ -282,19 +301,23 @@ QIAN_DIAGONAL = Method(
                           check=check_positive("cells")),
                 Parameter("refit", "cells", "the ambiguous pixels: cells like the others, or texels (the first "
                           "version)", check=check_refit),
-                Parameter("base", "qian", "row and column weights from: qian or qian-coherent",
-                          check=check_base)),
+                Parameter("base", "qian", "the method whose row and column weights it starts from (any with "
+                          "marginals: qian, qian-coherent, dft, or a plug-in)", check=check_base)),
     plan=diagonal_plan,
     needs=lambda acq: (check_families(acq, method="qian-diagonal"), frame_profiles(acq.entries, int(acq.manifest["n"]))),
     extract=_diagonal,
     assumes="qian's marginals; a pixel's transport is its product with weight moved between q x q cells "
             "(refit = texels: a pixel whose rows and columns both split, any non-negative texel set on their "
             "cross product)",
-    load=load_kernels)
+    load=load_kernels, panels=("two-region",))
 
-METHODS = Registry("method", {"qian": QIAN, "qian-coherent": QIAN_COHERENT, "qian-diagonal": QIAN_DIAGONAL, "dft": DFT, "duan": DUAN, "zongker": ZONGKER, "graycode": GRAYCODE,
-                              "chuang": CHUANG, "chuang-single": CHUANG_SINGLE, "peers": PEERS},
+METHODS = Registry("method", {m.name: m for m in (QIAN, QIAN_COHERENT, QIAN_DIAGONAL, DFT, DUAN, ZONGKER, GRAYCODE,
+                                                   CHUANG, CHUANG_SINGLE, PEERS)},
                    group="envmatte.methods", kind=Method)
+
+
+#: The method a command runs when none is named: the paper's.
+DEFAULT_METHOD = QIAN.name
 
 
 def get_method(name: str) -> Method:

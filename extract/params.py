@@ -73,7 +73,8 @@ def _check_options(value) -> None:
 
 
 #: Parameters the frequency methods share.
-K = Parameter("k", 2, "phase regions (1 or even, dividing n; Section 4.1)", "capture")
+K = Parameter("k", 2, "phase regions (1 or even, dividing n; Section 4.1)", "capture",
+              meaning="k of Section 4.1: phase regions, each frequency reused with k phases")
 O = Parameter("o", backdrops.DEFAULT_O, "period offset o in [10, 15] (Section 4.1)", "capture")
 CANDIDATES = Parameter("phase_candidates", phases.CANDIDATES,
                        "valid phase draws among which the best-conditioned is kept (1 = the paper's)", "capture")
@@ -82,7 +83,8 @@ SECTION_T = "Section 4.3.2's T: line weights below it, relative to a pixel's lar
 THRESHOLD = Parameter("threshold", weights.PAPER_THRESHOLD,
                       "T of Section 4.3.2, relative to each pixel's largest line weight", check=_check_threshold,
                       meaning=SECTION_T)
-SIGMA = Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture")
+SIGMA = Parameter("sigma", 0.1, "measurement cost m / 2n (Section 5.1)", "capture",
+                  meaning="sigma of Section 5.1: the measurement cost m / 2n")
 LINES = Parameter("max_lines", MAX_LINES, "rows / columns kept per pixel", check=_check_lines)
 
 

@@ -16,7 +16,7 @@ from envmatte.simulate.acquisition import Acquisition, open_acquisition
 
 from . import mask as mask_mod
 from .matte import EnvironmentMatte
-from .methods import get_method
+from .methods import DEFAULT_METHOD, get_method
 from .stream import BATCH, check_workers, compute_mask
 
 
@@ -38,7 +38,7 @@ def foreground(acq: Acquisition, mask: str | np.ndarray = "stripes",
     return fg
 
 
-def extract(acquisition, method: str = "qian", mask: str | np.ndarray = "stripes",
+def extract(acquisition, method: str = DEFAULT_METHOD, mask: str | np.ndarray = "stripes",
             mask_threshold: float = mask_mod.MASK_THRESHOLD, progress: bool = True, workers: int | None = None,
             batch: int = BATCH, **params) -> EnvironmentMatte:
     """Extract an environment matte from an acquisition.

@@ -1,10 +1,13 @@
 """Diagonal frequency families (issue 14's backdrops): planned, composed exactly, validated, and ignored by the
 row-and-column methods."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from envmatte.errors import AcquisitionError
 from envmatte.extract.pipeline import extract
 from envmatte.simulate import backdrops, compose
 from envmatte.simulate.acquisition import open_acquisition
@@ -98,5 +101,26 @@ def test_qian_diagonal_on_coherent_supports(tmp_path, rng):
     path = composed_acquisition(tmp_path / "a", p.frames, N, T, np.full(6, 0.02), width=6)
     d = extract(path, method="qian-diagonal", mask="all", base="qian-coherent", progress=False)
     np.testing.assert_allclose(d.transport().toarray()[d.pixels], T.toarray(), atol=1e-4)
-    with pytest.raises(ValueError, match="base must be"):
+    with pytest.raises(ValueError, match="base 'duan' gives no row and column weights.*bases: qian"):
+        extract(path, method="qian-diagonal", mask="all", base="duan", progress=False)
+    # a base is any method with marginals, its own needs checked: dft wants every frame
+    with pytest.raises(AcquisitionError, match="method 'dft' needs all N"):
         extract(path, method="qian-diagonal", mask="all", base="dft", progress=False)
+
+
+def test_a_plug_in_method_serves_as_the_base(tmp_path, rng):
+    """``tests/plugins/lstsq_method.py`` declares ``marginals``: qian-diagonal starts from its weights (given
+    its Section 4.3.2 T, which it declares by meaning) and resolves the two-spot pixels as from qian's."""
+    from envmatte.extract.methods import get_method
+
+    plugin = str(Path(__file__).parent / "plugins" / "lstsq_method.py") + ":METHOD"
+    method = get_method("qian-diagonal")
+    p = method.plan(N, 0, **method.capture_args({"sigma": 1.0}))
+    T, _ = two_spot_transport(6, N, rng)
+    path = composed_acquisition(tmp_path / "a", p.frames, N, T, np.full(6, 0.02), width=6)
+    d = extract(path, method="qian-diagonal", mask="all", base=plugin, progress=False)
+    ref = extract(path, method="qian-diagonal", mask="all", progress=False)
+    assert d.meta["base"] == plugin
+    got, want = d.transport().toarray()[d.pixels], ref.transport().toarray()[ref.pixels]
+    np.testing.assert_allclose(got, want, atol=1e-4)
+    np.testing.assert_allclose(got, T.toarray(), atol=1e-3)

@@ -121,3 +121,25 @@ def test_the_wheel_installs_one_top_level_package(tmp_path):
         assert want in names, want
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "envmatte = envmatte.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
+
+
+def _method_names() -> set:
+    from envmatte.extract.methods import METHODS
+
+    return set(METHODS)
+
+
+def test_only_the_registry_knows_the_methods_names():
+    """No source file outside the method registry (``extract/methods.py``) compares with, defaults to or
+    lists a built-in method's name as a string of its own: everything else asks the registry (what a
+    method captures, takes, needs, gives as a base, feeds in the report). Names inside longer strings
+    (messages, docstrings) are words, not branches."""
+    names = _method_names()
+    found = []
+    for path, module in sources():
+        if module == "envmatte.extract.methods":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Constant) and node.value in names:
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {node.value!r}")
+    assert not found, "method names written outside the registry:\n" + "\n".join(found)

@@ -69,7 +69,7 @@ def test_simulate_captures_what_the_method_needs(tmp_path, capsys):
     assert "takes no solver" in capsys.readouterr().err
     assert cli.main(["simulate", *base, "-o", str(tmp_path / "z"), "--method", "zongkr"]) == 2
     known = "['chuang', 'chuang-single', 'dft', 'duan', 'graycode', 'peers', 'qian', 'qian-coherent', 'qian-diagonal', 'zongker']"
-    assert f"unknown method 'zongkr'; known: {known}" in capsys.readouterr().err
+    assert f"unknown method 'zongkr' (did you mean 'zongker'?); known: {known}" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
 
 
@@ -101,9 +101,11 @@ def test_a_method_from_a_file_runs_through_a_sweep(tmp_path):
     (tmp_path / "s.toml").write_text(text)
     assert cli.main(["sweep", str(tmp_path / "s.toml"), "-o", str(tmp_path / "out"), "-q"]) == 0
     rows = sw.read_results(tmp_path / "out")
-    by = {(r["method"], r["sigma_requested"]): r for r in rows}
-    assert by[("dft", full)]["status"] == "ok" and by[(ref, full)]["status"] == "ok"
-    assert by[("dft", 0.1)]["status"] == "skipped"  # the DFT method takes no sigma: one run
+    by = {(r["method"], r["sigma_requested"]): r for r in rows if r["method"] == ref}
+    dft = [r for r in rows if r["method"] == "dft"]
+    by[("dft", full)] = dft[0]
+    assert dft[0]["status"] == "ok" and by[(ref, full)]["status"] == "ok"
+    assert dft[1]["status"] == "skipped"  # the DFT method takes no sigma: one run
     assert "lstsq needs M >= 2n/k = 32" in by[(ref, 0.1)]["reason"]  # its own plan refuses too few frames
     # with every frame the band's columns are orthogonal: least squares is the DFT, the same matte and score
     assert by[(ref, full)]["mse"] == pytest.approx(by[("dft", full)]["mse"], rel=1e-6)
@@ -113,9 +115,10 @@ def test_a_method_from_a_file_runs_through_a_sweep(tmp_path):
     # the plug-in's code is part of its cache key: an edit redoes its matte, not the shared acquisition
     plugin.write_text(plugin.read_text() + "\n# edited\n")
     assert cli.main(["sweep", str(tmp_path / "s.toml"), "-o", str(tmp_path / "out"), "-q"]) == 0
-    again = {(r["method"], r["sigma_requested"]): r for r in sw.read_results(tmp_path / "out")}
+    rows = sw.read_results(tmp_path / "out")
+    again = {(r["method"], r["sigma_requested"]): r for r in rows if r["method"] == ref}
     assert again[(ref, full)]["matte"] != by[(ref, full)]["matte"]
-    assert again[("dft", full)]["matte"] == by[("dft", full)]["matte"]
+    assert next(r for r in rows if r["method"] == "dft")["matte"] == by[("dft", full)]["matte"]
     assert again[(ref, full)]["acquisition"] == by[(ref, full)]["acquisition"]
 
 

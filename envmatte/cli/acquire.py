@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from envmatte.extract.methods import METHODS, get_method
+from envmatte.extract.methods import DEFAULT_METHOD, METHODS, get_method
 from envmatte.simulate.acquisition import open_acquisition
 from envmatte.simulate.scene import list_scenes, load_scene
 
@@ -91,7 +91,7 @@ def register(sub) -> None:
     p = sub.add_parser("simulate", help="simulate an acquisition of a scene")
     p.add_argument("scene", help="built-in scene name or path to a scene .toml file")
     p.add_argument("-o", "--output", required=True, help="acquisition directory to write")
-    p.add_argument("--method", default="qian",
+    p.add_argument("--method", default=DEFAULT_METHOD,
                    help="capture the backdrops this method needs (envmatte methods; default qian)")
     p.add_argument("--k", type=int, help="phase regions (1 or even)")
     p.add_argument("--sigma", type=float, help="measurement cost m / 2n (methods that take it)")

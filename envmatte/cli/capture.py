@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import warnings
 
-from envmatte.extract.methods import get_method
+from envmatte.extract.methods import DEFAULT_METHOD, get_method
 
 from .acquire import _gamma
 
@@ -62,7 +62,7 @@ def _import(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("backdrops", help="write a method's backdrops as image files and a slideshow for a real monitor")
     p.add_argument("-o", "--output", required=True, help="folder to write (manifest.json, slideshow.html, images)")
-    p.add_argument("--method", default="qian", help="whose backdrops (envmatte methods; default qian)")
+    p.add_argument("--method", default=DEFAULT_METHOD, help=f"whose backdrops (envmatte methods; default {DEFAULT_METHOD})")
     p.add_argument("--n", type=int, default=1024, help="backdrop resolution: monitor pixels per side (default 1024)")
     p.add_argument("--k", type=int, help="phase regions (methods that take it)")
     p.add_argument("--sigma", type=float, help="measurement cost m / 2n (methods that take it)")

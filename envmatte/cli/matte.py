@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from envmatte.extract.mask import MASK_THRESHOLD
-from envmatte.extract.methods import get_method
+from envmatte.extract.methods import DEFAULT_METHOD, get_method
 from envmatte.extract.weights import PAPER_THRESHOLD
 
 
@@ -87,7 +87,7 @@ def register(sub) -> None:
     p = sub.add_parser("extract", help="extract an environment matte from an acquisition")
     p.add_argument("acquisition", help="acquisition directory")
     p.add_argument("-o", "--output", required=True, help="matte to write (a .zarr directory)")
-    p.add_argument("--method", default="qian",
+    p.add_argument("--method", default=DEFAULT_METHOD,
                    help="a method of envmatte methods, or module:ATTR / file.py:ATTR (default qian)")
     p.add_argument("--solver", help="solver of Eq. (3) for qian: dgs (default), fista, spgl1")
     p.add_argument("--threshold", type=float,

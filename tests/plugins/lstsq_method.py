@@ -19,11 +19,14 @@ coefficients, which the tests check.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from envmatte.errors import AcquisitionError
 from envmatte.extract.frequency import check_families, extract_lines
 from envmatte.extract.operators import FrequencyOperator
+from envmatte.extract.params import SECTION_T, SIGMA, K
 from envmatte.extract.solvers.common import lstsq_support
 from envmatte.registry import Method, Parameter
 from envmatte.simulate.plan import make_plan
@@ -60,8 +63,11 @@ def extract(acq, fg, *, threshold, progress=True, workers=None, batch=None):
 METHOD = Method(
     name="lstsq", paper="(an example plug-in: Eq. (3) by least squares)",
     captures="the paper's cosine row/column backdrops, at least 2n/k frame ids per family",
-    parameters=(Parameter("k", 2, "phase regions", "capture"),
-                Parameter("sigma", 1.0, "measurement cost m / 2n", "capture"),
-                Parameter("threshold", 0.5, "T of Section 4.3.2")),
+    # the paper's k and sigma (declared by meaning, so a sweep's bare k and sigma reach it and qian alike;
+    # its own sigma default: every frame)
+    parameters=(K, dataclasses.replace(SIGMA, default=1.0),
+                Parameter("threshold", 0.5, "T of Section 4.3.2", meaning=SECTION_T)),
     plan=plan, needs=needs, extract=extract,
-    assumes="row times column (separable) transport; at least 2n/k frames per family")
+    assumes="row times column (separable) transport; at least 2n/k frames per family",
+    # its mattes hold row and column weights: qian-diagonal may start from them (--param base=...)
+    marginals=True)
