@@ -98,6 +98,10 @@ def _lists(where: str, table: dict) -> None:
 
 def _methods(path, names) -> dict:
     """The grid's methods by name, each looked up now: a typo stops the sweep before any work."""
+    odd = [n for n in names if not isinstance(n, str)]
+    if odd:
+        msg = f"sweep {path}: grid.method lists method names (strings), got {odd[0]!r}"
+        raise SweepError(msg)
     found, bad = {}, []
     for name in dict.fromkeys(names):
         try:
@@ -184,7 +188,7 @@ def load_sweep(path: str | os.PathLike, test: bool = False) -> Sweep:
     settings = dict(data.get("settings", {}))
     if test:
         for key, value in t.get("grid", {}).items():
-            raw[key] = {**raw.get(key, {}), **value} if isinstance(value, dict) else value
+            raw[key] = {**raw[key], **value} if isinstance(value, dict) and isinstance(raw.get(key), dict) else value
         settings.update(t.get("settings", {}))
     per_method = {k: dict(v) for k, v in raw.items() if isinstance(v, dict)}
     grid = {**RUN_DEFAULTS, **{k: v for k, v in raw.items() if not isinstance(v, dict)}}
