@@ -49,8 +49,11 @@ case "${1:-demo}" in
         || echo "could not install chromium; the browser test will be skipped" >&2
     fi
     shift || true
+    # lint first: ruff's findings fail the run before any test (pyproject.toml's [tool.ruff])
+    "$VENV/bin/ruff" check .
     set +e
-    "$VENV/bin/python" -m pytest -q "$@"
+    # over every core (pytest-xdist); each test anywhere a worker is free, a module's fixture built per worker
+    "$VENV/bin/python" -m pytest -q -n auto --dist load "$@"
     rc=$?
     set -e
     # pytest exits 5 when it collected no tests: that is a failure of the suite, say so

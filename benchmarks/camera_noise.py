@@ -7,7 +7,8 @@ shot noise and prints, on the same acquisitions:
   (``phase_candidates = 1``) beside the best-conditioned of 64 valid draws
   (the default): cond(Q), MSE, median source-location error;
 - k = 2 extracted with the noise estimated from the frames (the default), with the simulated sensor's
-  true noise (the simulated sensor table, passed as ``noise_model``) and without a noise stop (``noise_model=None``): the estimate's
+  true noise (the simulated sensor table, passed as ``noise_model``) and without a noise stop
+(``noise_model=None``): the estimate's
   standard deviation at intensity 0.5 beside the true one, extraction seconds and MSE.
 
     .venv/bin/python benchmarks/camera_noise.py [--noise 0.04]
@@ -22,9 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from envmatte.acquisition import phases
+from envmatte.acquisition import store as acquisition
 from envmatte.evaluate.metrics import evaluate
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import acquisition, phases
 from envmatte.simulate.pipeline import simulate
 from envmatte.simulate.scene import load_scene
 

@@ -23,12 +23,13 @@ import argparse
 import time
 
 import numpy as np
+from numba import njit
+from threadpoolctl import threadpool_limits
+
+from envmatte.acquisition.backdrops import period
 from envmatte.extract.operators import FrequencyOperator, band
 from envmatte.extract.solvers import kernels, select
 from envmatte.extract.solvers.common import RIDGE
-from envmatte.simulate.backdrops import period
-from numba import njit
-from threadpoolctl import threadpool_limits
 
 
 @njit

@@ -32,9 +32,9 @@ from threadpoolctl import threadpool_limits
 
 def capture(acq_path: str, problems: Path, every: int = 4) -> None:
     """Extract ``qian`` on one thread, keeping every ``every``-th batch's kernel inputs in ``problems``."""
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.extract.pipeline import extract
     from envmatte.extract.solvers import dgs_compiled
-    from envmatte.simulate.acquisition import open_acquisition
 
     dgs = importlib.import_module("envmatte.extract.solvers.dgs")  # the module, not the function it exports
     real, kept, calls = dgs_compiled.adadgs_pixels, [], [0]
@@ -85,9 +85,9 @@ def summary(seconds: float, out: list) -> str:
 
 
 def compare(out: list, base: list) -> str:
-    same = np.mean(np.concatenate([np.all((a[0] != 0) == (b[0] != 0), axis=1) for a, b in zip(out, base)]))
+    same = np.mean(np.concatenate([np.all((a[0] != 0) == (b[0] != 0), axis=1) for a, b in zip(out, base, strict=True)]))
     rel = np.concatenate([np.abs(a[0] - b[0]).max(1) / np.maximum(np.abs(b[0]).max(1), 1e-300)
-                          for a, b in zip(out, base)])
+                          for a, b in zip(out, base, strict=True)])
     res, rb = np.concatenate([o[1] for o in out]), np.concatenate([o[1] for o in base])
     q = res[rb > 0] / rb[rb > 0]
     return (f"same support on {same:.3%} of problems; relative X difference median {np.median(rel):.1e}, "

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from envmatte.acquisition import store as acquisition
 from envmatte.evaluate.metrics import composite_errors, source_errors
 from envmatte.evaluate.oracle import oracle_matte
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import acquisition
 from envmatte.simulate.pipeline import simulate
 from envmatte.simulate.scene import load_scene
 

@@ -15,10 +15,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from envmatte.acquisition import store as acq
 from envmatte.evaluate.metrics import composite_errors
 from envmatte.evaluate.oracle import oracle_matte
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import acquisition as acq
 from envmatte.simulate.pipeline import simulate
 from envmatte.simulate.scene import load_scene
 

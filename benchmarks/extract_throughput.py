@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from envmatte.simulate import acquisition as acq
-from envmatte.simulate import backdrops, compose, phases, plan
+from envmatte.acquisition import backdrops, compose, phases, plan
+from envmatte.acquisition import store as acq
 from envmatte.simulate.pipeline import simulate
 from envmatte.simulate.scene import load_scene
 

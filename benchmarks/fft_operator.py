@@ -15,9 +15,10 @@ import argparse
 import time
 
 import numpy as np
-from envmatte.extract import operators
-from envmatte.simulate.backdrops import period
 from threadpoolctl import threadpool_limits
+
+from envmatte.acquisition.backdrops import period
+from envmatte.extract import operators
 
 
 def _time(fn, repeats=3):

@@ -16,9 +16,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.extract.methods import get_method
 from envmatte.extract.pipeline import extract
-from envmatte.simulate.acquisition import open_acquisition
 from envmatte.simulate.pipeline import simulate
 from envmatte.simulate.scene import load_scene
 

@@ -32,9 +32,9 @@ DEFAULT = ("qian", "dft")
 
 def child(method: str, acq_path: str, out: str, workers: int | None) -> None:
     """Extract, write and score one matte; print one JSON line (run in a fresh process)."""
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.evaluate.metrics import composite_errors
     from envmatte.extract.pipeline import extract
-    from envmatte.simulate.acquisition import open_acquisition
 
     acq = open_acquisition(acq_path)
     t0 = time.perf_counter()
@@ -135,7 +135,8 @@ def main() -> None:
             base = rows.get("dft", {}).get("solve")
             for name, x in rows.items():
                 ratio = f"{x['solve'] / base:.2f}x" if base else "-"
-                print(f"{r + 1:>5} {name:<14} {x['images']:>6} {x['mask']:7.1f} {x['load']:6.2f} {x['solve']:8.1f} {x['write']:7.1f} "
+                print(f"{r + 1:>5} {name:<14} {x['images']:>6} {x['mask']:7.1f} {x['load']:6.2f} {x['solve']:8.1f} "
+                      f"{x['write']:7.1f} "
                       f"{x['pixels'] / x['solve']:7.0f} {x['peak_gb']:7.2f} {x['mse']:8.5f} {x['low']:8.3f} "
                       f"{x['residual']:8.5f}  {ratio}", flush=True)
 

@@ -17,7 +17,8 @@ import time
 
 import numpy as np
 
-from envmatte.simulate import backdrops, modes, phases, plan
+from envmatte.acquisition import backdrops, phases, plan
+from envmatte.simulate import modes
 from envmatte.simulate.scene import load_scene
 
 
@@ -62,7 +63,8 @@ def main() -> None:
     mse_dd = float(((repeat - out["direct"][..., pick]) ** 2).mean())
     mse_td = float(((out["transport"][..., pick] - out["direct"][..., pick]) ** 2).mean())
     print(f"scene={args.scene} frames={len(entries)} resolution={w}x{h} n={scene.n} spp={args.spp}")
-    print(f"transport mode: {times['transport']:8.2f} s  ({times['transport'] / len(entries) * 1e3:.2f} ms/frame, trace included)")
+    per = times["transport"] / len(entries) * 1e3
+    print(f"transport mode: {times['transport']:8.2f} s  ({per:.2f} ms/frame, trace included)")
     print(f"direct mode:    {times['direct']:8.2f} s  ({times['direct'] / len(entries) * 1e3:.2f} ms/frame)")
     print(f"ratio direct / transport: {times['direct'] / times['transport']:.1f}x (target >= 50x)")
     print(f"agreement: mean |difference| {diff.mean():.4f}, means {out['transport'].mean():.4f} vs {out['direct'].mean():.4f}")

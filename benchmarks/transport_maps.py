@@ -16,9 +16,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from envmatte.acquisition.store import open_acquisition  # noqa: E402
 from envmatte.evaluate.transport_metrics import transport_errors  # noqa: E402
 from envmatte.extract.matte import load_matte  # noqa: E402
-from envmatte.simulate.acquisition import open_acquisition  # noqa: E402
 
 
 def main() -> None:

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from envmatte.acquisition import store as acq_mod
 from envmatte.errors import CaptureError
-from envmatte.simulate import acquisition as acq_mod
 
 from . import checked, photos, response, units
 from .linear import TILE, Linear

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envmatte.simulate import plan as plan_mod
+from envmatte.acquisition import plan as plan_mod
 
 #: A stripe reading this close to half way decides nothing (the pixel sees an edge, or several spots).
 MARGIN = 0.2

@@ -24,7 +24,7 @@ from scipy import ndimage, optimize
 from skimage.measure import ransac
 from skimage.transform import ProjectiveTransform
 
-from envmatte.simulate import plan as plan_mod
+from envmatte.acquisition import plan as plan_mod
 
 from .shift import GRID, GRID_SPAN, affine_fit, fit_shift, image_model, image_offset
 
@@ -277,7 +277,8 @@ def solid_offsets(lin, solid, pattern, known, slides, n):
     their offsets (``known``: filled in as :func:`capture.checked._filled` does), average to the object in
     front of a uniform grey: it shows the
     object as a solid slide does, and its offset from the solid photos' median ties the two frames (``tie``,
-    or None: then no solid photo's offset is used). Most such slides are fine detail whose own offsets are not measured, so the tie is no surer than
+    or None: then no solid photo's offset is used). Most such slides are fine detail whose own offsets are not
+    measured, so the tie is no surer than
     their mean shake (about the shake over the square root of their number).
     """
     out = np.full((len(solid), 2), np.nan)

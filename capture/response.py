@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envmatte.simulate import devices
+from envmatte.acquisition import devices
 
 #: Pixels whose white and black slides differ by less than this (of full scale) say nothing of the response.
 MIN_SPAN = 0.1

@@ -182,7 +182,6 @@ def find_bump(off: np.ndarray) -> tuple[int, int, float, float] | None:
     offsets from its side's median (an axis measured on one side only says nothing of the split). The bump
     happened after the last photo measured before it and by the first measured after.
     """
-    S = len(off)
     ok = np.isfinite(off)
     seen = np.flatnonzero(ok.any(axis=1))
     if len(seen) < 6:

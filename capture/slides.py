@@ -15,7 +15,7 @@ at 6 frames per second, keeping the middle frame of each three).
 
 Pattern values ``v`` in [0, 1] are written as codes ``round(P(v) (2^bits - 1))``,
 ``P`` the inverse of the display's transfer function when one is given (so that
-the monitor emits ``v``; :func:`simulate.devices.show` with pre-compensation)
+the monitor emits ``v``; :func:`acquisition.devices.show` with pre-compensation)
 and the identity otherwise.
 """
 
@@ -29,10 +29,10 @@ import imageio.v3 as iio
 import jinja2
 import numpy as np
 
+from envmatte.acquisition import devices
+from envmatte.acquisition import plan as plan_mod
+from envmatte.acquisition import store as acq_mod
 from envmatte.errors import CaptureError
-from envmatte.simulate import acquisition as acq_mod
-from envmatte.simulate import devices
-from envmatte.simulate import plan as plan_mod
 
 FORMAT = "envmatte-capture"
 VERSION = 1
@@ -175,7 +175,8 @@ def read_capture_manifest(path: str | os.PathLike) -> dict:
         raise CaptureError(f"{path}: not a readable capture manifest ({err})") from None
     if not isinstance(m, dict) or m.get("format") != FORMAT:
         got = m.get("format") if isinstance(m, dict) else type(m).__name__
-        msg = f"{path}: not an envmatte capture manifest (format={got!r}, expected {FORMAT!r}; write one with `envmatte backdrops`)"
+        msg = (f"{path}: not an envmatte capture manifest (format={got!r}, expected {FORMAT!r}; write one with "
+               "`envmatte backdrops`)")
         raise CaptureError(msg)
     if m.get("version") != VERSION:
         raise CaptureError(f"{path}: capture manifest version {m.get('version')!r}, this envmatte reads {VERSION}")

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 #: The packages whose source is part of every cache key: any edit invalidates cached results.
-SOURCE_PACKAGES = ("envmatte.simulate", "envmatte.extract", "envmatte.evaluate")
+SOURCE_PACKAGES = ("envmatte.acquisition", "envmatte.simulate", "envmatte.extract", "envmatte.evaluate")
 
 
 def digest(obj) -> str:

@@ -7,8 +7,8 @@ import io
 import numpy as np
 from PIL import Image
 
-from envmatte.simulate import backdrops
-from envmatte.simulate.preview import to_srgb8
+from envmatte.acquisition import backdrops
+from envmatte.acquisition.preview import to_srgb8
 
 
 def _png(rgb8: np.ndarray) -> bytes:

@@ -19,17 +19,17 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from envmatte.acquisition import backdrops
+from envmatte.acquisition.store import (
+    Acquisition,
+    AcquisitionError,
+    open_acquisition,
+)
 from envmatte.errors import EnvmatteError
 from envmatte.extract.methods import get_method
 from envmatte.extract.params import section_threshold
 from envmatte.extract.separability import ambiguous
 from envmatte.extract.weights import PAPER_THRESHOLD
-from envmatte.simulate import backdrops
-from envmatte.simulate.acquisition import (
-    Acquisition,
-    AcquisitionError,
-    open_acquisition,
-)
 
 from .ghosts import ghost_weights
 from .oracle import oracle_matte
@@ -259,7 +259,8 @@ def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None)
         and ``ambiguous`` (fractions of pixels; :func:`extract.separability.ambiguous`), ``ghost_weight`` and
         ``ghost_pixels`` (the matte's weight where the truth is dark, :mod:`evaluate.ghosts`; its mean and the
         fraction of pixels over 0.1), ``non_separable``, ``ambiguous_precision`` and ``ambiguous_recall`` (the
-        truth's ghost pixels and the flag against them, :func:`evaluate.separability.flag_scores`), ``m``, ``sigma``, ``k`` (per channel, as the paper
+        truth's ghost pixels and the flag against them, :func:`evaluate.separability.flag_scores`), ``m``,
+        ``sigma``, ``k`` (per channel, as the paper
         counts), ``captures`` (times the pattern sequence is shown: once per
         display primary), ``images`` (m x captures), ``acquisition_minutes``
         (images / 120), ``extract_seconds``; with ``lens`` (a Gaussian blur, camera pixels: the capture's lens)

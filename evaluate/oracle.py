@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from envmatte.acquisition.compose import block_sums, marginal_operators
+from envmatte.acquisition.store import Acquisition, open_acquisition
 from envmatte.extract import boxes, cells, weights
 from envmatte.extract.matte import EnvironmentMatte
-from envmatte.simulate.acquisition import Acquisition, open_acquisition
-from envmatte.simulate.compose import block_sums, marginal_operators
 
 
 def _truth(acquisition, mask):

@@ -49,8 +49,8 @@ def _read(path: Path) -> dict:
 
 
 def _write_pair(path: Path, cache: Path, flat: dict, disp: dict) -> None:
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.extract.matte import load_matte
-    from envmatte.simulate.acquisition import open_acquisition
 
     from .images import composite_difference
     from .metrics import colour_errors, composite_errors

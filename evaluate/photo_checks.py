@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import zarr
 
-from envmatte.simulate import plan as plan_mod
-from envmatte.simulate.storage import StoredArray
+from envmatte.acquisition import plan as plan_mod
+from envmatte.acquisition.storage import StoredArray
 
 
 def has_checks(acq) -> bool:

@@ -16,8 +16,9 @@ from envmatte.errors import EnvmatteError
 
 from . import figures
 
-COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "image_mse", "colour_mse", "psnr", "noise_floor_mse", "oracle_mse",
-           "oracle_threshold_mse", "separability_mse", "capture_mse", "mask_iou", "source_error_median_px", "support_coverage", "transport_w1_px",
+COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "image_mse", "colour_mse", "psnr",
+           "noise_floor_mse", "oracle_mse", "oracle_threshold_mse", "separability_mse", "capture_mse", "mask_iou",
+           "source_error_median_px", "support_coverage", "transport_w1_px",
            "transport_far", "misplaced_weight", "ghost_weight", "non_separable", "low_confidence", "ambiguous",
            "acquisition_minutes", "extract_seconds"]
 
@@ -108,7 +109,8 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
         scene_rows = sorted((r for r in ok if r["scene"] == name),
                             key=lambda r: (r["method"], str(r["k"]), r["sigma"], figures.variant_label(r)))
         grid = [{"label": figures.run_label(r),
-                 "detail": f"{r.get('images', r['m'])} images ({r['acquisition_minutes']:.1f} min), extraction {r['extract_seconds']:.2f} s, "
+                 "detail": f"{r.get('images', r['m'])} images ({r['acquisition_minutes']:.1f} min), "
+                           f"extraction {r['extract_seconds']:.2f} s, "
                            f"MSE {r['mse']:.4f}",
                  "composite": f"cache/images/{r['matte']}/composite.png", "error": f"cache/images/{r['matte']}/error.png",
                  "zooms": [f"cache/images/{r['matte']}/zoom{i}.png" for i in range(2)]}

@@ -64,7 +64,7 @@ def flag_scores(matte, truth_ghosts: np.ndarray) -> dict:
 
 def _capture_composites(acq):
     """The traced transport's own composites ``F + T B`` ``(h, w, c)``, one per ground-truth checkerboard."""
-    from envmatte.simulate import backdrops
+    from envmatte.acquisition import backdrops
 
     n = int(acq.manifest["n"])
     h, w, c = acq.shape

@@ -79,13 +79,14 @@ def simulate_stage(scene, plan, method, settings: dict, mode: str, cache: Path, 
     ``reuse``: a finished acquisition with the same :func:`truth_key`, whose
     transport and ground truth are copied instead of traced and rendered again.
     """
-    from envmatte.extract.adaptive import capture
-    from envmatte.simulate.acquisition import open_acquisition
+    from envmatte.acquisition.store import open_acquisition
+    from envmatte.simulate.adaptive import capture
 
     _, acq_dir = acquisition_entry(scene, plan, settings, mode, cache, versions)
     donor = reuse if reuse is not None and (Path(reuse).with_name(Path(reuse).name + ".json")).exists() else None
     with _RENDER_LOCK:
-        seconds, _ = stage(acq_dir, lambda p: capture(scene, p, method, plan, mode=mode, progress=False, reuse=donor),
+        seconds, _ = stage(acq_dir, lambda p: capture(scene, p, plan, method=method.name, refine=method.refine, mode=mode,
+                                                                       progress=False, reuse=donor),
                            lambda p: open_acquisition(p).truth["mask"])
     return seconds
 
@@ -112,11 +113,10 @@ def _check_images(path: Path) -> None:
 def _write_images(path: Path, matte_dir: Path, acq_dir: Path) -> None:
     """The run's truth, composite and error pictures and the pixel inspector's data, written atomically as a
     directory."""
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.extract.matte import load_matte
-    from envmatte.simulate.acquisition import open_acquisition
 
     from .images import run_images
-
     from .inspector import write_inspector
 
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")

@@ -163,8 +163,8 @@ def two_region_panels(rows: list[dict], cache: Path) -> None:
 
 
 def _write(path: Path, cache: Path, base: dict, diag: dict) -> None:
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.extract.matte import load_matte
-    from envmatte.simulate.acquisition import open_acquisition
 
     acq = open_acquisition(cache / "acquisitions" / diag["acquisition"])
     n, (_, w, _) = int(acq.manifest["n"]), acq.shape

@@ -24,15 +24,14 @@ import time
 import warnings
 from pathlib import Path
 
+import rig_battery  # (the script beside this one: its world and its photographer)
 from scipy import ndimage
 
+from envmatte.acquisition import backdrops
+from envmatte.acquisition.store import open_acquisition
 from envmatte.capture.importer import import_capture
 from envmatte.evaluate.metrics import evaluate
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import backdrops
-from envmatte.simulate.acquisition import open_acquisition
-
-import rig_battery  # (the script beside this one: its world and its photographer)
 
 SIGMAS = (0.0, 0.25, 0.5, 0.7, 1.0, 1.5)
 #: Width (px) of the band inside the true mask's edge.

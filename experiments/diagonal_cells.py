@@ -25,12 +25,12 @@ import sys
 import time
 from pathlib import Path
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.evaluate.metrics import evaluate
 from envmatte.evaluate.oracle import cell_oracle_matte
 from envmatte.extract.cells import CELLS
 from envmatte.extract.diagonal import extract_diagonal
 from envmatte.extract.matte import load_matte
-from envmatte.simulate.acquisition import open_acquisition
 
 CLI = str(Path(sys.executable).with_name("envmatte"))
 VARIANTS = {"texels": {"refit": "texels", "cells": 1}, "texels + cells": {"refit": "texels"},

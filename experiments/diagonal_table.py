@@ -33,7 +33,8 @@ def main() -> None:
     for r in rows:
         sigma = r.get("sigma_requested", r["sigma"])
         print(f"| {r['scene']} | {label(r)} | {sigma:g} | {r['images']} | {r['mse']:.5f} | "
-              f"{r['mse'] / r['oracle_mse']:.3f} | {r['oracle_mse']:.5f} | {r['capture_mse']:.5f} | {r['image_mse']:.5f} | {r['ghost_weight']:.3f} | "
+              f"{r['mse'] / r['oracle_mse']:.3f} | {r['oracle_mse']:.5f} | {r['capture_mse']:.5f} | "
+              f"{r['image_mse']:.5f} | {r['ghost_weight']:.3f} | "
               f"{r['transport_w1_px']:.2f} | {r['extract_seconds']:.0f} |")
 
 

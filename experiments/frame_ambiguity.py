@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.evaluate.ambiguity import PAD, pixel_ambiguity
 from envmatte.evaluate.transport_metrics import FAR_PX, marginal_errors, matte_marginals, true_marginals
 from envmatte.extract.coherent import AXES, line_patterns
 from envmatte.extract.families import families
 from envmatte.extract.matte import load_matte
 from envmatte.extract.stream import ambient_frames
-from envmatte.simulate.acquisition import open_acquisition
 
 _SHARED: dict = {}
 

@@ -32,7 +32,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from envmatte.simulate import backdrops, devices  # noqa: E402
+from envmatte.acquisition import backdrops
+from envmatte.simulate import devices  # noqa: E402
 
 
 def alias(freq: int, N: int) -> int:
@@ -89,8 +90,9 @@ def cs_weights(gamma: float, n: int = 128, k: int = 2, sigma: float = 0.4) -> No
 
     import scipy.sparse as sp
 
+    from envmatte.acquisition import compose, plan
+    from envmatte.acquisition import store as acquisition
     from envmatte.extract.pipeline import extract
-    from envmatte.simulate import acquisition, compose, plan
 
     p = plan.make_plan(n, k, sigma, seed=0)
     rows = np.arange(5, n - 5, 7)

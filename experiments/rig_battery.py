@@ -29,8 +29,7 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
-
+from envmatte.acquisition.store import open_acquisition
 from envmatte.capture.importer import import_capture
 from envmatte.capture.slides import read_capture_manifest, write_backdrops
 from envmatte.errors import CaptureError
@@ -38,10 +37,10 @@ from envmatte.evaluate.metrics import evaluate
 from envmatte.extract.methods import get_method
 from envmatte.extract.pipeline import extract
 from envmatte.simulate import modes
-from envmatte.simulate.acquisition import open_acquisition, transports
 from envmatte.simulate.photograph import photograph
 from envmatte.simulate.pipeline import simulate
 from envmatte.simulate.scene import load_scene
+from envmatte.simulate.transport import transports
 
 PARAMS = {"k": 2, "sigma": 0.2}
 GAMMA = 2.2

@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.evaluate.ghosts import ghost_weights
 from envmatte.evaluate.results import read_results
 from envmatte.evaluate.separability import SECOND, flag_scores, truth_ghost_map
 from envmatte.extract.matte import load_matte
 from envmatte.extract.separability import ambiguous
-from envmatte.simulate.acquisition import open_acquisition
 
 
 def main() -> None:

@@ -26,12 +26,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from envmatte.acquisition import plan as plan_mod
+from envmatte.acquisition.store import open_acquisition
 from envmatte.evaluate.transport_metrics import FAR_PX, _normalised, transport_errors, true_marginals, wasserstein_1d
 from envmatte.extract.coherent import fit, line_patterns
 from envmatte.extract.families import families
 from envmatte.extract.matte import load_matte
-from envmatte.simulate import plan as plan_mod
-from envmatte.simulate.acquisition import open_acquisition
 
 #: Planted support sizes.
 SIZES = (1, 4, 8, 16, 20, 24, 28, 32, 40, 48, 64, 96, 128)

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.evaluate.results import read_results
 from envmatte.evaluate.transport_metrics import FAR_PX, marginal_errors, transport_errors, true_marginals
 from envmatte.extract.matte import load_matte
-from envmatte.simulate.acquisition import open_acquisition
 
 
 def trace_spread(a, b, chunk: int = 2048) -> dict:

@@ -14,10 +14,10 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.evaluate.two_region import pixel_panel
 from envmatte.extract.methods import get_method
 from envmatte.extract.pipeline import extract
-from envmatte.simulate.acquisition import open_acquisition
 from envmatte.simulate.pipeline import simulate
 from envmatte.simulate.scene import load_scene
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from envmatte.acquisition import backdrops
 from envmatte.errors import MatteError
-from envmatte.simulate import backdrops
 
 
 def read_image(path) -> np.ndarray:

@@ -3,7 +3,7 @@
 Each pixel's transport is one or two oriented 2-D Gaussians on the backdrop,
 ``W(x) = sum_g a_g N(x; mu_g, Sigma_g)`` with ``sum_g a_g = 1``. Its backdrops
 sweep a Gaussian stripe of std ``w`` across the monitor in four directions
-(``simulate.backdrops.gaussian_stripe``); in front of the stripe at position
+(``acquisition.backdrops.gaussian_stripe``); in front of the stripe at position
 ``s`` along unit direction ``u`` a pixel records ``C = F + rho z`` with
 
     z(s) = sum_g a_g  w / sqrt(w^2 + v_g)  exp(-(s - m_g)^2 / (2 (w^2 + v_g))),
@@ -166,7 +166,7 @@ def jacobian(x: np.ndarray, G: int, u: np.ndarray, s: np.ndarray, w: float) -> n
 
 def _pack(params: np.ndarray) -> np.ndarray:
     x = []
-    for a, mr, mc, srr, src, scc in params:
+    for _, mr, mc, srr, src, scc in params:
         L = np.linalg.cholesky(_nearest_pd(np.array([[srr, src], [src, scc]])))
         x += [mr, mc, np.log(max(L[0, 0] - MIN_STD, 1e-6)), L[1, 0], np.log(max(L[1, 1] - MIN_STD, 1e-6))]
     if len(params) == 2:

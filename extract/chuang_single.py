@@ -8,7 +8,7 @@ backdrop whose colour is distinct at every texel it records
     C - F = rho B(x, y),
 
 three equations in the three unknowns ``rho``, ``x``, ``y``. Our backdrop
-(:func:`simulate.backdrops.colour_ramp`) is linear in the position,
+(:func:`acquisition.backdrops.colour_ramp`) is linear in the position,
 ``B = (x, y, 1 - (x + y) / 2)`` in the display's red, green and blue, so
 
     rho = d_b + (d_r + d_g) / 2,   x = d_r / rho,   y = d_g / rho,   d = C - F.

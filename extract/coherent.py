@@ -37,8 +37,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import nnls
 
-from envmatte.simulate import backdrops
-from envmatte.simulate import plan as plan_mod
+from envmatte.acquisition import backdrops
+from envmatte.acquisition import plan as plan_mod
 
 from . import mask as mask_mod
 from .frequency import empty_lines

@@ -31,11 +31,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import nnls
 
+from envmatte.acquisition import plan as plan_mod
+from envmatte.acquisition.backdrops import DEFAULT_O
+from envmatte.acquisition.phases import CANDIDATES
+from envmatte.acquisition.plan import make_plan
 from envmatte.errors import AcquisitionError
-from envmatte.simulate import plan as plan_mod
-from envmatte.simulate.backdrops import DEFAULT_O
-from envmatte.simulate.phases import CANDIDATES
-from envmatte.simulate.plan import make_plan
 
 from .cells import CELLS, frame_tables, pixel_cells
 from .separability import REL, ambiguous
@@ -46,7 +46,7 @@ DIAGONAL_AXES = {"diag": ("diag",), "anti": ("anti",), "both": ("diag", "anti")}
 
 def diagonal_plan(n: int, seed: int = 0, k: int = 2, sigma: float = 0.1, o: int = DEFAULT_O,
                   phase_candidates: int = CANDIDATES, diagonals: str = "diag"):
-    """``qian``'s plan plus the diagonal families ``diagonals`` names (:func:`simulate.plan.make_plan`)."""
+    """``qian``'s plan plus the diagonal families ``diagonals`` names (:func:`acquisition.plan.make_plan`)."""
     return make_plan(n, k, sigma, seed=seed, o=o, phase_candidates=phase_candidates,
                      diagonals=DIAGONAL_AXES[diagonals])
 
@@ -110,9 +110,9 @@ def fit_texels(y, ri, rw, ci, cw, axes, profiles, n, max_candidates, rel=REL):
     R, C = R.ravel(), C.ravel()
     A = design(R, C, axes, profiles, n)
     w, rnorm = nnls(A, y, maxiter=50 * max(1, len(R)))
-    wr = dict(zip(ri.tolist(), rw.tolist()))
-    wc = dict(zip(ci.tolist(), cw.tolist()))
-    prod = np.array([wr.get(int(r), 0.0) * wc.get(int(c), 0.0) for r, c in zip(R, C)])
+    wr = dict(zip(ri.tolist(), rw.tolist(), strict=True))
+    wc = dict(zip(ci.tolist(), cw.tolist(), strict=True))
+    prod = np.array([wr.get(int(r), 0.0) * wc.get(int(c), 0.0) for r, c in zip(R, C, strict=True)])
     prod *= 1.0 / max(prod.sum(), 1e-300)
     refit = _bic(rnorm**2, len(y), int((w > 0).sum())) < _bic(float(((A @ prod - y) ** 2).sum()), len(y),
                                                               len(rows) + len(cols))

@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from envmatte.acquisition import plan as plan_mod
 from envmatte.errors import AcquisitionError
-from envmatte.simulate import plan as plan_mod
 
 from . import boxes, weights
 from . import mask as mask_mod

@@ -11,8 +11,8 @@ from functools import cached_property
 
 import numpy as np
 
-from envmatte.simulate.acquisition import AcquisitionError
-from envmatte.simulate.phases import check_phase_settings, phase_matrix
+from envmatte.acquisition.phases import check_phase_settings, phase_matrix
+from envmatte.acquisition.store import AcquisitionError
 
 from .operators import FrequencyOperator
 

@@ -210,8 +210,7 @@ class EnvironmentMatte:
         if not hit.size:
             return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
         p = hit[0]
-        ri, rw = self.row_index[p, channel], self.row_weight[p, channel]
-        ci, cw = self.col_index[p, channel], self.col_weight[p, channel]
+        ri, ci = self.row_index[p, channel], self.col_index[p, channel]
         r, c = np.meshgrid(ri[ri >= 0], ci[ci >= 0], indexing="ij")
         wgt = self.pair_weights(slice(p, p + 1), channel)[0][np.ix_(ri >= 0, ci >= 0)]
         _, tex, bw = boxes.texels(self.box_index[p:p + 1, channel], self.box_weight[p:p + 1, channel], self.n)
@@ -240,7 +239,7 @@ class EnvironmentMatte:
         if path.exists() and not overwrite:
             msg = f"{path} already exists; pass --overwrite to replace it"
             raise FileExistsError(msg)
-        from envmatte.simulate.acquisition import staged
+        from envmatte.acquisition.store import staged
 
         # the old matte is moved aside, not deleted, until the new one is in place; a failure (a full disk)
         # leaves nothing behind and the old matte as it was

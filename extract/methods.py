@@ -27,11 +27,17 @@ import inspect
 
 import numpy as np
 
+from envmatte.acquisition import backdrops, phases
+from envmatte.acquisition.plan import (
+    make_block_plan,
+    make_haar_plan,
+    make_plan,
+    make_ramp_plan,
+    make_stripe_plan,
+    make_sweep_plan,
+)
 from envmatte.errors import EnvmatteError
 from envmatte.registry import Method, Parameter, Registry
-from envmatte.simulate import backdrops, phases
-from envmatte.simulate.plan import (make_block_plan, make_haar_plan, make_plan, make_ramp_plan, make_stripe_plan,
-                                    make_sweep_plan)
 
 from .cells import CELLS
 from .chuang import extract_gaussians, sweep_frames
@@ -40,10 +46,25 @@ from .coherent import GAMMA, extract_coherent
 from .diagonal import check_axes, check_refit, diagonal_plan, extract_diagonal, frame_profiles
 from .duan import block_families, extract_blocks
 from .frequency import check_families, extract_lines
+from .params import (
+    CANDIDATES,
+    EBIC_GAMMA,
+    LINES,
+    NOISE_MODEL,
+    SECTION_T,
+    SIGMA,
+    SOLVER,
+    SOLVER_OPTIONS,
+    THRESHOLD,
+    K,
+    O,
+    check_fraction,
+    check_positive,
+    noise_stop,
+    sensor_model,
+)
 from .peers import extract_wavelets, haar_frames
 from .peers import refine as refine_haar
-from .params import (CANDIDATES, EBIC_GAMMA, LINES, NOISE_MODEL, SECTION_T, SIGMA, SOLVER, SOLVER_OPTIONS,
-                     THRESHOLD, K, O, check_fraction, check_positive, noise_stop, sensor_model)
 from .solvers import SOLVERS
 from .solvers.dgs import load_kernels
 from .stream import ambient_frames

@@ -39,9 +39,9 @@ from scipy import ndimage
 from scipy.optimize import nnls
 from scipy.special import bdtr
 
+from envmatte.acquisition import devices
+from envmatte.acquisition import plan as plan_mod
 from envmatte.errors import AcquisitionError
-from envmatte.simulate import devices
-from envmatte.simulate import plan as plan_mod
 
 from .stream import tiles
 
@@ -97,8 +97,8 @@ class NoiseModel:
 
     @classmethod
     def from_sensor(cls, s: dict) -> NoiseModel:
-        """The model of a sensor table (``simulate.devices``): the same ``std`` as ``devices.noise_std``."""
-        from envmatte.simulate.devices import noise_std
+        """The model of a sensor table (``acquisition.devices``): the same ``std`` as ``devices.noise_std``."""
+        from envmatte.acquisition.devices import noise_std
 
         # noise_std is exactly sqrt(shot x + read): read it off at two intensities
         v0, v1 = float(noise_std(0.0, s)) ** 2, float(noise_std(1.0, s)) ** 2

@@ -6,8 +6,8 @@ import dataclasses
 import warnings
 
 import numpy as np
-from envmatte.simulate import backdrops, phases
 
+from envmatte.acquisition import backdrops, phases
 from envmatte.errors import AcquisitionError
 from envmatte.registry import Parameter
 
@@ -26,7 +26,7 @@ def sensor_model(acq, model, fg: np.ndarray | None = None):
     stop). Any but None also carries the backdrops' own quantisation error (:func:`extract.noise.backdrop_error`,
     from the display the acquisition records); an ideal sensor with exact backdrops gives a silent model.
     """
-    from envmatte.simulate.devices import check_sensor, is_ideal_sensor
+    from envmatte.acquisition.devices import check_sensor, is_ideal_sensor
 
     if model is None:
         return None
@@ -75,7 +75,7 @@ def _check_options(value) -> None:
 #: Parameters the frequency methods share.
 K = Parameter("k", 2, "phase regions (1 or even, dividing n; Section 4.1)", "capture",
               meaning="k of Section 4.1: phase regions, each frequency reused with k phases")
-O = Parameter("o", backdrops.DEFAULT_O, "period offset o in [10, 15] (Section 4.1)", "capture")
+O = Parameter("o", backdrops.DEFAULT_O, "period offset o in [10, 15] (Section 4.1)", "capture")  # noqa: E741
 CANDIDATES = Parameter("phase_candidates", phases.CANDIDATES,
                        "valid phase draws among which the best-conditioned is kept (1 = the paper's)", "capture")
 #: What Section 4.3.2's threshold is, whatever default or doc a method gives it (:meth:`Parameter.same_as`).

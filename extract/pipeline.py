@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from envmatte.simulate.acquisition import Acquisition, open_acquisition
+from envmatte.acquisition.store import Acquisition, open_acquisition
 
 from . import mask as mask_mod
 from .matte import EnvironmentMatte

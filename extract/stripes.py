@@ -1,7 +1,7 @@
 """Two methods from the calibration stripes: Zongker et al.'s rectangles, and Gray-code correspondences.
 
 Both read the coarse-to-fine Gray-code stripe backdrops every acquisition
-starts with (Section 3; ``simulate.backdrops.stripe_profile``), one axis at a
+starts with (Section 3; ``acquisition.backdrops.stripe_profile``), one axis at a
 time: row stripes locate a pixel's source rows, column stripes its columns.
 
 - **zongker** (Zongker, Werner, Curless & Salesin, SIGGRAPH 1999): each
@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from envmatte.acquisition import plan as plan_mod
 from envmatte.errors import AcquisitionError
-from envmatte.simulate import plan as plan_mod
 
 from . import mask as mask_mod
 from .matte import EnvironmentMatte

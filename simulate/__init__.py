@@ -6,8 +6,8 @@ plan (:data:`envmatte.extract.methods.METHODS`), handed to :func:`simulate`.
 """
 
 from envmatte import __version__  # noqa: F401  (one version for the whole package)
+from envmatte.acquisition.store import open_acquisition  # noqa: E402
 
-from .acquisition import open_acquisition  # noqa: E402
 from .scene import list_scenes, load_scene  # noqa: E402
 
 

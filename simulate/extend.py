@@ -16,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import acquisition as acq
+from envmatte.acquisition import store as acq
+
 from . import modes
+from .transport import transports
 
 
 def extend(scene, path: str | os.PathLike, entries: list[dict], stream: str) -> Path:
@@ -46,7 +48,7 @@ def extend(scene, path: str | os.PathLike, entries: list[dict], stream: str) -> 
         raise acq.AcquisitionError(msg)
     if not entries:
         return path
-    mode = modes.TransportMode(scene, transports=acq.transports(a))
+    mode = modes.TransportMode(scene, transports=transports(a))
     h, w, c = a.shape
     old = a.frames
     with acq.staged(path, overwrite=True, tag="extend", make=False) as tmp:

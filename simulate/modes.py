@@ -1,7 +1,7 @@
 """The two rendering modes behind one interface: ``write(entries, out)``.
 
 - ``transport``: trace the light transport once per wavelength bin, then
-  compose every frame as ``F + T B`` (:mod:`simulate.compose`), pixel tile by
+  compose every frame as ``F + T B`` (:mod:`acquisition.compose`), pixel tile by
   pixel tile, so thousands of frames never sit in memory at once.
 - ``direct``: Mitsuba's path integrator renders every frame, the backdrop
   bitmap swapped with ``mi.traverse`` + ``params.update()``. The reference.
@@ -16,10 +16,11 @@ import json
 
 import numpy as np
 
+from envmatte.acquisition import compose, devices, seeds
+from envmatte.acquisition import plan as plan_mod
 from envmatte.registry import lookup
 
-from . import compose, devices, materials, mitsuba_scene, seeds, testimages, transport
-from . import plan as plan_mod
+from . import materials, mitsuba_scene, testimages, transport
 from .backend import mitsuba, packed_variant
 
 #: Pixel rows composed at once in transport mode (matches the zarr chunking).
@@ -103,7 +104,7 @@ class TransportMode:
     """Frames composed from traced transports (exact by linearity).
 
     With ``devices`` the scene's display shapes every pattern and its camera
-    records every frame (:mod:`simulate.devices`); without, both are ideal.
+    records every frame (:mod:`acquisition.devices`); without, both are ideal.
     """
 
     name = "transport"

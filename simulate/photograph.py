@@ -3,7 +3,7 @@
 Reads the slides that ``envmatte backdrops`` wrote (codes), shows them on the
 scene's display (its transfer function, the codes taken as they are), composes
 what reaches each pixel from the traced transport (``C = F + T B``, Eq. (1)),
-records it with the scene's camera (:func:`simulate.devices.capture`: noise,
+records it with the scene's camera (:func:`acquisition.devices.capture`: noise,
 saturation) and encodes it with a camera transfer function (``L^(1/G)``) as
 8- or 16-bit image files (PNG, or JPEG at a given quality; or RAW, linear, as
 a Bayer DNG: :mod:`simulate.raw`), or as a video at
@@ -23,7 +23,10 @@ from pathlib import Path
 import imageio.v3 as iio
 import numpy as np
 
-from . import devices, raw, rig as rig_mod, seeds
+from envmatte.acquisition import devices, seeds
+
+from . import raw
+from . import rig as rig_mod
 
 
 def _emitted(codes: np.ndarray, display: dict | None) -> np.ndarray:
@@ -56,7 +59,8 @@ def photograph(transports, slides_dir: str | os.PathLike, files: list[str], out:
     ``camera_gamma`` and ``bits`` then unused), or, with ``video``, the file ``out``: ``lead`` black frames, a
     white marker, each slide for ``stride`` frames, a marker, black. ``gain`` scales the light before the
     camera (an exposure below full scale: the monitor's white seen directly is otherwise exactly at the
-    clipping point). ``seed``: the noise, shake and flicker (with the folder's name). ``rig``: the realistic rig's effects (:mod:`simulate.rig`), off by default. Returns the
+    clipping point). ``seed``: the noise, shake and flicker (with the folder's name). ``rig``: the realistic
+    rig's effects (:mod:`simulate.rig`), off by default. Returns the
     written paths.
     """
     t0 = transports[0]

@@ -24,10 +24,13 @@ import numpy as np
 import zarr
 from tqdm.auto import tqdm
 
-from . import acquisition as acq
-from . import modes, preview, seeds, testimages
-from . import plan as plan_mod
+from envmatte.acquisition import plan as plan_mod
+from envmatte.acquisition import preview, seeds
+from envmatte.acquisition import store as acq
+
+from . import modes, testimages
 from .backend import choose_variant
+from .transport import transports
 
 #: Warn when paths cut at max_depth carry more than this mean throughput over the object.
 CUT_WARN = 0.005
@@ -48,7 +51,7 @@ def simulate(scene, out: str | os.PathLike, mode: str = "transport", overwrite: 
         The backdrops to capture: an object with ``frames`` (frame entries in
         capture order) and ``params()`` (recorded as the manifest's ``plan``),
         such as a method's plan from the registry (``Method.make_plan``).
-        Default: the paper's plan, :func:`simulate.plan.make_plan` with the
+        Default: the paper's plan, :func:`acquisition.plan.make_plan` with the
         ``k`` and ``sigma`` of ``scene.acquisition``.
     method : str, optional
         The method the plan was made for, recorded in the manifest's ``plan``.
@@ -136,7 +139,7 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
         and [{k: v for k, v in e.items() if k != "index"} for e in donor.manifest.get("reference", [])] \
         == json.loads(json.dumps(ref_entries))
     if donor is not None:
-        truth_T = acq.transports(donor)
+        truth_T = transports(donor)
         for part in ("truth.zarr", "reference.zarr") if same_devices else ("truth.zarr",):
             shutil.copytree(donor.path / part, tmp / part)
     else:

@@ -1,5 +1,5 @@
 """A realistic capture rig for :func:`simulate.photograph.photograph`: what a real monitor and lens do besides
-the display and camera models of :mod:`simulate.devices`.
+the display and camera models of :mod:`acquisition.devices`.
 
 Everything here is deliberately outside the model that ``envmatte import``
 inverts (a per-pixel gain, a power-law or sRGB camera, a dark frame), so that a

@@ -103,14 +103,15 @@ class Scene:
             if kw.get(table) is not None:
                 extra = set(kw[table]) - set(DEFAULTS[table])
                 if extra:
-                    raise SceneError(f"unknown {table} keys {unknown_names(extra, DEFAULTS[table])}; known: {sorted(DEFAULTS[table])}")
+                    raise SceneError(f"unknown {table} keys {unknown_names(extra, DEFAULTS[table])}; "
+                                     f"known: {sorted(DEFAULTS[table])}")
                 getattr(s, table).update(kw[table])
         if kw.get("gamma") is not None:
             s.display["gamma"] = kw["gamma"]
         if kw.get("precompensate") is not None:
             s.display["precompensate"] = bool(kw["precompensate"])
         if kw.get("noise") is not None:
-            from .devices import noise_sensor
+            from envmatte.acquisition.devices import noise_sensor
 
             try:
                 s.sensor = noise_sensor(kw["noise"], s.sensor)
@@ -297,7 +298,7 @@ def _validate_channels(s: Scene) -> None:
 
 
 def _validate_devices(s: Scene) -> None:
-    from . import devices
+    from envmatte.acquisition import devices
 
     try:
         devices.check_display(s.display)

@@ -22,7 +22,8 @@ def validate_objects(s) -> None:
         label = o.get("name", f"objects[{i}]")
         extra = set(o) - OBJECT_KEYS
         if extra:
-            raise SceneError(f"scene {s.name!r}: object {label!r} has unknown keys {unknown_names(extra, OBJECT_KEYS)}; known: {sorted(OBJECT_KEYS)}")
+            raise SceneError(f"scene {s.name!r}: object {label!r} has unknown keys {unknown_names(extra, OBJECT_KEYS)}; "
+                             f"known: {sorted(OBJECT_KEYS)}")
         for key in ("mesh", "material"):
             if not isinstance(o.get(key), dict):
                 raise SceneError(f"scene {s.name!r}: object {label!r} needs a [{key}] table")

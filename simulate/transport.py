@@ -17,7 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from . import seeds
+from envmatte.acquisition import seeds
+from envmatte.errors import AcquisitionError
+
 from .backend import mitsuba
 from .mitsuba_scene import texel_index
 
@@ -68,10 +70,24 @@ class Transport:
 
     def marginals(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
         """Row and column marginals ``(P, n)``: transport summed over columns / rows."""
-        from .compose import marginal_operators
+        from envmatte.acquisition.compose import marginal_operators
 
         m = (self.T @ marginal_operators(self.n)).tocsr()
         return m[:, 1:self.n + 1], m[:, self.n + 1:]
+
+
+def transports(a) -> list:
+    """The true transport of every channel of a simulated acquisition, as :class:`Transport` objects."""
+    t = a.truth
+    if t is None:
+        msg = f"{a.path} has no ground truth (truth.zarr)"
+        raise AcquisitionError(msg)
+    h, w, _ = a.shape
+    F, cov = t["F"][:], t["coverage"][:].ravel().astype(float)
+    cut_f, cut_e = t["cut_fraction"][:], t["cut_energy"][:]
+    return [Transport(a.transport(c).astype(np.float64), F[..., c].ravel().astype(float), cov,
+                      cut_f[..., c].ravel().astype(float), cut_e[..., c].ravel().astype(float), w, h,
+                      int(a.manifest["n"])) for c in range(a.shape[2])]
 
 
 def trace(mi_scene, n: int, spp: int, max_depth: int, ambient: float, seed: int = 0,

@@ -32,7 +32,7 @@ def save_failure(name: str, a: np.ndarray, b: np.ndarray) -> Path:
     """Two images and their scaled difference side by side in ``tests/output/NAME.png``."""
     from PIL import Image
 
-    from envmatte.simulate.preview import to_srgb8
+    from envmatte.acquisition.preview import to_srgb8
 
     OUT.mkdir(exist_ok=True)
     err = np.abs(a - b)
@@ -44,10 +44,11 @@ def save_failure(name: str, a: np.ndarray, b: np.ndarray) -> Path:
 def sphere_world(root: Path, res: int, params: dict) -> dict:
     """The sphere at ``res`` px (backdrop ``2 res``, mono) for the capture tests: the simulator's acquisition
     of ``qian``'s plan at ``params``, and its transports with and without the object."""
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.extract.methods import get_method
     from envmatte.simulate import modes
-    from envmatte.simulate.acquisition import open_acquisition, transports
     from envmatte.simulate.pipeline import simulate
+    from envmatte.simulate.transport import transports
 
     scene = load_scene("sphere").override(resolution=res, backdrop_res=2 * res, spp=8, truth_spp=4, channels="mono")
     method = get_method("qian")
@@ -75,7 +76,8 @@ def planted_acquisition(path, n=32, k=2, sigma=0.5, h=6, w=5, blocks=None, seed=
     """
     import scipy.sparse as sp
 
-    from envmatte.simulate import acquisition, compose, plan
+    from envmatte.acquisition import compose, plan
+    from envmatte.acquisition import store as acquisition
 
     rng = np.random.default_rng(seed)
     P = h * w
@@ -108,13 +110,13 @@ def planted_block_acquisition(path, n=32, coarse=4, fine=4, coarse_images=16, fi
 
     Each pixel's light falls on a run of 1-3 adjacent fine blocks (uniform within
     each) inside one or two coarse blocks. Frames are composed exactly by Eq. (1)
-    from :func:`simulate.plan.make_block_plan`'s backdrops (plus Gaussian noise of
+    from :func:`acquisition.plan.make_block_plan`'s backdrops (plus Gaussian noise of
     std ``noise``). Returns ``(path, truth)`` with ``T`` (P, n^2), ``F``, ``rho`` and
     ``blocks``: each pixel's ``[(fine row, fine col, weight), ...]``.
     """
     import scipy.sparse as sp
 
-    from envmatte.simulate import plan
+    from envmatte.acquisition import plan
 
     rng = np.random.default_rng(seed)
     p = plan.make_block_plan(n, coarse, fine, coarse_images, fine_images, seed=seed)
@@ -142,7 +144,8 @@ def composed_acquisition(path, entries, n, T, F, noise=0.0, rng=None, width=6, *
     the reference sees the monitor straight on, so every pixel is "object". Written as ``P / width x width``."""
     import scipy.sparse as sp
 
-    from envmatte.simulate import acquisition, compose
+    from envmatte.acquisition import compose
+    from envmatte.acquisition import store as acquisition
 
     P = T.shape[0]
     frames = compose.compose(T, F, compose.group(entries, n))

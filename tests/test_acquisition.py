@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from envmatte import cli
-from envmatte.simulate import acquisition as acq
-from envmatte.simulate import plan
+from envmatte.acquisition import plan
+from envmatte.acquisition import store as acq
 from envmatte.simulate.pipeline import simulate
 from envmatte.simulate.stats import mean_test
 from tests.conftest import save_failure, tiny

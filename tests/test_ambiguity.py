@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from scipy.stats import wasserstein_distance
 
+from envmatte.acquisition import plan
 from envmatte.evaluate.ambiguity import farthest_marginal, pixel_ambiguity
 from envmatte.extract.coherent import line_patterns
 from envmatte.extract.families import families
-from envmatte.simulate import plan
 
 N = 256
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from envmatte.simulate import backdrops
+from envmatte.acquisition import backdrops
 
 
 def test_frequencies_start_at_eleven_and_repeat_per_region():
@@ -75,7 +75,7 @@ def test_expand_orientation():
                                         (135, lambda r, c: (r - c) / np.sqrt(2))])
 def test_swept_gaussian_stripes(angle, line):
     # Chuang et al.'s stripe: exp(-(d - s)^2 / 2 w^2) with d the texel's distance along the sweep direction
-    from envmatte.simulate import plan
+    from envmatte.acquisition import plan
 
     n, s, w = 16, 4.2, 1.5
     img = plan.image({"family": "sweep", "angle": angle, "position": s, "width": w}, n)

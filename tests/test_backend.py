@@ -8,8 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from envmatte.simulate import backdrops
-
+from envmatte.acquisition import backdrops
 from envmatte.simulate.stats import mean_test
 from tests.conftest import save_failure
 
@@ -19,7 +18,8 @@ SCRIPT = r"""
 import json, sys
 import numpy as np
 from tests.conftest import tiny
-from envmatte.simulate import backdrops, modes
+from envmatte.acquisition import backdrops
+from envmatte.simulate import modes
 from envmatte.simulate.backend import BackendError
 s = tiny("sphere", res=12, n=16, spp=16)
 mode = modes.DirectMode(s)
@@ -62,7 +62,6 @@ def test_packed_renders_are_each_backdrops_own_render(name):
     # a swapped channel, a flipped texture or a different sample stream would differ by the image's contrast.
     # The trophy is dispersive, three channels of several wavelength bins each.
     from envmatte.simulate import modes
-
     from tests.conftest import tiny
 
     s = tiny(name, res=16, n=16, spp=8)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from envmatte.simulate import acquisition as acq
+from envmatte.acquisition import store as acq
 from envmatte.simulate.pipeline import simulate
 from envmatte.simulate.scene import list_scenes
 from tests.conftest import tiny

@@ -9,22 +9,20 @@ import json
 import re
 import shutil
 import warnings
-from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
 import pytest
 
+from envmatte.acquisition.backdrops import checkerboard
+from envmatte.acquisition.store import open_acquisition
 from envmatte.capture.importer import import_capture
 from envmatte.capture.slides import read_capture_manifest, write_backdrops
 from envmatte.cli import main
 from envmatte.errors import CaptureError
 from envmatte.extract.methods import get_method
 from envmatte.extract.pipeline import extract
-from envmatte.simulate.acquisition import open_acquisition
-from envmatte.simulate.backdrops import checkerboard
 from envmatte.simulate.photograph import photograph
-
 from tests.conftest import sphere_world
 
 PARAMS = {"k": 2, "sigma": 0.2}
@@ -76,7 +74,7 @@ def test_backdrop_files_hold_the_plan(tmp_path):
     j = next(j for j, s in enumerate(slides) if s["role"] == "frame" and s["entry"]["family"] == "frequency")
     codes = iio.imread(bd / slides[j]["file"])
     assert codes.dtype == np.uint16 and codes.shape == (n, n)
-    from envmatte.simulate.plan import image
+    from envmatte.acquisition.plan import image
     emitted = (codes / 65535.0) ** GAMMA
     assert np.abs(emitted - image(slides[j]["entry"], n)).max() <= step_error(16)
     # the slideshow plays exactly the manifest's files, in order, each written beside it

@@ -155,7 +155,8 @@ def test_a_version_2_matte_reads_without_cells(tmp_path, rng):
     assert old.cell_ratio.shape == (5, 1, 0, 0)
     B = rng.uniform(size=(16, 16))
     plain = [np.einsum("r,c,rc->", np.where(ri >= 0, rw, 0), cw, B[np.maximum(ri, 0)][:, ci])
-             for ri, rw, ci, cw in zip(m.row_index[:, 0], m.row_weight[:, 0], m.col_index[:, 0], m.col_weight[:, 0])]
+             for ri, rw, ci, cw in zip(m.row_index[:, 0], m.row_weight[:, 0], m.col_index[:, 0], m.col_weight[:, 0],
+                                      strict=True)]
     np.testing.assert_allclose(old.composite(B).reshape(-1), m.F.reshape(-1) + m.rho.reshape(-1) * plain, rtol=1e-5)
 
 

@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from envmatte.acquisition import plan
+from envmatte.acquisition.store import open_acquisition
 from envmatte.errors import AcquisitionError
 from envmatte.evaluate.metrics import composite_errors, source_errors
 from envmatte.evaluate.oracle import oracle_matte
 from envmatte.extract.chuang import gaussian_boxes, response
 from envmatte.extract.methods import get_method
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import plan
-from envmatte.simulate.acquisition import open_acquisition
 
 from .conftest import composed_acquisition, planted_acquisition, tiny
 

@@ -1,7 +1,7 @@
 """Chuang et al.'s single-image mode: exact on its own model, refused where the model fails.
 
 The planted acquisitions are composed by Eq. (1) in three channels, each the display primary it is named
-after (``simulate.compose`` with the identity mix); the scene tests use the simulator's colour capture.
+after (``acquisition.compose`` with the identity mix); the scene tests use the simulator's colour capture.
 """
 
 from __future__ import annotations
@@ -9,12 +9,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+
+from envmatte.acquisition import backdrops, compose, plan
+from envmatte.acquisition import store as acquisition
+from envmatte.errors import AcquisitionError, AssumptionError
 from envmatte.extract.chuang_single import decode
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import acquisition, backdrops, compose, plan
 from envmatte.simulate.pipeline import simulate
-
-from envmatte.errors import AcquisitionError, AssumptionError
 
 from .conftest import tiny
 

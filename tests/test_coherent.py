@@ -1,6 +1,6 @@
 """qian-coherent (``extract/coherent.py``): planted transports the paper's recovery misses.
 
-The planted acquisitions are composed exactly by Eq. (1) (``simulate.compose``) from separable transports:
+The planted acquisitions are composed exactly by Eq. (1) (``acquisition.compose``) from separable transports:
 each 3 x 3 neighbourhood shares a row marginal of three separate runs of rows over the monitor (a bowl's
 internal reflections), each pixel shifted by a row or so, as the goblet's pixels are (issue 11).
 """
@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from envmatte.acquisition import compose, plan
+from envmatte.acquisition import store as acquisition
+from envmatte.acquisition.store import open_acquisition
 from envmatte.evaluate.transport_metrics import matte_marginals, wasserstein_1d
 from envmatte.extract.coherent import first_batch, fit, line_patterns
 from envmatte.extract.families import families
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import acquisition, compose, plan
-from envmatte.simulate.acquisition import open_acquisition
 
 N = 128
 

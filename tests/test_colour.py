@@ -201,9 +201,9 @@ def colour_acquisition(tmp_path_factory):
 
 
 def test_colour_truth_and_metrics(colour_acquisition):
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.evaluate.images import run_images
     from envmatte.evaluate.metrics import evaluate
-    from envmatte.simulate.acquisition import open_acquisition
 
     acq = open_acquisition(colour_acquisition)
     info = acq.manifest["truth"]["colour"]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from envmatte.acquisition import backdrops, devices
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import backdrops, devices
 
 from .conftest import planted_acquisition, tiny
 
@@ -95,7 +95,7 @@ def test_noise_level_is_the_std_at_full_scale(rng):
 
 
 def test_noisy_simulation_is_seeded_and_keeps_the_truth_ideal(tmp_path):
-    from envmatte.simulate.acquisition import open_acquisition
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.simulate.pipeline import simulate
 
     base = tiny("sphere", res=16, n=16, spp=4).override(truth_spp=4)
@@ -112,7 +112,7 @@ def test_noisy_simulation_is_seeded_and_keeps_the_truth_ideal(tmp_path):
 
 
 def test_reuse_rerenders_the_reference_for_another_camera(tmp_path):
-    from envmatte.simulate.acquisition import open_acquisition
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.simulate.pipeline import simulate
 
     base = tiny("sphere", res=16, n=16, spp=4).override(truth_spp=4)
@@ -143,7 +143,7 @@ def test_noise_model_stops_fitting_noise(tmp_path):
     without = extract(acq, progress=False, noise_model=None)
     est = with_model.meta["noise_model"]
     assert est["source"] == "estimated" and without.meta["noise_model"] is None
-    # shot noise 0.03 at full scale: std 0.03 sqrt(x) (simulate.devices.noise_sensor)
+    # shot noise 0.03 at full scale: std 0.03 sqrt(x) (acquisition.devices.noise_sensor)
     assert np.sqrt(est["shot"] * 0.5 + est["read"]) == pytest.approx(0.03 * np.sqrt(0.5), rel=0.2)
     a, b = evaluate(with_model, acq, oracle=False), evaluate(without, acq, oracle=False)
     assert a["mse"] < 1.1 * b["mse"]

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from envmatte.acquisition import backdrops, compose
+from envmatte.acquisition.plan import image, make_plan
+from envmatte.acquisition.store import open_acquisition
 from envmatte.errors import AcquisitionError
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import backdrops, compose
-from envmatte.simulate.acquisition import open_acquisition
-from envmatte.simulate.plan import image, make_plan
 from tests.conftest import composed_acquisition
 
 N = 32

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.errors import AcquisitionError
 from envmatte.evaluate.metrics import composite_errors
 from envmatte.evaluate.oracle import block_oracle_matte
 from envmatte.extract.methods import get_method
 from envmatte.extract.pipeline import extract
-from envmatte.simulate.acquisition import open_acquisition
 
 from .conftest import planted_acquisition, planted_block_acquisition, tiny
 

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from envmatte import cli
+from envmatte.acquisition import backdrops
+from envmatte.acquisition import store as acq
 from envmatte.evaluate.oracle import oracle_matte
 from envmatte.extract.matte import EnvironmentMatte, MatteError, load_matte
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import acquisition as acq
-from envmatte.simulate import backdrops
 from tests.conftest import planted_acquisition, tiny
 
 

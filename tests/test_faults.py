@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import zarr
 
+from envmatte.acquisition import store as acq
+from envmatte.acquisition.plan import make_plan
 from envmatte.cli import main
 from envmatte.evaluate.cache import stage
 from envmatte.extract.matte import load_matte
-from envmatte.simulate import acquisition as acq
-from envmatte.simulate.plan import make_plan
 
 
 @pytest.fixture(scope="module")

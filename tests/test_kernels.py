@@ -4,10 +4,11 @@ import importlib
 
 import numpy as np
 import pytest
+
+from envmatte.acquisition.backdrops import period
 from envmatte.extract.operators import BlockOperator, FrequencyOperator, band
 from envmatte.extract.solvers import dgs_compiled, kernels, select
 from envmatte.extract.solvers.common import lstsq_support
-from envmatte.simulate.backdrops import period
 
 dgs_mod = importlib.import_module("envmatte.extract.solvers.dgs")
 

@@ -11,12 +11,20 @@ import pytest
 
 ROOT = Path(__file__).parents[1]
 #: Repository folder -> installed package (pyproject's package-dir).
-PACKAGES = {"envmatte": "envmatte", "simulate": "envmatte.simulate", "extract": "envmatte.extract",
-            "evaluate": "envmatte.evaluate", "scenes": "envmatte.scenes", "capture": "envmatte.capture"}
-#: Upstream to downstream: a module may import its own layer and those before it, never one after.
-LAYERS = [("envmatte", "envmatte.errors", "envmatte.registry", "envmatte.scenes"), ("envmatte.simulate",),
-          ("envmatte.capture",), ("envmatte.extract",), ("envmatte.evaluate",), ("envmatte.cli", "envmatte.__main__")]
+PACKAGES = {"envmatte": "envmatte", "acquisition": "envmatte.acquisition", "simulate": "envmatte.simulate",
+            "extract": "envmatte.extract", "evaluate": "envmatte.evaluate", "scenes": "envmatte.scenes",
+            "capture": "envmatte.capture"}
+#: Upstream to downstream: a module may import its own layer and those before it, never one after. The
+#: acquisition contract is the ground floor the three producers and consumers of acquisitions stand on.
+LAYERS = [("envmatte", "envmatte.errors", "envmatte.registry", "envmatte.scenes"), ("envmatte.acquisition",),
+          ("envmatte.simulate", "envmatte.capture", "envmatte.extract"), ("envmatte.evaluate",),
+          ("envmatte.cli", "envmatte.__main__")]
+#: Packages of one layer that know nothing of each other: the renderer, the camera loop and the extraction
+#: meet only in the acquisition contract (extraction sees what a photograph gives, never the simulator).
+SIBLINGS = ("envmatte.simulate", "envmatte.capture", "envmatte.extract")
 MAX_LINES = 350
+#: Folder names that are not importable as such (only as envmatte.NAME).
+FOLDERS = ("acquisition", "simulate", "capture", "extract", "evaluate", "scenes")
 
 
 def layer(module: str) -> int:
@@ -71,10 +79,29 @@ def test_no_module_imports_one_downstream_of_it():
     bad = []
     for path, module in sources():
         for name in imports(path, module):
-            if name.split(".")[0] in ("simulate", "extract", "evaluate", "scenes"):
+            if name.split(".")[0] in FOLDERS:
                 bad.append(f"{module} imports {name} by its folder's name (use envmatte.{name})")
             elif name.startswith("envmatte") and _known(name) and layer(name) > layer(module):
                 bad.append(f"{module} (layer {layer(module)}) imports {name} (layer {layer(name)})")
+    assert not bad, "\n".join(bad)
+
+
+def _package(module: str) -> str | None:
+    return next((p for p in SIBLINGS if module == p or module.startswith(p + ".")), None)
+
+
+def test_simulate_capture_and_extract_meet_only_in_the_contract():
+    """``simulate``, ``capture`` and ``extract`` import only the contract and the floor below them: no
+    module of extract reaches the renderer, none of capture the simulator (issue 29)."""
+    bad = []
+    for path, module in sources():
+        own = _package(module)
+        if own is None:
+            continue
+        for name in imports(path, module):
+            other = _package(name)
+            if other is not None and other != own and _known(name):
+                bad.append(f"{module} imports {name}")
     assert not bad, "\n".join(bad)
 
 
@@ -84,7 +111,9 @@ def test_the_walk_sees_a_violation(tmp_path):
     f.write_text("def f():\n    from ..extract import pipeline\n    import envmatte.evaluate.sweep\n")
     names = set(imports(f, "envmatte.simulate.bad"))
     assert {"envmatte.extract.pipeline", "envmatte.evaluate.sweep"} <= names
-    assert all(layer(n) > layer("envmatte.simulate.bad") for n in ("envmatte.extract.pipeline", "envmatte.evaluate.sweep"))
+    assert layer("envmatte.evaluate.sweep") > layer("envmatte.simulate.bad")
+    # a sibling on its own layer is caught by the siblings' rule
+    assert _package("envmatte.extract.pipeline") not in (None, _package("envmatte.simulate.bad"))
 
 
 def test_scripts_and_tests_import_by_the_installed_name():
@@ -92,7 +121,7 @@ def test_scripts_and_tests_import_by_the_installed_name():
     for folder in ("tests", "benchmarks", "experiments"):
         for path in sorted((ROOT / folder).rglob("*.py")):
             for name in imports(path, f"{folder}.{path.stem}"):
-                if name.split(".")[0] in ("simulate", "extract", "evaluate", "scenes"):
+                if name.split(".")[0] in FOLDERS:
                     bad.append(f"{path.relative_to(ROOT)} imports {name}")
     assert not bad, "\n".join(bad)
 

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from envmatte import cli
+from envmatte.acquisition import backdrops, plan
+from envmatte.acquisition.store import open_acquisition
 from envmatte.errors import AcquisitionError, RegistryError
 from envmatte.evaluate import sweep as sw
 from envmatte.extract.families import families
 from envmatte.extract.methods import METHODS, full_sigma, get_method
 from envmatte.extract.pipeline import extract
 from envmatte.registry import Method, Registry
-from envmatte.simulate import backdrops, plan
-from envmatte.simulate.acquisition import open_acquisition
 
 from .conftest import planted_acquisition
 
@@ -26,7 +26,8 @@ REF = f"{PLUGIN}:METHOD"
 def test_methods_command_lists_each_method_with_its_images(capsys):
     assert cli.main(["methods"]) == 0
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
-    assert set(lines) == {"qian", "qian-coherent", "qian-diagonal", "dft", "duan", "zongker", "graycode", "chuang", "chuang-single",
+    assert set(lines) == {"qian", "qian-coherent", "qian-diagonal", "dft", "duan", "zongker", "graycode", "chuang",
+                          "chuang-single",
                           "peers"}
     # images at n = 1024: black, solid, 10 stripe levels per axis, then the frequency frames
     # (qian: 2 families x round(0.1 * 1024) ids; dft: 2 families x the whole period N of Section 4.1)

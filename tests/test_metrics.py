@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from envmatte import cli
+from envmatte.acquisition import store as acq
 from envmatte.evaluate.metrics import evaluate, mask_iou, psnr
 from envmatte.evaluate.oracle import oracle_matte
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import acquisition as acq
 from envmatte.simulate.pipeline import simulate
 from tests.conftest import planted_acquisition, tiny
 

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from envmatte.acquisition import devices, plan
+from envmatte.acquisition import store as acquisition
+from envmatte.errors import AcquisitionError
 from envmatte.extract.noise import NoiseModel, backdrop_error, estimate_noise, fit_variance
 from envmatte.extract.params import sensor_model
-from envmatte.simulate import acquisition, devices, plan
-
-from envmatte.errors import AcquisitionError
 
 
 def _noisy_capture(path, shot, read, rng, h=40, w=40, n=32, covered=0.3):

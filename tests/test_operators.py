@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from envmatte.acquisition import compose, plan
+from envmatte.acquisition.backdrops import period
 from envmatte.extract.operators import FrequencyOperator, band, dottest
-from envmatte.simulate import compose, plan
-from envmatte.simulate.backdrops import period
 
 
 def _op(n, M, k=2, o=11, seed=0):

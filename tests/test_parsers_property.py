@@ -1,7 +1,8 @@
 """Property-based tests (hypothesis) of the parsers a user's files reach: the acquisition manifest, the scene
 file and the sweep file. Every generated input is accepted or refused with envmatte's own error type, never a
 traceback from a dependency (issue 13). Inputs are valid files with one to three values replaced by anything
-JSON or TOML can hold, which reaches deeper than random documents."""
+JSON or TOML can hold, which reaches deeper than random documents. And every generated *valid* file is
+accepted, its values read back as written (issue 29: a parser that refused everything passed the first kind)."""
 
 from __future__ import annotations
 
@@ -15,10 +16,11 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
+from envmatte.acquisition.manifest import validate_manifest  # noqa: E402
+from envmatte.acquisition.plan import make_plan  # noqa: E402
 from envmatte.errors import EnvmatteError  # noqa: E402
-from envmatte.evaluate.grid import load_sweep  # noqa: E402
-from envmatte.simulate.manifest import validate_manifest  # noqa: E402
-from envmatte.simulate.plan import make_plan  # noqa: E402
+from envmatte.evaluate.grid import expand, load_sweep  # noqa: E402
+from envmatte.extract.methods import get_method  # noqa: E402
 from envmatte.simulate.scene import DEFAULTS, from_dict  # noqa: E402
 
 SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -122,3 +124,58 @@ def test_sweep_parser(tmp_path_factory, data, test):
         load_sweep(path, test=test)
     except EnvmatteError:
         pass
+
+
+# ---- valid files are accepted, and read back as written --------------------------------------------------
+
+METHOD_NAMES = ["qian", "qian-coherent", "dft", "zongker", "graycode"]
+
+
+@st.composite
+def valid_sweeps(draw):
+    methods = draw(st.lists(st.sampled_from(METHOD_NAMES), min_size=1, max_size=3))
+    grid = {"scene": draw(st.lists(st.sampled_from(["sphere", "goblet", "pie-pan"]), min_size=1, max_size=2)),
+            "method": methods, "seed": draw(st.lists(st.integers(0, 1000), min_size=1, max_size=3))}
+    takes = {name for m in methods for name in get_method(m).names()}
+    if "k" in takes:
+        grid["k"] = draw(st.lists(st.sampled_from([1, 2, 4]), min_size=1, max_size=2))
+    if "sigma" in takes:
+        grid["sigma"] = draw(st.lists(st.floats(0.01, 0.5, allow_nan=False), min_size=1, max_size=3))
+    settings_ = {"resolution": draw(st.integers(8, 512)), "spp": draw(st.integers(1, 64))}
+    return {"grid": grid, "settings": settings_}
+
+
+@SETTINGS
+@given(valid_sweeps())
+def test_valid_sweeps_are_read_as_written(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("sweep") / "s.toml"
+    path.write_text("\n".join(f"[{t}]\n" + "".join(f"{json.dumps(k)} = {_toml(v)}\n" for k, v in body.items())
+                              for t, body in data.items()))
+    s = load_sweep(path)
+    for key, values in data["grid"].items():
+        assert s.grid[key] == values
+    assert s.settings == data["settings"]
+    runs = expand(s)
+    assert len(runs) == math.prod(len(v) for v in data["grid"].values())
+    assert {r["method"] for r in runs} == set(data["grid"]["method"])
+
+
+@SETTINGS
+@given(st.integers(1, 4096), st.integers(1, 4096), st.integers(1, 1024), st.sampled_from([1, 2, 4]),
+       st.floats(0.02, 0.5, allow_nan=False))
+def test_valid_scenes_are_read_as_written(width, height, spp, k, sigma):
+    data = copy.deepcopy({key: v for key, v in DEFAULTS.items() if key != "objects"})
+    data["camera"]["resolution"] = [width, height]
+    data["render"]["spp"] = spp
+    data["acquisition"].update(k=k, sigma=sigma)
+    s = from_dict(data, name="generated")
+    assert s.resolution == (width, height) and s.render["spp"] == spp
+    assert s.acquisition["k"] == k and s.acquisition["sigma"] == sigma
+
+
+@SETTINGS
+@given(st.integers(1, 5000), st.integers(1, 5000), st.sampled_from([["mono"], ["red", "green", "blue"]]))
+def test_valid_manifests_are_accepted(width, height, channels):
+    m = {**manifest(), "width": width, "height": height, "channels": channels}
+    validate_manifest(m, "m.json")
+    assert m["width"] == width and m["height"] == height

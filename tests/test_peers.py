@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from envmatte.acquisition import plan
+from envmatte.acquisition.store import open_acquisition
 from envmatte.errors import AcquisitionError
 from envmatte.evaluate.metrics import composite_errors
 from envmatte.evaluate.oracle import block_oracle_matte
-from envmatte.extract.adaptive import capture
 from envmatte.extract.methods import get_method
 from envmatte.extract.peers import refine
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import plan
-from envmatte.simulate.acquisition import open_acquisition
+from envmatte.simulate.adaptive import capture
 
 from .conftest import composed_acquisition, tiny
 
@@ -73,7 +73,8 @@ def test_scenes_come_near_their_cell_ceiling(tmp_path, name, ratio):
     # measured 1.00 (sphere: every cell refined, 1023 wavelets) and 1.32 (goblet-on-pan: 999)
     scene = tiny(name, res=48, n=64, spp=16, truth_spp=32)
     m = get_method("peers")
-    a = open_acquisition(capture(scene, tmp_path / name, m, m.make_plan(64, 0, max_level=4), progress=False))
+    a = open_acquisition(capture(scene, tmp_path / name, m.make_plan(64, 0, max_level=4), method=m.name,
+                                 refine=m.refine, progress=False))
     mask = a.truth["mask"][:]
     mse = float(np.mean(composite_errors(extract(a, method="peers", progress=False), a, mask)))
     ceiling = float(np.mean(composite_errors(block_oracle_matte(a, 32), a, mask)))

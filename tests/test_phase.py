@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from envmatte.acquisition.phases import draw_phase_settings, phase_matrix
 from envmatte.extract import phase, weights
-from envmatte.simulate.phases import draw_phase_settings, phase_matrix
 
 
 @pytest.mark.parametrize("k", [2, 4, 8])

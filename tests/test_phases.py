@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from envmatte.simulate import phases
+from envmatte.acquisition import phases
 
 
 @pytest.mark.parametrize("k", [2, 4, 8])

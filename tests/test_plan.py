@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from envmatte.simulate import plan
+from envmatte.acquisition import plan
 
 
 @pytest.mark.parametrize("n,k,sigma", [(64, 1, 0.1), (64, 2, 0.25), (64, 4, 0.5), (128, 8, 0.3), (32, 2, 1.0)])

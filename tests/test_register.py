@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from envmatte.acquisition import seeds
+from envmatte.acquisition.store import open_acquisition
 from envmatte.capture import shift
 from envmatte.capture.importer import import_capture
 from envmatte.errors import CaptureError
-from envmatte.simulate import rig, seeds
-from envmatte.simulate.acquisition import open_acquisition
-
-from tests.test_rig import shoot, world  # noqa: F401  (the fixture)
+from envmatte.simulate import rig
+from tests.test_rig import shoot, world  # noqa: F401, F811  (the fixture)
 
 
 def _truth(world, kw, name="object"):

@@ -13,14 +13,13 @@ import warnings
 import numpy as np
 import pytest
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.capture.importer import import_capture
 from envmatte.capture.slides import read_capture_manifest, write_backdrops
 from envmatte.errors import CaptureError
 from envmatte.extract.methods import get_method
 from envmatte.simulate import rig
-from envmatte.simulate.acquisition import open_acquisition
 from envmatte.simulate.photograph import photograph
-
 from tests.conftest import sphere_world
 
 PARAMS = {"k": 2, "sigma": 0.2}
@@ -128,7 +127,7 @@ def test_flicker_is_measured_and_divided_out(world):
     assert f["divided"] and f["std"] == pytest.approx(0.02, rel=0.4)
     # the photographer's own gains (same seed, same stream) against the measured ones
     n_slides = len(world["slides"]["object"])
-    from envmatte.simulate import seeds
+    from envmatte.acquisition import seeds
 
     rng = np.random.default_rng(seeds.derive(0, "photograph", p["object"].name))
     truth = rig.gains(rig.check_rig({"flicker": 0.02}), n_slides, rng)  # (no shake: the offsets draw nothing)

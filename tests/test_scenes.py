@@ -71,7 +71,8 @@ def test_malformed_toml(tmp_path):
     ({"channels": [{"name": "x", "wavelengths": [50]}]}, "300..1000"),
     ({"objects": [{"mesh": {"generator": "icosphere"}}]}, "material"),
     ({"objects": [{"mesh": {"generator": "icosphere"}, "material": {"type": "glass"}}]}, "material type"),
-    ({"objects": [{"mesh": {"generator": "icosphere"}, "material": {"type": "dielectric", "glass": "unobtainium"}}]}, "unknown glass"),
+    ({"objects": [{"mesh": {"generator": "icosphere"}, "material": {"type": "dielectric", "glass": "unobtainium"}}]},
+     "unknown glass"),
     ({"objects": [{"mesh": {"generator": "icosphere"}, "material": {"type": "dielectric", "ior": 0.5}}]}, "outside"),
 ])
 def test_malformed_scenes_name_the_problem(table, match):

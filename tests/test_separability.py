@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from envmatte.acquisition.plan import make_plan
 from envmatte.evaluate.ghosts import ghost_map
 from envmatte.evaluate.separability import flag_scores, regions
 from envmatte.extract.pipeline import extract
 from envmatte.extract.separability import ambiguous, groups
-from envmatte.simulate.plan import make_plan
 from tests.conftest import composed_acquisition
 
 N = 64
@@ -106,9 +106,9 @@ def test_ghost_weights_of_exact_weights_and_their_product(tmp_path):
 def test_separability_mse_against_a_dense_reference(tmp_path):
     """The separable oracle's composite against the true transport's own, recomputed here with dense
     marginals: each pixel's ``rho r c^T`` from its true row and column sums, against ``T`` itself."""
+    from envmatte.acquisition.backdrops import checkerboard
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.evaluate.separability import separability_mse
-    from envmatte.simulate.acquisition import open_acquisition
-    from envmatte.simulate.backdrops import checkerboard
     from envmatte.simulate.pipeline import simulate
     from tests.conftest import tiny
 

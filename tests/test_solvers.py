@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from envmatte.acquisition.backdrops import period
 from envmatte.extract.operators import FrequencyOperator, band
 from envmatte.extract.solvers import SOLVERS, get_solver
 from envmatte.extract.solvers.common import SolverResult, lstsq_support
-from envmatte.simulate.backdrops import period
 
 
 def _op(n=256, k=2, M=60, seed=0, o=11):

@@ -14,13 +14,13 @@ import tomllib
 import numpy as np
 import pytest
 
+from envmatte.acquisition import phases
+from envmatte.acquisition import store as acq
+from envmatte.acquisition.plan import make_plan
 from envmatte.errors import AcquisitionError
 from envmatte.evaluate.metrics import evaluate
 from envmatte.extract.pipeline import extract
-from envmatte.simulate import acquisition as acq
-from envmatte.simulate import phases
 from envmatte.simulate.pipeline import simulate
-from envmatte.simulate.plan import make_plan
 from envmatte.simulate.scene import builtin_dir, from_dict, load_scene
 from tests.conftest import custom, planted_acquisition
 

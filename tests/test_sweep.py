@@ -115,8 +115,10 @@ def test_errors_are_recorded_not_raised(tmp_path, monkeypatch):
     assert rows[0]["status"] == "error" and "solver exploded" in rows[0]["reason"]
 
 
-@pytest.mark.parametrize("text,match", [("[grd]\n", "unknown tables 'grd' \\(did you mean 'grid'"), ("[grid]\nkk = [1]\n", "unknown grid keys"),
-                                        ("[grid]\nk = 2\n", "non-empty list"), ("[settings]\nspp_ = 3\n", "unknown settings 'spp_' \\(did you mean 'spp'"),
+@pytest.mark.parametrize("text,match", [("[grd]\n", "unknown tables 'grd' \\(did you mean 'grid'"),
+                                        ("[grid]\nkk = [1]\n", "unknown grid keys"),
+                                        ("[grid]\nk = 2\n", "non-empty list"),
+                                        ("[settings]\nspp_ = 3\n", "unknown settings 'spp_' \\(did you mean 'spp'"),
                                         ("[grid\n", "not valid TOML: .*line 1, column")])
 def test_malformed_sweeps(tmp_path, text, match):
     p = tmp_path / "bad.toml"
@@ -153,7 +155,8 @@ def _expected_skip(run: dict, seen: set) -> str | None:
 
 
 @pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma",
-                                  "methods", "single-image", "duan-images", "fidelity", "fidelity-extra", "diagonal", "diagonal-families",
+                                  "methods", "single-image", "duan-images", "fidelity", "fidelity-extra", "diagonal",
+                                  "diagonal-families",
                                   "diagonal-families-goblet", "fidelity-noise", "coherent-price", "fidelity-extra-noise"])
 def test_shipped_sweeps_are_valid(name):
     from math import prod

@@ -9,7 +9,8 @@ the error image are written to tests/output/ for a person to look at.
 import numpy as np
 import pytest
 
-from envmatte.simulate import backdrops, mitsuba_scene, modes, plan, transport
+from envmatte.acquisition import backdrops, plan
+from envmatte.simulate import mitsuba_scene, modes, transport
 from envmatte.simulate.stats import mean_test
 from tests.conftest import custom, save_failure, tiny
 

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from scipy.stats import wasserstein_distance
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.evaluate.metrics import evaluate
 from envmatte.evaluate.oracle import oracle_matte
 from envmatte.evaluate.transport_metrics import matte_marginals, transport_errors, true_marginals, wasserstein_1d
 from envmatte.extract.matte import EnvironmentMatte
-from envmatte.simulate.acquisition import open_acquisition
 from envmatte.simulate.pipeline import simulate
 
 from .conftest import tiny

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from envmatte.acquisition.store import open_acquisition
 from envmatte.extract.methods import DEFAULT_METHOD, METHODS, get_method
-from envmatte.simulate.acquisition import open_acquisition
 from envmatte.simulate.scene import list_scenes, load_scene
 
 #: ``envmatte methods`` counts each method's images at this backdrop resolution unless told (the paper's).
@@ -39,7 +39,7 @@ def _methods(args) -> int:
 
 
 def _simulate(args) -> int:
-    from envmatte.extract.adaptive import capture
+    from envmatte.simulate.adaptive import capture
 
     method = get_method(args.method)
     scene = load_scene(args.scene).override(
@@ -49,7 +49,8 @@ def _simulate(args) -> int:
         channels="mono" if args.mono else args.channels)
     given = method.capture_args({"k": args.k, "sigma": args.sigma}, scene.acquisition)
     plan = method.plan(scene.n, scene.render["seed"], **given)
-    out = capture(scene, args.output, method, plan, mode=args.mode, overwrite=args.overwrite, progress=not args.quiet)
+    out = capture(scene, args.output, plan, method=method.name, refine=method.refine, mode=args.mode,
+                  overwrite=args.overwrite, progress=not args.quiet)
     a = open_acquisition(out)
     p = a.manifest["plan"]
     t = a.manifest["truth"]

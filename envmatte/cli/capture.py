@@ -33,8 +33,8 @@ def _backdrops(args) -> int:
 
 
 def _import(args) -> int:
+    from envmatte.acquisition.store import open_acquisition
     from envmatte.capture.importer import import_capture
-    from envmatte.simulate.acquisition import open_acquisition
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

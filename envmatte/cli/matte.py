@@ -63,9 +63,9 @@ def _extract(args) -> int:
 def _composite(args) -> int:
     from PIL import Image
 
+    from envmatte.acquisition.preview import to_srgb8
     from envmatte.extract.background import background
     from envmatte.extract.matte import load_matte
-    from envmatte.simulate.preview import to_srgb8
 
     matte = load_matte(args.matte)
     bg = background(args.background, matte.n)

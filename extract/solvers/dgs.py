@@ -18,7 +18,7 @@ import inspect
 import numpy as np
 
 from . import dgs_compiled
-from .common import RIDGE, SolverResult, one_blas_thread, lstsq_support, noise_target
+from .common import RIDGE, SolverResult, lstsq_support, noise_target, one_blas_thread
 
 
 def group_scores(energy: np.ndarray, weight: float = 0.5, radius: int = 1, grid: tuple | None = None) -> np.ndarray:

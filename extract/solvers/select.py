@@ -7,7 +7,6 @@ numba's ``np.partition`` costs 5-9 us on 512 scores whatever ``k`` and was half 
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 #: Above this many kept scores :func:`kth_largest` partitions instead of inserting (insertion costs ``O(n k)``

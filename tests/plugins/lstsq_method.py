@@ -23,13 +23,13 @@ import dataclasses
 
 import numpy as np
 
+from envmatte.acquisition.plan import make_plan
 from envmatte.errors import AcquisitionError
 from envmatte.extract.frequency import check_families, extract_lines
 from envmatte.extract.operators import FrequencyOperator
 from envmatte.extract.params import SECTION_T, SIGMA, K
 from envmatte.extract.solvers.common import lstsq_support
 from envmatte.registry import Method, Parameter
-from envmatte.simulate.plan import make_plan
 
 
 def transform(y: np.ndarray, fam, noise=None):

@@ -72,10 +72,10 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
         Measurement cost; ``sigma = 1`` captures every frame (``M = N``) at k = 2.
     seed : int
         Seeds the frame ids ``omega`` and the phase settings, each from its own stream
-        (:func:`simulate.seeds.derive`).
+        (:func:`acquisition.seeds.derive`).
     phase_candidates : int
         Valid phase draws among which the best-conditioned is kept
-        (:func:`simulate.phases.draw_phase_settings`; 1 = the paper's plain
+        (:func:`acquisition.phases.draw_phase_settings`; 1 = the paper's plain
         rejection sampling).
     phase_settings : array_like, optional
         Use these instead of drawing them; checked against Section 4.3.3.
@@ -214,7 +214,7 @@ def make_sweep_plan(n: int, angles=backdrops.SWEEP_ANGLES, width: float = 4.0, s
 
 
 def make_ramp_plan(n: int) -> PatternPlan:
-    """Calibration frames, then Chuang et al.'s single colour backdrop (:func:`simulate.backdrops.colour_ramp`)."""
+    """Calibration frames, then Chuang et al.'s single colour backdrop (:func:`acquisition.backdrops.colour_ramp`)."""
     return PatternPlan(calibration_frames(n) + [{"family": "ramp"}], "ramp", {"n": n})
 
 

@@ -43,7 +43,7 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
     """Encode frame entries for :func:`compose`.
 
     ``display`` (a scene's ``[display]`` table) maps pattern values to the
-    radiance the monitor emits (:func:`simulate.devices.show`); it acts on each
+    radiance the monitor emits (:func:`acquisition.devices.show`); it acts on each
     value, so a row pattern stays a row pattern.
     """
     V = np.zeros((1 + 2 * n, len(entries)))

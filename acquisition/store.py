@@ -127,22 +127,6 @@ class Acquisition:
         return read_sparse(self.truth, f"transport/{self.manifest['channels'][channel]}")
 
 
-def transports(a: Acquisition) -> list:
-    """The true transport of every channel, as :class:`simulate.transport.Transport` objects."""
-    from .transport import Transport
-
-    t = a.truth
-    if t is None:
-        msg = f"{a.path} has no ground truth (truth.zarr)"
-        raise AcquisitionError(msg)
-    h, w, _ = a.shape
-    F, cov = t["F"][:], t["coverage"][:].ravel().astype(float)
-    cut_f, cut_e = t["cut_fraction"][:], t["cut_energy"][:]
-    return [Transport(a.transport(c).astype(np.float64), F[..., c].ravel().astype(float), cov,
-                      cut_f[..., c].ravel().astype(float), cut_e[..., c].ravel().astype(float), w, h,
-                      int(a.manifest["n"])) for c in range(a.shape[2])]
-
-
 def open_acquisition(path: str | os.PathLike) -> Acquisition:
     """Open and check an acquisition directory.
 
@@ -190,7 +174,7 @@ def write_acquisition(directory: str | os.PathLike, frames, entries: list[dict],
         Linear intensities, one frame per entry (undo the camera's gamma first).
     entries : list of dict
         What backdrop each frame showed (see ``docs/acquisition-format.md``);
-        e.g. the ``frames`` of :func:`simulate.plan.make_plan`.
+        e.g. the ``frames`` of :func:`acquisition.plan.make_plan`.
     n : int
         Monitor resolution the backdrops were drawn at.
     reference, reference_entries : optional
