@@ -31,6 +31,10 @@ class CaptureError(EnvmatteError):
     """Photographs or a video that do not match the capture they claim to be (count, order, exposure, format)."""
 
 
+class SceneError(EnvmatteError):
+    """A scene file that is malformed or names something that does not exist."""
+
+
 def unknown(names, known) -> str:
     """``"'sppp' (did you mean 'spp'?), 'x'"``: unknown names, each with the nearest known one (difflib) if any."""
     import difflib

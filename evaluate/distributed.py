@@ -9,21 +9,21 @@ in the cache.
 
 from __future__ import annotations
 
+from envmatte.extract.methods import get_method
+
 from .grid import run_plan
-from .sweep import acquisition_entry, run_one, simulate_stage, truth_key
+from .runs import acquisition_entry, run_one, simulate_stage, truth_key
 
 
 def _simulate_task(scene, run, reuse, settings, mode, cache, versions) -> float:
     """:func:`simulate_stage` for a run, the plan made on the worker (a plug-in's plan may not pickle)."""
-    from envmatte.extract.methods import get_method
-
     return simulate_stage(scene, run_plan(run, scene), get_method(run["method"]), settings, mode, cache,
                           versions, reuse)
 
 
 def run_distributed(todo, settings, mode, cache, versions, scheduler, progress) -> list[dict]:
     """Rows of ``todo`` (``(run, scene)`` pairs), in order, computed on the cluster at ``scheduler``."""
-    from dask.distributed import Client, as_completed
+    from dask.distributed import Client, as_completed  # lazy: a second of start-up only a cluster run pays
     from tqdm.auto import tqdm
 
     with Client(scheduler) as client:

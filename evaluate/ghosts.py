@@ -19,7 +19,8 @@ import numpy as np
 
 from envmatte.extract.cells import ratios_or_one
 
-from .separability import BLOCK
+#: Cells (texels per side) on which a matte's weight is compared with the transport's.
+BLOCK = 8
 
 
 def _cell_overlap(start: np.ndarray, stop: np.ndarray, cells: int, block: int) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 
-from .sweep import extract_run, score_run, truth_key
+from .runs import extract_run, score_run, truth_key
 
 
 def run_local(todo, settings, mode, cache, versions, progress, workers: int | None = None) -> list[dict]:

@@ -12,12 +12,14 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from envmatte.acquisition import backdrops
 from envmatte.extract.separability import GAP, REL, ambiguous
+
+from .ghosts import ghost_map
+from .oracle import oracle_matte
 
 #: Ghost weight over which a pixel counts as having ghosts (a second region of this share and more).
 SECOND = 0.1
-#: Cells (texels per side) on which a matte's weight is compared with the transport's (evaluate.ghosts).
-BLOCK = 8
 
 
 def regions(row: np.ndarray, cols: np.ndarray, n: int, rel: float = REL, gap: int = GAP) -> np.ndarray:
@@ -42,8 +44,6 @@ def truth_ghost_map(acq, mask: np.ndarray) -> np.ndarray:
     product of the true marginals that lands where the true transport is dark. Over ``SECOND``: the truth
     says the pixel is not separable (its product has ghosts), measured on lit cells grown by one, so that a
     sampled footprint is not taken for a non-separable one; NaN off ``mask`` or where nothing is lit."""
-    from .ghosts import ghost_map
-    from .oracle import oracle_matte
 
     return ghost_map(oracle_matte(acq, 0.0, mask), acq.transport(0))
 
@@ -64,7 +64,6 @@ def flag_scores(matte, truth_ghosts: np.ndarray) -> dict:
 
 def _capture_composites(acq):
     """The traced transport's own composites ``F + T B`` ``(h, w, c)``, one per ground-truth checkerboard."""
-    from envmatte.acquisition import backdrops
 
     n = int(acq.manifest["n"])
     h, w, c = acq.shape
@@ -81,7 +80,6 @@ def separability_mse(acq, mask: np.ndarray) -> float:
     from, without the truth renders' noise. It holds the capture's own Monte Carlo noise too, which the
     product of the marginals averages away: on a broad glossy lobe sampled by 64 paths it can exceed the
     oracle's MSE against the (less noisy) truth renders."""
-    from .oracle import oracle_matte
 
     oracle = oracle_matte(acq, 0.0, mask)
     errs = [float(((oracle.composite(B) - exact) ** 2)[mask].mean()) if mask.any() else 0.0

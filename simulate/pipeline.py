@@ -171,7 +171,7 @@ def _run(scene, plan, mode_cls, tmp: Path, progress: bool, reuse=None) -> dict:
     import drjit
     import mitsuba
 
-    from . import __version__
+    from envmatte import __version__
 
     return {
         "format": acq.FORMAT,

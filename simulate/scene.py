@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envmatte.errors import EnvmatteError
+from envmatte.errors import SceneError  # noqa: F401  (part of this module's interface)
 from envmatte.errors import unknown as unknown_names
 
 from .scene_objects import OBJECT_KEYS, TRANSFORM_KEYS  # noqa: F401  (part of this module's interface)
@@ -45,10 +45,6 @@ CHANNEL_SETS = {"mono": [{"name": "mono", "primary": "white"}],
 CHANNEL_KEYS = {"name", "wavelengths", "weights", "primary", "sensor_channel", "bins"}
 #: Wavelength bins per channel when ``spectra.bins = "auto"`` and an object is dispersive.
 AUTO_BINS = 3
-
-
-class SceneError(EnvmatteError):
-    """A scene file that is malformed or names something that does not exist."""
 
 
 @dataclass

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from envmatte.errors import SceneError
 from envmatte.errors import unknown as unknown_names
 
 OBJECT_KEYS = {"name", "mesh", "material", "transform"}
@@ -12,8 +13,6 @@ TRANSFORM_KEYS = {"translate", "rotate", "scale"}
 
 def validate_objects(s) -> None:
     """Each ``[[objects]]`` table: its keys, a mesh and a material table, its transform (:func:`check_transform`)."""
-    from .scene import SceneError
-
     if not isinstance(s.objects, list):
         raise SceneError(f"scene {s.name!r}: [[objects]] must be an array of tables")
     for i, o in enumerate(s.objects):
@@ -36,8 +35,6 @@ def validate_objects(s) -> None:
 
 def check_transform(s, label, t: dict) -> None:
     """translate: 3 numbers; rotate: a list of [axis x, y, z, degrees]; scale: a number or 3 (all finite)."""
-    from .scene import SceneError
-
     def numbers(v, size):
         return isinstance(v, list) and len(v) == size and all(
             isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x) for x in v)

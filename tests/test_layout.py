@@ -66,13 +66,18 @@ def imports(path: Path, module: str):
 
 
 def _known(name: str) -> bool:
-    """Whether ``name`` is one of envmatte's modules or packages (not an attribute such as a function)."""
-    for folder, pkg in PACKAGES.items():
-        if name == pkg or name.startswith(pkg + "."):
-            rest = name[len(pkg):].lstrip(".").split(".") if name != pkg else []
-            base = ROOT / folder / Path(*rest) if rest else ROOT / folder
-            return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
-    return False
+    """Whether ``name`` is one of envmatte's modules or packages (not an attribute such as a function).
+
+    The package that maps it is the longest prefix that names it: ``envmatte.extract.pipeline`` lives in
+    ``extract/``, not in ``envmatte/extract/`` (the first prefix, ``envmatte``, once hid every subpackage's
+    modules from the layer checks)."""
+    owners = [(folder, pkg) for folder, pkg in PACKAGES.items() if name == pkg or name.startswith(pkg + ".")]
+    if not owners:
+        return False
+    folder, pkg = max(owners, key=lambda o: len(o[1]))
+    rest = name[len(pkg):].lstrip(".").split(".") if name != pkg else []
+    base = ROOT / folder / Path(*rest) if rest else ROOT / folder
+    return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
 
 
 def test_no_module_imports_one_downstream_of_it():
@@ -110,6 +115,7 @@ def test_the_walk_sees_a_violation(tmp_path):
     f = tmp_path / "bad.py"
     f.write_text("def f():\n    from ..extract import pipeline\n    import envmatte.evaluate.sweep\n")
     names = set(imports(f, "envmatte.simulate.bad"))
+    assert _known("envmatte.extract.pipeline") and _known("envmatte.acquisition.store")  # subpackages' modules
     assert {"envmatte.extract.pipeline", "envmatte.evaluate.sweep"} <= names
     assert layer("envmatte.evaluate.sweep") > layer("envmatte.simulate.bad")
     # a sibling on its own layer is caught by the siblings' rule
@@ -172,3 +178,69 @@ def test_only_the_registry_knows_the_methods_names():
             if isinstance(node, ast.Constant) and node.value in names:
                 found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {node.value!r}")
     assert not found, "method names written outside the registry:\n" + "\n".join(found)
+
+
+def _edges(path: Path, module: str):
+    """The modules ``path`` imports: ``from pkg import sub`` is an edge to ``pkg.sub`` alone when ``sub`` is a
+    module (the package's ``__init__`` has already run by then), to ``pkg`` otherwise."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            yield from (alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(up + ([base] if base else []))
+            subs = [f"{base}.{alias.name}" for alias in node.names]
+            known = [n for n in subs if _known(n)]
+            yield from known if len(known) == len(subs) else [base, *known]
+
+
+def test_no_import_cycles():
+    """No module reaches itself through the project's imports, lazy ones included: a cycle hidden by a
+    function-level import is still a cycle (issue 29 found three)."""
+    modules = {m for _, m in sources()}
+    graph = {}
+    for path, module in sources():
+        graph[module] = {n for n in _edges(path, module) if n != module and n in modules}
+    # a cycle is a strongly connected part of more than one module: Tarjan's, iteratively
+    index, low, stack, on, cycles, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        work = [(v, iter(sorted(graph[v])))]
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        while work:
+            u, it = work[-1]
+            for w in it:
+                if w not in index:
+                    index[w] = low[w] = counter[0]
+                    counter[0] += 1
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                    break
+                if w in on:
+                    low[u] = min(low[u], index[w])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[u])
+                if low[u] == index[u]:
+                    part = []
+                    while True:
+                        w = stack.pop()
+                        on.discard(w)
+                        part.append(w)
+                        if w == u:
+                            break
+                    if len(part) > 1:
+                        cycles.append(sorted(part))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    assert not cycles, f"import cycles: {cycles}"
