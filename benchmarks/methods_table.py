@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import argparse
 
-from envmatte.evaluate.report import TABLE2, method_tables
+from envmatte.evaluate.catalogue import table2
+from envmatte.evaluate.report import method_tables
 from envmatte.evaluate.results import read_results
 
 
@@ -24,7 +25,7 @@ def main() -> None:
     parser.add_argument("sweep", help="a sweep's output directory (results.parquet)")
     args = parser.parse_args()
     t = method_tables(read_results(args.sweep))
-    heads = [h for h, _, _ in TABLE2]
+    heads = [h for h, _, _ in table2()]
     print(f"Table 2: means over {len(t['scenes'])} scenes ({', '.join(t['scenes'])})\n")
     print(markdown(["run", *heads], [[r["run"], *(r[h] for h in heads)] for r in t["table2"]]))
     print("\nTable 1: MSE / image MSE / extraction seconds\n")

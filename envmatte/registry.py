@@ -127,6 +127,13 @@ class Registry(Mapping):
             raise RegistryError(msg)
         self._entries[name] = self._checked(entry, name)
 
+    def unregister(self, name: str) -> None:
+        """Remove an entry :meth:`register` added (a test's plug-in, say); an unknown name is an error."""
+        if name not in self._entries:
+            msg = f"{self.what} {name!r} is not registered"
+            raise RegistryError(msg)
+        del self._entries[name]
+
     def _checked(self, entry, ref: str):
         if self.kind is not None and not isinstance(entry, self.kind):
             msg = f"{self.what} {ref!r} is a {type(entry).__name__}, not a {self.kind.__name__}"

@@ -14,6 +14,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from envmatte.registry import Registry  # noqa: E402
+
+from .catalogue import Figure  # noqa: E402
+
 
 def _png(fig) -> bytes:
     buf = io.BytesIO()
@@ -181,3 +185,19 @@ def error_vs_time(rows: list[dict], scene: str) -> bytes:
     ax.set_title(f"{scene}: error against run time")
     ax.grid(alpha=0.3, which="both")
     return _png(fig)
+
+
+#: The per-scene figures of the index page (Fig. 2 first).
+BUILTIN_FIGURES = (
+    Figure("mse", "Fig. 2(a): MSE against measurement cost",
+           lambda rows, scene: versus_sigma(rows, scene, "mse", "MSE")),
+    Figure("time", "Fig. 2(b): extraction time against measurement cost",
+           lambda rows, scene: versus_sigma(rows, scene, "extract_seconds", "extraction time (s)")),
+    Figure("pareto", "error against run time, Pareto front in red", error_vs_time),
+    Figure("noise", "MSE against camera noise, one line per k", versus_noise,
+           lambda rows, scene: varies(rows, scene, "noise")),
+    Figure("gamma", "display gamma: patterns as shown (harmonics alias onto other rows) and pre-compensated",
+           versus_gamma,
+           lambda rows, scene: varies(rows, scene, "gamma") or varies(rows, scene, "precompensate")),
+)
+FIGURES = Registry("figure", {f.name: f for f in BUILTIN_FIGURES}, group="envmatte.figures", kind=Figure)

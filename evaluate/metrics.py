@@ -31,6 +31,7 @@ from envmatte.extract.params import section_threshold
 from envmatte.extract.separability import ambiguous
 from envmatte.extract.weights import PAPER_THRESHOLD
 
+from .catalogue import plugin_metrics
 from .ghosts import ghost_weights
 from .oracle import oracle_matte
 from .separability import SECOND, capture_mse, flag_scores, separability_mse, truth_ghost_map
@@ -323,4 +324,6 @@ def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None)
     out.update({"m": m, "sigma": m / (2 * n), "k": matte.meta.get("k", plan.get("k")),
                 "captures": shots, "images": m * shots, "acquisition_minutes": m * shots / FRAMES_PER_MINUTE,
                 "extract_seconds": float(matte.meta.get("seconds", {}).get("total", float("nan")))})
+    for metric in plugin_metrics():  # declared with a function of their own (evaluate.catalogue)
+        out[metric.name] = metric.compute(matte, acq)
     return out

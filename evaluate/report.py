@@ -14,13 +14,15 @@ import jinja2
 
 from envmatte.errors import EnvmatteError
 
-from . import figures
+from . import catalogue, figures
 
-COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant", "mse", "image_mse", "colour_mse", "psnr",
-           "noise_floor_mse", "oracle_mse", "oracle_threshold_mse", "separability_mse", "capture_mse", "mask_iou",
-           "source_error_median_px", "support_coverage", "transport_w1_px",
-           "transport_far", "misplaced_weight", "ghost_weight", "non_separable", "low_confidence", "ambiguous",
-           "acquisition_minutes", "extract_seconds"]
+#: A run's descriptive columns in each scene's run table; the metrics' follow (:func:`columns`).
+RUN_COLUMNS = ["method", "k", "sigma", "m", "images", "solver", "threshold", "variant"]
+
+
+def columns() -> list[str]:
+    """A scene's run-table columns: the run's, then every declared metric's that asks for the table."""
+    return RUN_COLUMNS + [m.name for m in catalogue.metrics() if m.table]
 
 
 def _env() -> jinja2.Environment:
@@ -35,12 +37,15 @@ def cell(v):
     return f"{v:.4g}" if isinstance(v, float) else v
 
 
-def dispersion_panels(scene_rows: list[dict], out_dir: Path | None) -> list[dict]:
+def dispersion_panels(scene_rows: list[dict], available: set | None) -> list[dict]:
     """Fig. 6: for runs the sweep paired by dispersion (their ``pair`` column), the ground truth and both composites.
 
-    Needs the runs' colour pictures (colour acquisitions); ``out_dir`` (the
-    sweep directory) is where to look for them, None to skip the check.
+    Needs the runs' colour pictures (colour acquisitions); ``available`` holds the files of the sweep
+    directory the report may show (relative paths; :func:`present_files`), None to assume every one.
     """
+    def has(f):
+        return available is None or f in available
+
     by_pair = {}
     for r in scene_rows:
         if r.get("pair") and r.get("matte"):
@@ -51,61 +56,63 @@ def dispersion_panels(scene_rows: list[dict], out_dir: Path | None) -> list[dict
         if r is None or o is None:
             continue
         d = f"cache/images/{r['matte']}"
-        if out_dir is not None and not (out_dir / d / "colour_truth.png").exists():
+        if not has(f"{d}/colour_truth.png"):
             continue
         diff = f"cache/pairs/{key}.png"
-        if out_dir is not None and not (out_dir / diff).exists():
-            diff = None
         pairs.append({"label": figures.run_label(r), "truth": f"{d}/colour_truth.png", "composite": f"{d}/colour_composite.png",
-                      "flat": f"cache/images/{o['matte']}/colour_composite.png", "difference": diff,
+                      "flat": f"cache/images/{o['matte']}/colour_composite.png", "difference": diff if has(diff) else None,
                       "detail": f"colour MSE {cell(r.get('colour_mse', ''))}, checkerboard MSE {cell(r['mse'])}",
                       "flat_detail": f"against the dispersive truth: colour MSE {cell(o.get('colour_mse_vs_dispersive', ''))}, "
                                      f"checkerboard MSE {cell(o.get('mse_vs_dispersive', ''))}"})
     return pairs
 
 
-def two_region_figures(scene_rows: list[dict], out_dir: Path | None) -> list[dict]:
-    """The Fig. 6-style two-region pixel panels (:mod:`evaluate.two_region`) the sweep drew for a scene."""
+def two_region_figures(scene_rows: list[dict], panels: dict | None) -> list[dict]:
+    """The Fig. 6-style two-region pixel panels (:mod:`evaluate.two_region`) the sweep drew for a scene;
+    ``panels`` maps each drawn panel's key to its record (read by :func:`write_report`; None: none)."""
     from .two_region import panel_key, panel_pairs
 
-    if out_dir is None:
-        return []
     found = []
     for base, diag in panel_pairs(scene_rows):
         key = panel_key(base, diag)
-        png, info = f"cache/pairs/{key}.png", out_dir / "cache" / "pairs" / f"{key}.panel"
-        if not (out_dir / png).is_file() or not info.is_file():
+        meta = (panels or {}).get(key)
+        if meta is None:
             continue
-        meta = json.loads(info.read_text())
-        found.append({"file": png, "caption": (
+        found.append({"file": f"cache/pairs/{key}.png", "caption": (
             f"{figures.run_label(base)} against {figures.run_label(diag)}: pixel {tuple(meta['pixel'])}, the "
             f"ambiguous pixel with two regions in the truth whose product puts most weight on ghosts; on ghosts "
             f"{meta['ghost_base']:.0%} against {meta['ghost_diagonal']:.0%}")})
     return found
 
 
-def render_index(rows: list[dict], provenance: dict | None = None, title: str = "sweep", out_dir: Path | None = None):
-    """The index page and its figures."""
+def present_files(out: Path) -> set:
+    """The report's pictures that exist under a sweep directory (relative paths): what rendering may show."""
+    return {str(p.relative_to(out)) for d in ("cache/images", "cache/pairs") for p in (out / d).rglob("*.png")}
+
+
+def drawn_panels(out: Path) -> dict:
+    """The two-region panels a sweep drew: key -> its record (``cache/pairs/KEY.panel`` beside its png)."""
+    found = {}
+    for info in (out / "cache" / "pairs").glob("*.panel"):
+        if info.with_suffix(".png").is_file():
+            found[info.stem] = json.loads(info.read_text())
+    return found
+
+
+def render_index(rows: list[dict], provenance: dict | None = None, title: str = "sweep",
+                 available: set | None = None, panels: dict | None = None):
+    """The index page and its figures, from the results table alone (``available``, ``panels``: what of the
+    sweep's pictures exists, :func:`present_files` and :func:`drawn_panels`; None: no two-region panels,
+    every other picture assumed)."""
     ok = [r for r in rows if r.get("status") == "ok"]
+    cols = columns()
     files, scenes = {}, []
     for name in sorted({r["scene"] for r in ok}):
         figs = []
-        for key, metric, label, caption in (
-                ("mse", "mse", "MSE", "Fig. 2(a): MSE against measurement cost"),
-                ("time", "extract_seconds", "extraction time (s)", "Fig. 2(b): extraction time against measurement cost")):
-            f = f"{name}-{key}.png"
-            files[f] = figures.versus_sigma(rows, name, metric, label)
-            figs.append({"file": f, "caption": caption})
-        f = f"{name}-pareto.png"
-        files[f] = figures.error_vs_time(rows, name)
-        figs.append({"file": f, "caption": "error against run time, Pareto front in red"})
-        if figures.varies(rows, name, "noise"):
-            files[f"{name}-noise.png"] = figures.versus_noise(rows, name)
-            figs.append({"file": f"{name}-noise.png", "caption": "MSE against camera noise, one line per k"})
-        if figures.varies(rows, name, "gamma") or figures.varies(rows, name, "precompensate"):
-            files[f"{name}-gamma.png"] = figures.versus_gamma(rows, name)
-            figs.append({"file": f"{name}-gamma.png",
-                         "caption": "display gamma: patterns as shown (harmonics alias onto other rows) and pre-compensated"})
+        for fig in (figures.FIGURES.lookup(f) for f in figures.FIGURES):
+            if fig.applies is None or fig.applies(rows, name):
+                files[f"{name}-{fig.name}.png"] = fig.render(rows, name)
+                figs.append({"file": f"{name}-{fig.name}.png", "caption": fig.caption})
         scene_rows = sorted((r for r in ok if r["scene"] == name),
                             key=lambda r: (r["method"], str(r["k"]), r["sigma"], figures.variant_label(r)))
         grid = [{"label": figures.run_label(r),
@@ -117,26 +124,18 @@ def render_index(rows: list[dict], provenance: dict | None = None, title: str = 
                 for r in scene_rows if r.get("matte")]
         truth = f"cache/images/{scene_rows[0]['matte']}/truth.png" if grid else None
         scenes.append({"name": name, "figures": figs, "grid": grid, "truth": truth,
-                       "dispersion": dispersion_panels(scene_rows, out_dir),
-                       "two_region": two_region_figures(scene_rows, out_dir),
-                       "rows": [{c: cell(r.get(c)) for c in COLUMNS} | {"variant": figures.variant_label(r)}
+                       "dispersion": dispersion_panels(scene_rows, available),
+                       "two_region": two_region_figures(scene_rows, panels),
+                       "rows": [{c: cell(r.get(c)) for c in cols} | {"variant": figures.variant_label(r)}
                                 for r in scene_rows]})
     html = _env().get_template("index.html").render(
-        title=title, scenes=scenes, columns=COLUMNS,
+        title=title, scenes=scenes, columns=cols,
         runs_ok=len(ok), runs_skipped=sum(r.get("status") == "skipped" for r in rows),
         runs_failed=sum(r.get("status") == "error" for r in rows),
         runs_refused=sum(r.get("status") == "refused" for r in rows),
         skipped=[r for r in rows if r.get("status") != "ok"],
         provenance=json.dumps(provenance or {}, indent=1, default=str))
     return html, files
-
-
-#: Table 2's columns: (heading, row key, how it is summarised over scenes).
-TABLE2 = [("images", "images", "first"), ("acquisition minutes", "acquisition_minutes", "first"),
-          ("extraction s", "extract_seconds", "mean"), ("MSE", "mse", "mean"), ("image MSE", "image_mse", "mean"),
-          ("PSNR", "psnr", "mean"), ("source error median px", "source_error_median_px", "mean"),
-          ("support coverage", "support_coverage", "mean"), ("transport W1 px", "transport_w1_px", "mean"),
-          ("misplaced weight", "misplaced_weight", "mean"), ("mask IoU", "mask_iou", "mean")]
 
 
 def _method_info(name: str) -> tuple[str, str]:
@@ -160,7 +159,7 @@ def summarise(values: list, how: str):
 
 def method_tables(rows: list[dict]) -> dict:
     """Table 2 (one row per method and setting, means over scenes) and Table 1 (scene x run) as plain data:
-    ``runs``, ``scenes``, ``table2`` (dicts keyed by :data:`TABLE2`'s headings, ``run``, ``assumes``,
+    ``runs``, ``scenes``, ``table2`` (dicts keyed by :func:`catalogue.table2`'s headings, ``run``, ``assumes``,
     ``paper``) and ``table1`` (``scene``, ``cells``: "MSE / image MSE / extraction s")."""
     ok = [r for r in rows if r.get("status") == "ok"]
     runs = sorted({figures.setting_label(r) for r in ok}, key=lambda s: (s.split()[0], s))
@@ -169,7 +168,7 @@ def method_tables(rows: list[dict]) -> dict:
     for run in runs:
         mine = [r for r in ok if figures.setting_label(r) == run]
         paper, assumes = _method_info(mine[0]["method"])
-        table2.append({"run": run, **{h: summarise([r.get(key) for r in mine], how) for h, key, how in TABLE2},
+        table2.append({"run": run, **{h: summarise([r.get(key) for r in mine], how) for h, key, how in catalogue.table2()},
                        "assumes": assumes, "paper": paper})
     table1 = []
     for scene in scenes:
@@ -200,7 +199,7 @@ def render_methods(rows: list[dict], provenance: dict | None = None, title: str 
                                  for r in mine]})
     return _env().get_template("methods.html").render(
         title=title, machine=(provenance or {}).get("machine", "unknown"), n_scenes=len(scenes),
-        table2_columns=["run", *(h for h, _, _ in TABLE2), "assumes", "paper"], table2=t["table2"],
+        table2_columns=["run", *(h for h, _, _ in catalogue.table2()), "assumes", "paper"], table2=t["table2"],
         table1_runs=t["runs"], table1=t["table1"], figure3=figure3)
 
 
@@ -220,7 +219,8 @@ def render_scene(rows: list[dict], scene: str) -> str:
 def write_report(out: str | os.PathLike, rows: list[dict], provenance: dict | None = None) -> Path:
     """Render and write ``OUT/index.html``, one page per scene, and the figures."""
     out = Path(out)
-    html, files = render_index(rows, provenance, title=out.name, out_dir=out)
+    # the disk is read here, once, before any rendering: the render functions see only what exists
+    html, files = render_index(rows, provenance, title=out.name, available=present_files(out), panels=drawn_panels(out))
     for name in sorted({r["scene"] for r in rows if r.get("status") == "ok"}):
         files[f"scene-{name}.html"] = render_scene(rows, name).encode()
     files["methods.html"] = render_methods(rows, provenance, title=out.name).encode()

@@ -7,12 +7,14 @@ what the report reads, so nothing downstream re-parses text.
 Column types: the grid's keys have fixed types (:data:`GRID_TYPES`); a run's
 ``precompensate`` of ``'scene'`` (the scene's own choice) is null. Every other
 column (metrics, timings, a plug-in method's parameters) takes the narrowest
-type its values share: bool, int64, float64, else string.
+type its values share: bool, int64, float64, a list of float64 or of strings
+(a list-valued metric; JSON text in the CSV), else string.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import os
 from pathlib import Path
 
@@ -40,6 +42,10 @@ def columns(rows: list[dict]) -> list[str]:
 
 def _infer(values: list) -> pa.DataType:
     present = [v for v in values if v is not None]
+    if present and all(isinstance(v, list) for v in present):  # a list-valued metric (per checkerboard, say)
+        items = [x for v in present for x in v]
+        numeric = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in items)
+        return pa.list_(pa.float64() if numeric else pa.string())
     if present and all(isinstance(v, bool) for v in present):
         return pa.bool_()
     if present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
@@ -53,6 +59,9 @@ def _column(name: str, values: list) -> pa.Array:
     own = SCENE_OWN.get(name)
     values = [None if (own is not None and v == own) or v == "" else v for v in values]
     kind = GRID_TYPES.get(name) or _infer(values)
+    if pa.types.is_list(kind):
+        cast = float if kind.value_type == pa.float64() else str
+        return pa.array([None if v is None else [cast(x) for x in v] for v in values], kind)
     if kind == pa.string():
         return pa.array([None if v is None else str(v) for v in values], pa.string())
     try:
@@ -75,7 +84,8 @@ def write_results(rows: list[dict], out: str | os.PathLike) -> Path:
     with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns(rows))
         w.writeheader()
-        w.writerows(rows)
+        # a list-valued cell as JSON text (the Parquet file keeps it as a list)
+        w.writerows({k: json.dumps(v) if isinstance(v, list) else v for k, v in r.items()} for r in rows)
     os.replace(tmp, out / CSV)
     tmp = out / f"{PARQUET}.tmp-{os.getpid()}"
     pq.write_table(table(rows), tmp)

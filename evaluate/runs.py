@@ -14,10 +14,11 @@ from pathlib import Path
 
 from envmatte.acquisition.store import open_acquisition
 from envmatte.errors import AssumptionError
+from envmatte.extract import pipeline
 from envmatte.extract.matte import load_matte
 from envmatte.extract.methods import get_method
-from envmatte.extract.pipeline import extract
 
+from . import catalogue
 from . import metrics as metrics_mod
 from .cache import code_digest, digest, stage, write_json
 from .grid import method_args, run_plan
@@ -71,13 +72,25 @@ def simulate_stage(scene, plan, method, settings: dict, mode: str, cache: Path, 
 
 
 def _flat(metrics: dict) -> dict:
-    """Metrics as table columns: per-channel lists become ``mse_<channel>`` columns, other lists go."""
-    names = metrics.pop("channels", [])
+    """Metrics as table columns: per-channel lists also as ``mse_<channel>`` columns; every list is kept
+    (the Parquet table holds lists)."""
+    names = metrics.get("channels", [])
     for key in ("mse_per_channel", "colour_mse_per_channel"):
-        values = metrics.pop(key, None)
+        values = metrics.get(key)
         if values is not None and len(names) > 1:
             metrics.update({f"{key.removesuffix('_per_channel')}_{c}": v for c, v in zip(names, values, strict=True)})
-    return {k: v for k, v in metrics.items() if not isinstance(v, list)}
+    return metrics
+
+
+def _scored(path: Path) -> float:
+    """A metrics entry's check: it holds every declared metric's value that it should (a plug-in metric
+    registered since the entry was written makes it stale, and it is computed again)."""
+    got = json.loads(path.read_text())
+    missing = [m.name for m in catalogue.plugin_metrics() if m.name not in got]
+    if missing:
+        msg = f"{path} lacks {missing}"
+        raise KeyError(msg)
+    return got["mse"]
 
 
 def _check_images(path: Path) -> None:
@@ -128,7 +141,9 @@ def extract_run(run: dict, scene, settings: dict, mode: str, cache: Path, versio
         matte_key = digest({"acq": acq_key, "method": run["method"], "params": params,
                             "code": code_digest(method.extract, method.needs)})
         matte_dir = cache / "mattes" / f"{matte_key}.zarr"
-        t_ext, _ = stage(matte_dir, lambda p: extract(acq_dir, method=run["method"], progress=False, **params).save(p),
+        # pipeline.extract looked up at the call (a test stands a failing one in)
+        t_ext, _ = stage(matte_dir, lambda p: pipeline.extract(acq_dir, method=run["method"], progress=False,
+                                                               **params).save(p),
                          load_matte)
         return {**row, "status": "ok", "reason": "", "simulate_seconds": t_sim, "extract_wall_seconds": t_ext,
                 "acquisition": acq_key, "matte": matte_key}
@@ -149,7 +164,7 @@ def score_run(row: dict, cache: Path, versions: dict) -> dict:
         with metrics_mod.memo_on_disk(cache / "truth", salt=digest(versions)):
             t_eval, _ = stage(metrics_file,
                               lambda p: write_json(p, metrics_mod.evaluate(load_matte(matte_dir), acq_dir)),
-                              lambda p: json.loads(p.read_text())["mse"])
+                              _scored)
         metrics = _flat(json.loads(metrics_file.read_text()))
         stage(cache / "images" / row["matte"], lambda p: _write_images(p, matte_dir, acq_dir), _check_images)
         return {**row, **metrics, "evaluate_seconds": t_eval}
