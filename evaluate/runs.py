@@ -74,7 +74,7 @@ def simulate_stage(scene, plan, method, settings: dict, mode: str, cache: Path, 
 def _flat(metrics: dict) -> dict:
     """Metrics as table columns: per-channel lists also as ``mse_<channel>`` columns; every list is kept
     (the Parquet table holds lists)."""
-    names = metrics.get("channels", [])
+    names = metrics.pop("channels", [])  # the channels' names: not a column (a run's `channels` is its variant)
     for key in ("mse_per_channel", "colour_mse_per_channel"):
         values = metrics.get(key)
         if values is not None and len(names) > 1:

@@ -38,6 +38,7 @@ def test_a_plug_in_metric_reaches_the_table_and_the_report(tmp_path, plugins):
     rows = sw.read_results(sw.run_sweep(sw.load_sweep(p), out, progress=False))
     write_report(out, rows, {})  # what `envmatte sweep` and `envmatte report` do next
     assert 0 <= rows[0]["sharp_share"] <= 1
+    assert rows[0]["channels"] == "scene"  # the run's variant, not the metrics' channel names
     assert isinstance(rows[0]["rho_by_channel"], list) and len(rows[0]["rho_by_channel"]) == 1
     table = pq.read_table(out / "results.parquet")
     assert pa.types.is_list(table.schema.field("rho_by_channel").type)
