@@ -31,7 +31,11 @@ def sensor_model(acq, model, fg: np.ndarray | None = None):
     if model is None:
         return None
     camera = NoiseModel(0.0, 0.0, "given")
-    if model == "estimate":
+    if model == "estimate" and fg is not None and np.asarray(fg).all():
+        # every pixel the object's (mask='all', the caller's choice): no background to estimate from, and no
+        # surprise to warn of; the backdrops' error still stops the fit
+        camera = NoiseModel(0.0, 0.0, "none: no pixel outside the mask")
+    elif model == "estimate":
         try:
             camera = estimate_noise(acq, fg)
         except AcquisitionError as err:  # e.g. mask='all': no pixel the object leaves alone

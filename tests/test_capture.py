@@ -140,7 +140,8 @@ def test_dropped_and_swapped_photos_are_named(world):
     drop = world["root"] / "drop"
     shutil.copytree(obj, drop)
     (drop / "0050.png").unlink()
-    with pytest.raises(CaptureError, match=r"not photographed: slide\(s\) 50 .*from photo 50 \(0051.png\) on"):
+    with pytest.raises(CaptureError, match=r"not photographed: slide\(s\) 50 .*from photo 50 \(0051.png\) on"), \
+            pytest.warns(UserWarning, match="59 photographs for the object pass's 60 slides"):
         import_capture(drop, world["root"] / "x", bd / "manifest.json")
     swap = world["root"] / "swap"
     shutil.copytree(obj, swap)
@@ -155,7 +156,8 @@ def test_dropped_and_swapped_photos_are_named(world):
     last = world["root"] / "last"
     shutil.copytree(obj, last)
     sorted(last.glob("*.png"))[-1].unlink()  # the last slide not photographed: nothing else is wrong
-    with pytest.raises(CaptureError, match=r"every photo shows its slide; the last 1 slide\(s\) were not photographed"):
+    with pytest.raises(CaptureError, match=r"every photo shows its slide; the last 1 slide\(s\) were not photographed"), \
+            pytest.warns(UserWarning, match="59 photographs for the object pass's 60 slides"):
         import_capture(last, world["root"] / "x", bd / "manifest.json")
 
 
@@ -248,8 +250,12 @@ def test_tiff_and_jpeg_photographs_and_exposure_warnings(world, tmp_path):
     m = read_capture_manifest(bd / "manifest.json")
     photograph(world["T"], bd, [s["file"] for s in m["passes"]["object"]], over, display=DISPLAY,
                camera_gamma=GAMMA, bits=16, gain=1.5)
-    with pytest.warns(UserWarning, match=r"\d+ pixels \(\d+\.\d%\) are clipped in at least one photo"):
+    with pytest.warns(UserWarning) as said:
         out = import_capture(over, tmp_path / "over", bd / "manifest.json", camera_gamma=GAMMA)
+    # how many pixels clip, and what clipping costs the checks: each said
+    text = " ".join(str(w.message) for w in said)
+    assert re.search(r"\d+ pixels \(\d+\.\d%\) are clipped in at least one photo", text)
+    assert "white clips on nearly every pixel" in text and "order could not be checked" in text
     man = open_acquisition(out).manifest
     assert man["capture"]["exposure"]["clipped_pixels"] > 0
     # the clipped pixels left out, the ramp still finds the pre-compensated display linear

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -68,9 +70,17 @@ def test_sensor_tables_and_numbers(tmp_path, rng):
     acq = acquisition.open_acquisition(_noisy_capture(tmp_path / "a", 0.0, 0.0, rng))
     assert sensor_model(acq, 0.01).std(0.7) == pytest.approx(0.01)
     assert sensor_model(acq, None) is None
-    # every pixel "object": nothing to estimate from, so a warning and no stop (never a made-up level)
+    # every pixel "object" (mask='all', the caller's choice): nothing to estimate from, no stop (never a
+    # made-up level), and nothing to warn of
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = sensor_model(acq, "estimate", np.ones((40, 40), bool))
+    assert m.silent and m.source.startswith("none")
+    # a mask that leaves too little background by surprise: said, and no stop
+    fg = np.ones((40, 40), bool)
+    fg[:10, :10] = False
     with pytest.warns(UserWarning, match="no camera noise estimate.*at least 200 pixels"):
-        assert sensor_model(acq, "estimate", np.ones((40, 40), bool)).silent
+        assert sensor_model(acq, "estimate", fg).silent
     with pytest.raises(AcquisitionError, match="at least 200 pixels"):
         estimate_noise(acq, np.ones((40, 40), bool))
 

@@ -233,7 +233,11 @@ def test_no_correct_capture_is_refused_and_faults_are_named(world, tmp_path, see
     kw, g = _random_rig(seed)
     p = shoot(world, f"random-{seed}", passes=("object",), **kw)
     man = world["bd"] / "manifest.json"
-    a = open_acquisition(import_capture(p["object"], tmp_path / "ok", man))
+    with warnings.catch_warnings():
+        # a rig at 0.95 of full scale with shot noise clips a few pixels: the importer says so, which is right
+        warnings.filterwarnings("ignore", message=r".*pixels \(.*%\) are clipped in at least one photo")
+        warnings.simplefilter("error")  # and nothing else
+        a = open_acquisition(import_capture(p["object"], tmp_path / "ok", man))
     check = a.manifest["capture"]["order_check"]["object"]
     assert check["decision"] == "confirmed"
     files = sorted(p["object"].iterdir())
@@ -265,6 +269,7 @@ def test_no_correct_capture_is_refused_and_faults_are_named(world, tmp_path, see
     with pytest.raises(CaptureError, match=f"photo {j} "):
         import_capture(tmp_path / "swapped", tmp_path / "swapped-acq", man)
     # --order-check warn imports the swapped capture anyway, recording what it found
-    with pytest.warns(UserWarning, match=f"photo {i} "):
+    with pytest.warns(UserWarning, match=f"photo {i} "), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*pixels \(.*%\) are clipped in at least one photo")  # as above
         w = open_acquisition(import_capture(tmp_path / "swapped", tmp_path / "warned", man, order_check="warn"))
     assert w.manifest["capture"]["order_check"]["object"]["decision"] == "out of order"
