@@ -96,7 +96,8 @@ BUILTIN_METRICS = (
     _m("psnr", "PSNR", "of the checkerboard MSE", "dB", lower=False, table2="mean"),
     _m("noise_floor_mse", "noise floor", "the truth's own Monte Carlo noise, as an MSE"),
     _m("oracle_mse", "separable oracle", "the best row-times-column matte of the true transport"),
-    _m("oracle_threshold_mse", "oracle at T", "the separable oracle thresholded at the method's Section 4.3.2 T"),
+    _m("oracle_threshold_mse", "oracle at T", "the separable oracle thresholded at the method's Section 4.3.2 T "
+       "(0 for a method that declares none)"),
     _m("separability_mse", "separability", "the separable model against the capture itself"),
     _m("capture_mse", "capture", "the frames' own floor for any method"),
     _m("source_error_median_px", "source error median px", "where a pixel's light comes from, median error", "px",

@@ -175,13 +175,15 @@ def captures(manifest: dict) -> int:
 
 
 def _section_threshold(meta: dict) -> float:
-    """Section 4.3.2's ``T`` of the method that made a matte (:func:`extract.params.section_threshold`), or
-    the paper's 0.5 for a method that declares none (or that this process cannot load)."""
+    """Section 4.3.2's ``T`` of the method that made a matte (:func:`extract.params.section_threshold`): 0
+    for a method that declares none (it thresholds nothing, so its comparison is the unthresholded oracle;
+    ``duan``'s and ``peers``' ``threshold`` mean other things), the paper's 0.5 for a method this process
+    cannot load."""
     try:
         T = section_threshold(get_method(meta["method"]), meta)
     except (KeyError, EnvmatteError):
-        T = None
-    return PAPER_THRESHOLD if T is None else T
+        return PAPER_THRESHOLD
+    return 0.0 if T is None else T
 
 
 def psnr(mse: float) -> float:

@@ -69,3 +69,14 @@ def test_a_count_of_no_cores_is_refused(tmp_path):
     assert check_workers(3) == 3
     with pytest.raises(ValueError, match="got True"):
         check_workers(True)
+
+
+def test_the_oracle_reads_no_threshold_into_a_method_without_one():
+    """``qian-coherent`` thresholds nothing and ``duan``'s ``threshold`` is another quantity: both get the
+    unthresholded oracle (T = 0); ``qian`` its own T."""
+    from envmatte.evaluate.metrics import _section_threshold
+
+    assert _section_threshold({"method": "qian-coherent"}) == 0.0
+    assert _section_threshold({"method": "duan", "threshold": 0.1}) == 0.0
+    assert _section_threshold({"method": "qian", "threshold": 0.3}) == 0.3
+    assert _section_threshold({"method": "no-such-method"}) == 0.5
