@@ -259,15 +259,14 @@ def test_no_correct_capture_is_refused_and_faults_are_named(world, tmp_path, see
     i, j = sorted(g.choice([k for k in mid if k not in stripes], 2, replace=False).tolist())
     swapped = list(range(n))
     swapped[i], swapped[j] = j, i
-    for name, order, named in (("dropped", [k for k in range(n) if k != drop], "not photographed"),
-                               ("repeated", list(range(rep + 1)) + list(range(rep, n - 1)), "too many"),
-                               ("swapped", swapped, f"photo {i} ")):
+    for name, order, named in (("dropped", [k for k in range(n) if k != drop], ["not photographed"]),
+                               ("repeated", list(range(rep + 1)) + list(range(rep, n - 1)), ["too many"]),
+                               ("swapped", swapped, [f"photo {i} ", f"photo {j} "])):  # both photos, one refusal
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the count's warning
-            with pytest.raises(CaptureError, match=named):
+            with pytest.raises(CaptureError) as err:
                 import_capture(faulty(name, order), tmp_path / name / "acq", man)
-    with pytest.raises(CaptureError, match=f"photo {j} "):
-        import_capture(tmp_path / "swapped", tmp_path / "swapped-acq", man)
+        assert all(said in str(err.value) for said in named), (named, str(err.value))
     # --order-check warn imports the swapped capture anyway, recording what it found
     with pytest.warns(UserWarning, match=f"photo {i} "), warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r".*pixels \(.*%\) are clipped in at least one photo")  # as above
