@@ -2,6 +2,7 @@
 
 import importlib.metadata
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -59,8 +60,11 @@ def test_simulate_captures_what_the_method_needs(tmp_path, capsys):
     assert all(f.complete for fl in fams.values() for f in fl)  # every frame id 0..N-1 of every family
     assert acq.manifest["plan"]["method"] == "dft" and acq.manifest["plan"]["sigma"] == full_sigma(16, 2)
     for name in ("dft", "qian"):  # the CS method extracts from any frames, the DFT method from all
-        assert cli.main(["extract", str(tmp_path / "dft"), "-o", str(tmp_path / f"{name}.zarr"), "--method", name,
-                         "-q"]) == 0
+        # (qian's noise estimate finds too little background in so small an image, and says so)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="no camera noise estimate.*at least 200 pixels")
+            assert cli.main(["extract", str(tmp_path / "dft"), "-o", str(tmp_path / f"{name}.zarr"), "--method",
+                             name, "-q"]) == 0
     capsys.readouterr()
     # an option the method does not take is refused by name, never ignored
     assert cli.main(["simulate", *base, "-o", str(tmp_path / "x"), "--method", "dft", "--sigma", "0.2"]) == 2

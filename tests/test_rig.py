@@ -234,9 +234,9 @@ def test_no_correct_capture_is_refused_and_faults_are_named(world, tmp_path, see
     p = shoot(world, f"random-{seed}", passes=("object",), **kw)
     man = world["bd"] / "manifest.json"
     with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing to warn of, but (the filter below, put in front of this one)
         # a rig at 0.95 of full scale with shot noise clips a few pixels: the importer says so, which is right
         warnings.filterwarnings("ignore", message=r".*pixels \(.*%\) are clipped in at least one photo")
-        warnings.simplefilter("error")  # and nothing else
         a = open_acquisition(import_capture(p["object"], tmp_path / "ok", man))
     check = a.manifest["capture"]["order_check"]["object"]
     assert check["decision"] == "confirmed"

@@ -80,7 +80,9 @@ def test_a_mirror_ball_that_absorbs_every_path_is_traced(tmp_path):
     scene = custom([{"name": "ball", "mesh": {"generator": "icosphere", "radius": 1.0, "subdivisions": 4},
                      "material": {"type": "conductor"}}]).override(resolution=16, backdrop_res=32, spp=4, truth_spp=4)
     a = acq.open_acquisition(simulate(scene, tmp_path / "a", progress=False))
-    m = extract(a, progress=False)
+    # 16 x 16 px with the ball in the middle: too little background to estimate the camera's noise, and said
+    with pytest.warns(UserWarning, match="no camera noise estimate.*at least 200 pixels"):
+        m = extract(a, progress=False)
     assert_finite(m)
     # the ball shows no backdrop: its pixels' rho is the stray light the mirror sends there, ~0
     assert np.isfinite(np.asarray(a.frames)).all()
