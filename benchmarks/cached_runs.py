@@ -17,25 +17,29 @@ from pathlib import Path
 
 import numpy as np
 
+from envmatte.acquisition.devices import noise_std
+from envmatte.acquisition.store import open_acquisition
+from envmatte.evaluate.cache import acquisition_path, matte_path
+from envmatte.extract.matte import load_matte
+
 COLUMNS = ["mse", "oracle_mse", "image_mse", "transport_w1_px", "transport_far", "misplaced_weight",
            "low_confidence", "extract_seconds"]
 
 
 def cached_runs(out: Path) -> list[dict]:
-    """One record per scored run: scene, seed, sigma, noise level, method, threshold, and its metrics."""
-    rows = []
-    for f in sorted((out / "cache" / "metrics").glob("*.metrics")):
+    """One record per scored run: scene, seed, sigma, noise level, method, threshold, and its metrics (read
+    through the library: the cache's paths from :mod:`envmatte.evaluate.cache`, the matte by ``load_matte``,
+    the acquisition by ``open_acquisition``, the camera's noise at full scale by ``devices.noise_std``)."""
+    cache, rows = out / "cache", []
+    for f in sorted((cache / "metrics").glob("*.metrics")):
         key = f.name.split(".")[0]
-        meta_file = out / "cache" / "mattes" / f"{key}.zarr" / "zarr.json"
-        if not meta_file.exists():
+        if not matte_path(cache, key).exists():
             continue
-        meta = json.loads(meta_file.read_text())["attributes"]["meta"]
-        acq = Path(meta["acquisition"])
-        manifest = json.loads((out / "cache" / "acquisitions" / acq.name / "manifest.json").read_text())
-        sensor = manifest.get("sensor") or {}
-        noise = (1 / np.sqrt(sensor["full_well"] * sensor["exposure"])) if sensor.get("shot_noise") else 0.0
+        meta = load_matte(matte_path(cache, key)).meta
+        manifest = open_acquisition(acquisition_path(cache, Path(meta["acquisition"]).name)).manifest
+        noise = float(noise_std(1.0, manifest.get("sensor")))
         rows.append({"scene": manifest["provenance"]["scene"], "seed": manifest["plan"].get("seed"),
-                     "sigma": manifest["plan"].get("sigma"), "noise": round(float(noise), 4),
+                     "sigma": manifest["plan"].get("sigma"), "noise": round(noise, 4),
                      "method": meta["method"], "threshold": meta.get("threshold"),
                      **json.loads(f.read_text())})
     return rows

@@ -144,3 +144,18 @@ def git_commit() -> str | None:
         return out.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
         return None
+
+
+def acquisition_path(cache: Path, key: str) -> Path:
+    """Where a sweep's cache keeps the acquisition of ``key`` (the cache's one layout: every reader asks here)."""
+    return Path(cache) / "acquisitions" / key
+
+
+def matte_path(cache: Path, key: str) -> Path:
+    """Where a sweep's cache keeps the matte of ``key``."""
+    return Path(cache) / "mattes" / f"{key}.zarr"
+
+
+def metrics_path(cache: Path, key: str) -> Path:
+    """Where a sweep's cache keeps the metrics of the matte ``key``."""
+    return Path(cache) / "metrics" / f"{key}.metrics"

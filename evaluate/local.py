@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 
+from .cache import acquisition_path
 from .runs import extract_run, score_run, truth_key
 
 
@@ -27,7 +28,7 @@ def run_local(todo, settings, mode, cache, versions, progress, workers: int | No
         key = truth_key(scene, settings, mode, versions)
         row = extract_run(run, scene, settings, mode, cache, versions, reuse=donors.get(key))
         if row["status"] == "ok":
-            donors.setdefault(key, cache / "acquisitions" / row["acquisition"])
+            donors.setdefault(key, acquisition_path(cache, row["acquisition"]))
         done.append(row)
         rank.append(seen.get(key, 0))  # the run's place among its truth's runs
         seen[key] = rank[-1] + 1

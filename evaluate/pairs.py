@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cache import digest, stage, write_json
+from .cache import acquisition_path, digest, matte_path, stage, write_json
 
 
 def score_dispersion_pairs(rows: list[dict], cache: Path, keys: list[str]) -> None:
@@ -55,10 +55,10 @@ def _write_pair(path: Path, cache: Path, flat: dict, disp: dict) -> None:
     from .images import composite_difference
     from .metrics import colour_errors, composite_errors
 
-    acq = open_acquisition(cache / "acquisitions" / disp["acquisition"])
+    acq = open_acquisition(acquisition_path(cache, disp["acquisition"]))
     mask = acq.truth["mask"][:]
-    m_flat = load_matte(cache / "mattes" / f"{flat['matte']}.zarr")
-    m_disp = load_matte(cache / "mattes" / f"{disp['matte']}.zarr")
+    m_flat = load_matte(matte_path(cache, flat['matte']))
+    m_disp = load_matte(matte_path(cache, disp['matte']))
     info = {"mse": float(np.mean(composite_errors(m_flat, acq, mask))), **colour_errors(m_flat, acq, mask)}
     png = composite_difference(m_disp, m_flat, acq)
     if png is not None:

@@ -20,7 +20,7 @@ from envmatte.extract.methods import get_method
 
 from . import catalogue
 from . import metrics as metrics_mod
-from .cache import code_digest, digest, stage, write_json
+from .cache import acquisition_path, code_digest, digest, matte_path, metrics_path, stage, write_json
 from .grid import method_args, run_plan
 
 #: Mitsuba/drjit renders from one thread of a process at a time (a Dask worker may run several).
@@ -44,7 +44,7 @@ def acquisition_entry(scene, plan, settings: dict, mode: str, cache: Path, versi
     """Cache key and directory of an acquisition: the scene, its settings and the frames its plan shows."""
     key = digest({"scene": scene_data(scene), "settings": settings, "mode": mode, "acquisition": scene.acquisition,
                   "frames": plan.frames, "versions": versions})
-    return key, cache / "acquisitions" / key
+    return key, acquisition_path(cache, key)
 
 
 def truth_key(scene, settings: dict, mode: str, versions: dict) -> str:
@@ -140,7 +140,7 @@ def extract_run(run: dict, scene, settings: dict, mode: str, cache: Path, versio
         t_sim = simulate_stage(scene, plan, method, settings, mode, cache, versions, reuse)
         matte_key = digest({"acq": acq_key, "method": run["method"], "params": params,
                             "code": code_digest(method.extract, method.needs)})
-        matte_dir = cache / "mattes" / f"{matte_key}.zarr"
+        matte_dir = matte_path(cache, matte_key)
         # pipeline.extract looked up at the call (a test stands a failing one in)
         t_ext, _ = stage(matte_dir, lambda p: pipeline.extract(acq_dir, method=run["method"], progress=False,
                                                                **params).save(p),
@@ -158,8 +158,8 @@ def score_run(row: dict, cache: Path, versions: dict) -> dict:
     if row["status"] != "ok":
         return row
     try:
-        acq_dir, matte_dir = cache / "acquisitions" / row["acquisition"], cache / "mattes" / f"{row['matte']}.zarr"
-        metrics_file = cache / "metrics" / f"{row['matte']}.metrics"
+        acq_dir, matte_dir = acquisition_path(cache, row["acquisition"]), matte_path(cache, row["matte"])
+        metrics_file = metrics_path(cache, row["matte"])
         # what depends on the truth alone (the oracle) is kept on disk: every process scoring the sweep shares it
         with metrics_mod.memo_on_disk(cache / "truth", salt=digest(versions)):
             t_eval, _ = stage(metrics_file,

@@ -21,7 +21,7 @@ import numpy as np
 from envmatte.errors import EnvmatteError
 from envmatte.extract.methods import get_method
 
-from .cache import digest, stage, write_json
+from .cache import acquisition_path, digest, matte_path, stage, write_json
 from .ghosts import ghost_weights
 from .separability import regions
 
@@ -166,10 +166,10 @@ def _write(path: Path, cache: Path, base: dict, diag: dict) -> None:
     from envmatte.acquisition.store import open_acquisition
     from envmatte.extract.matte import load_matte
 
-    acq = open_acquisition(cache / "acquisitions" / diag["acquisition"])
+    acq = open_acquisition(acquisition_path(cache, diag["acquisition"]))
     n, (_, w, _) = int(acq.manifest["n"]), acq.shape
-    made = pixel_panel(load_matte(cache / "mattes" / f"{base['matte']}.zarr"),
-                       load_matte(cache / "mattes" / f"{diag['matte']}.zarr"), acq.transport(0), n, w,
+    made = pixel_panel(load_matte(matte_path(cache, base['matte'])),
+                       load_matte(matte_path(cache, diag['matte'])), acq.transport(0), n, w,
                        f"{diag['scene']}, n = {n}, {diag.get('images', '?')} images")
     info = {"pixel": None}
     if made is not None:
