@@ -142,8 +142,11 @@ def _check_params(path, bare: dict, per_method: dict, methods: dict) -> None:
         reached = [(n, p) for n, p in reached if p is not None]
         groups: list[list] = []
         for n, p in reached:
-            g = next((g for g in groups if g[0][1].same_as(p)), None)
-            g.append((n, p)) if g else groups.append([(n, p)])
+            same = next((g for g in groups if g[0][1].same_as(p)), None)
+            if same is None:
+                groups.append([(n, p)])
+            else:
+                same.append((n, p))
         if len(groups) > 1:
             said = "; ".join(f"{', '.join(n for n, _ in g)}: {g[0][1].doc} (default {g[0][1].default!r})"
                              for g in groups)

@@ -122,6 +122,9 @@ def backdrop_error(manifest: dict, sample: int = PATTERN_SAMPLE) -> float:
     float
         0 for an unquantised display (the simulator's default) or no pattern frames.
     """
+    # only how the slides were encoded (their bits, the gamma they were pre-compensated for): what a capture
+    # records from the user's own `envmatte backdrops` (import writes it), and the simulator alike; never the
+    # monitor's measured or simulated behaviour (black level, an uncompensated gamma)
     d = manifest.get("display") or {}
     bits = int(d.get("bits") or 0)
     pattern = [e for e in manifest["frames"] if e["family"] not in BINARY]

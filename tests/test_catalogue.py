@@ -46,11 +46,10 @@ def test_a_plug_in_metric_reaches_the_table_and_the_report(tmp_path, plugins):
     assert "sharp_share" in (out / "index.html").read_text()  # a run-table column
     assert "sharp share" in (out / "methods.html").read_text()  # a Table 2 column, by its heading
     assert "rho_by_channel" not in columns()  # table=False: in the results, not in the run tables
-    # the metrics cached before the plug-in existed are stale for it: computed again, not left out
-    catalogue.METRICS.unregister(SHARP.name)
+    # metrics cached before the plug-in existed (the entry without its value) are stale for it: computed
+    # again, not left out
     entry = next((out / "cache" / "metrics").glob("*.metrics"))
     entry.write_text(json.dumps({k: v for k, v in json.loads(entry.read_text()).items() if k != "sharp_share"}))
-    catalogue.METRICS.register(SHARP.name, SHARP)
     again = sw.read_results(sw.run_sweep(sw.load_sweep(p), out, progress=False))
     assert again[0]["sharp_share"] == rows[0]["sharp_share"]
 

@@ -47,22 +47,31 @@ def sources():
             yield path, ".".join([pkg, *parts])
 
 
-def imports(path: Path, module: str):
-    """Every module ``path`` imports (at the top or inside a function), relative ones resolved."""
+def _statements(path: Path, module: str):
+    """Each import statement of ``path`` (at the top or inside a function) as ``(base, names)``: ``(name, [])``
+    for ``import name``, ``(package, [package.attr, ...])`` for ``from package import attr, ...``, relative
+    ones resolved."""
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
-            yield from (alias.name for alias in node.names)
+            yield from ((alias.name, []) for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
                 up = package.split(".")[: len(package.split(".")) - node.level + 1]
                 base = ".".join(up + ([base] if base else []))
-            yield base
-            yield from (f"{base}.{alias.name}" for alias in node.names)  # 'from pkg import submodule'
+            yield base, [f"{base}.{alias.name}" for alias in node.names]  # 'from pkg import submodule'
         elif isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "import_module" and node.args \
                 and isinstance(node.args[0], ast.Constant):
-            yield node.args[0].value
+            yield node.args[0].value, []
+
+
+def imports(path: Path, module: str):
+    """Every module ``path`` imports (at the top or inside a function), relative ones resolved: a ``from``
+    statement's package and each of its names (any may be a submodule)."""
+    for base, names in _statements(path, module):
+        yield base
+        yield from names
 
 
 def _known(name: str) -> bool:
@@ -183,18 +192,9 @@ def test_only_the_registry_knows_the_methods_names():
 def _edges(path: Path, module: str):
     """The modules ``path`` imports: ``from pkg import sub`` is an edge to ``pkg.sub`` alone when ``sub`` is a
     module (the package's ``__init__`` has already run by then), to ``pkg`` otherwise."""
-    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        if isinstance(node, ast.Import):
-            yield from (alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                up = package.split(".")[: len(package.split(".")) - node.level + 1]
-                base = ".".join(up + ([base] if base else []))
-            subs = [f"{base}.{alias.name}" for alias in node.names]
-            known = [n for n in subs if _known(n)]
-            yield from known if len(known) == len(subs) else [base, *known]
+    for base, names in _statements(path, module):
+        known = [n for n in names if _known(n)]
+        yield from known if names and len(known) == len(names) else [base, *known]
 
 
 def test_no_import_cycles():

@@ -155,11 +155,11 @@ def test_a_blurred_capture_is_scored_through_its_lens(world):
     assert "lens_mse" not in sharp
 
 
-def test_low_confidence_means_the_same_on_photographs(world):
+def test_low_confidence_means_the_same_on_photographs(world, monkeypatch):
     """``qian``'s low-confidence flag on 16-bit photographs of 8-bit slides and on the simulator's exact frames
-    of the same scene agree within 5 points (before the backdrops' quantisation joined the noise floor: 73%
-    against 19% on the battery's sphere, the solver fitting the codes' rounding up to the most groups the frames
-    allow; 84% against 15% here with backdrop_error patched to 0), at the same MSE."""
+    of the same scene agree within 5 points, at the same MSE; with the backdrops' quantisation left out of the
+    noise floor (as before issue 28's item 7) they do not (84% against 15% here: the solver fits the codes'
+    rounding up to the most groups the frames allow)."""
     from envmatte.evaluate.metrics import evaluate
     from envmatte.extract.pipeline import extract
 
@@ -172,6 +172,11 @@ def test_low_confidence_means_the_same_on_photographs(world):
     assert abs(share[0] - share[1]) <= 0.05, share
     mse = [evaluate(m, world["acq"], oracle=False)["mse"] for m in (photo, own)]
     assert mse[0] <= 1.05 * mse[1], mse
+    from envmatte.extract import params
+
+    monkeypatch.setattr(params, "backdrop_error", lambda manifest: 0.0)
+    without = float(extract(a, method="qian", progress=False).low_confidence.mean())
+    assert without - share[1] > 0.3, (without, share)
 
 
 def test_raw_photographs_import_linearly(world):
