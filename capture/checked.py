@@ -96,13 +96,18 @@ def _clean(off: np.ndarray) -> tuple[np.ndarray, object]:
     return off, shift.find_bump(off)
 
 
-def _pattern_offsets(pred, zb, yb, photos, sigma) -> tuple[np.ndarray, np.ndarray]:
-    """The photos' offsets about their median, and the median (the offset of the photos' frame in the map's)."""
+def _pattern_offsets(pred, zb, yb, photos, sigma, fits=None) -> tuple[np.ndarray, np.ndarray]:
+    """The photos' offsets about their median, and the median (the offset of the photos' frame in the map's).
+
+    ``fits``: photo -> offset (or None) already fitted under this ``pred`` and ``sigma``, added to (the sample's
+    photos are among all the pattern photos fitted after them: each is fitted once)."""
+    fits = {} if fits is None else fits
     off = np.full((len(pred.slides), 2), np.nan)
     for j in photos:
-        o = register.fit_offset(pred, j, zb[:, j], yb, sigma)
-        if o is not None:
-            off[j] = o
+        if j not in fits:
+            fits[j] = register.fit_offset(pred, j, zb[:, j], yb, sigma)
+        if fits[j] is not None:
+            off[j] = fits[j]
     off[np.abs(off) >= shift.MAX_SHIFT - 1e-3] = np.nan  # a fit that ran to the bound found nothing
     m = np.nan_to_num(np.nanmedian(off, axis=0)) if np.isfinite(off).any() else np.zeros(2)
     return off - m, m
@@ -163,13 +168,14 @@ def _offsets(lin, found, cand, z, slides, n, gamma, names):
         # the blur again over those measured, at their offsets, and the map refitted to them
         sigma = register.fit_blur(pred, zb, yb, placed, first)
         register.refine(pred, zb, yb, {j: first[j] for j in placed}, sigma)
-    off, m = _pattern_offsets(pred, zb, yb, sample, sigma)
+    fits: dict = {}  # (the map and the blur are final from here on)
+    off, m = _pattern_offsets(pred, zb, yb, sample, sigma, fits)
     off, bump = _clean(off)
     still = bump is None and _rms(off, None) <= SHAKE_MIN
     solid = [j for j in range(S) if not pred.varies(j) and register.level(slides[j]) >= register.SOLID_MIN]
     tie = None
     if not still:
-        off, m = _pattern_offsets(pred, zb, yb, vary, sigma)
+        off, m = _pattern_offsets(pred, zb, yb, vary, sigma, fits)
         off, _ = _clean(off)
         # the solid photos, tied to the pattern photos moved back by all that is known of their offsets
         off[solid], tie = register.solid_offsets(lin, solid, vary, _filled(off, shift.find_bump(off)), slides, n)

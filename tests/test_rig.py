@@ -238,7 +238,8 @@ RIGS = [pytest.param(seed, marks=pytest.mark.xdist_group(f"random-rigs-{seed % 2
 @pytest.mark.parametrize("seed", RIGS)
 def test_no_correct_capture_is_refused_and_faults_are_named(world, tmp_path, seed):
     """Over 20 random rigs (blur to 1 px, shake to 0.3 px, noise, JPEG): the correct capture imports; a photo
-    dropped, one repeated, two swapped (among those the check vouches for) are each named."""
+    dropped, one repeated, two swapped (among those the check vouches for) are each named, the first two
+    refused, the swap in ``--order-check warn``'s warning."""
     kw, g = _random_rig(seed)
     p = shoot(world, f"random-{seed}", passes=("object",), **kw)
     man = world["bd"] / "manifest.json"
@@ -269,15 +270,19 @@ def test_no_correct_capture_is_refused_and_faults_are_named(world, tmp_path, see
     swapped = list(range(n))
     swapped[i], swapped[j] = j, i
     for name, order, named in (("dropped", [k for k in range(n) if k != drop], ["not photographed"]),
-                               ("repeated", list(range(rep + 1)) + list(range(rep, n - 1)), ["too many"]),
-                               ("swapped", swapped, [f"photo {i} ", f"photo {j} "])):  # both photos, one refusal
+                               ("repeated", list(range(rep + 1)) + list(range(rep, n - 1)), ["too many"])):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the count's warning
             with pytest.raises(CaptureError) as err:
                 import_capture(faulty(name, order), tmp_path / name / "acq", man)
         assert all(said in str(err.value) for said in named), (named, str(err.value))
-    # --order-check warn imports the swapped capture anyway, recording what it found
-    with pytest.warns(UserWarning, match=f"photo {i} "), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=r".*pixels \(.*%\) are clipped in at least one photo")  # as above
-        w = open_acquisition(import_capture(tmp_path / "swapped", tmp_path / "warned", man, order_check="warn"))
+    # the swapped capture under --order-check warn: the warning is strict mode's refusal word for word (both
+    # photos named, one message; the refusal itself: test_capture.py's swap), and the capture is imported with
+    # what the check found (the strict import is not repeated here: it is the same check, and these imports
+    # are most of the suite's time)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        w = open_acquisition(import_capture(faulty("swapped", swapped), tmp_path / "warned", man, order_check="warn"))
+    said = [str(m.message) for m in seen if "not the capture manifest's slides in order" in str(m.message)]
+    assert len(said) == 1 and f"photo {i} " in said[0] and f"photo {j} " in said[0], [str(m.message) for m in seen]
     assert w.manifest["capture"]["order_check"]["object"]["decision"] == "out of order"
