@@ -60,7 +60,10 @@ class Linear:
             x -= self.dark[a:b, :, :, None]
         for k, (dy, dx) in enumerate(off):
             if dy or dx:
-                x[..., k] = ndimage.shift(x[..., k], (-dy, -dx, 0.0), order=3, mode="nearest")
+                # each channel a 2-D image: a spline over the channel axis too, at no move along it, gives the
+                # same numbers at four times the taps (and its prefilter): 15 times the time at one channel
+                for c in range(x.shape[2]):
+                    x[:, :, c, k] = ndimage.shift(x[:, :, c, k], (-dy, -dx), order=3, mode="nearest")
         return x[y0 - a:y1 - a]
 
     def rows(self, y0: int, y1: int, slides=slice(None)) -> np.ndarray:
