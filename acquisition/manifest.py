@@ -7,8 +7,8 @@ from envmatte.registry import check_format
 
 FORMAT = "envmatte-acquisition"
 VERSION = 1
-FAMILIES = {"black", "solid", "stripes", "frequency", "blocks", "sweep", "haar", "ramp", "checkerboard", "image",
-            "natural"}
+#: The backdrop families (docs/acquisition-format.md's table: tests/test_acquisition.py holds them equal).
+FAMILIES = {"black", "solid", "stripes", "frequency", "blocks", "sweep", "haar", "ramp", "checkerboard", "natural"}
 
 
 def _int(v) -> bool:

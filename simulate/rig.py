@@ -107,7 +107,9 @@ def lens(C: np.ndarray, rig: dict, offset, vig: np.ndarray | None) -> np.ndarray
     """
     out = np.asarray(C, dtype=np.float64)
     if np.any(offset):
-        out = ndimage.shift(out, (float(offset[0]), float(offset[1]), 0.0), order=3, mode="nearest")
+        # (a channel at a time: a 3-D spline, at no move along the channels, is the same at 15 times the time)
+        out = np.stack([ndimage.shift(out[..., c], (float(offset[0]), float(offset[1])), order=3, mode="nearest")
+                        for c in range(out.shape[-1])], axis=-1)
     if rig["blur"]:
         out = ndimage.gaussian_filter(out, (float(rig["blur"]), float(rig["blur"]), 0.0), mode="nearest")
     if vig is not None:
