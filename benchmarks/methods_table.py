@@ -23,7 +23,9 @@ def main(argv: list[str] | None = None) -> None:
     t = method_tables(read_results(args.sweep))
     heads = [h for h, _, _ in table2()]
     print(f"Table 2: means over {len(t['scenes'])} scenes ({', '.join(t['scenes'])})\n")
-    print(markdown([[r["run"], *(r[h] for h in heads)] for r in t["table2"]], ["run", *heads]))
+    # what the seed paper's Table 2 (or the method's own paper) states for the same configuration, beside ours
+    print(markdown([[r["run"], *(r[h] for h in heads), r["the papers say"]] for r in t["table2"]],
+                   ["run", *heads, "the papers say"]))
     print("\nTable 1: MSE / image MSE / extraction seconds\n")
     print(markdown([[r["scene"], *r["cells"]] for r in t["table1"]], ["scene", *t["runs"]]))
 

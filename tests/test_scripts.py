@@ -200,7 +200,8 @@ def _methods_speed(t: Tiny):
 def _methods_table(t: Tiny):
     out, _ = t.run(t.fixture("sweep")["out"])
     rows = table(out, "| run | images |")
-    assert [r[0].split()[0] for r in rows] == ["dft", "qian", "qian-coherent"] and finite(*(c for r in rows for c in r[1:]))
+    assert [r[0].split()[0] for r in rows] == ["dft", "qian", "qian-coherent"] and finite(*(c for r in rows for c in r[1:-1]))
+    assert "| the papers say |" in out.splitlines()[2]  # (their numbers: tests/test_report.py)
     assert [r[0] for r in table(out, "| scene | dft k=2")] == ["sphere"]
 
 
