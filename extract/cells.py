@@ -20,7 +20,7 @@ with the marginals as heavily weighted equations, then made exact by iterative p
 cells replace the product only where the Bayesian information criterion prefers them (``(q - 1)^2`` extra
 parameters: the marginal-preserving directions), since most pixels' frames cannot tell a tilt from noise.
 Measured against texels and the separable oracle on four scenes by ``experiments/diagonal_cells.py``
-(docs/methods.md).
+(docs/methods/qian-diagonal.md).
 """
 
 from __future__ import annotations

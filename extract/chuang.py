@@ -23,7 +23,7 @@ from envmatte.errors import AcquisitionError
 from envmatte.registry import Parameter
 
 from . import mask as mask_mod
-from .chuang_fit import DIRECTIONS, fit_pixel, response  # noqa: F401  (response: the model, for its users)
+from .chuang_fit import DIRECTIONS, MIN_STD, fit_pixel, response  # noqa: F401  (response: the model, for its users)
 from .matte import EnvironmentMatte
 from .params import check_fraction, check_positive
 from .stream import ambient_frames, stream_pixels
@@ -100,11 +100,16 @@ def sweep_frames(entries: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarra
 def gaussian_boxes(params: np.ndarray, n: int, R: int):
     """Gaussians as boxes: cells of ``f`` texels (``f`` a power of two <= the smallest std) over +-3 std,
     each holding the Gaussian's mass there (evaluated at the cell centre); the ``R`` strongest on the
-    monitor, renormalised (``rho`` measures the monitor's light: a pixel's ``W`` sums to 1 over it)."""
+    monitor, renormalised (``rho`` measures the monitor's light: a pixel's ``W`` sums to 1 over it).
+
+    A fitted ``Sigma`` is positive (a Cholesky factor whose diagonal is at least ``MIN_STD``), but a long
+    off-diagonal factor makes it a needle whose narrow variance rounds to zero or below: the variances are
+    taken no narrower than ``MIN_STD`` (the fit's own floor) along any direction, and the density from the
+    eigenvectors, not from ``inv(Sigma)`` (singular there: the extraction stopped; or NaN weights)."""
     idx, wts = [], []
     for a, mr, mc, srr, src, scc in params:
-        S = np.array([[srr, src], [src, scc]])
-        lam = np.linalg.eigvalsh(S)
+        lam, V = np.linalg.eigh(np.array([[srr, src], [src, scc]]))
+        lam = np.maximum(lam, MIN_STD**2)
         f = int(2 ** np.floor(np.log2(max(1.0, np.sqrt(lam[0])))))
         hr, hc = 3 * np.sqrt(srr), 3 * np.sqrt(scc)
         while (2 * hr / f + 2) * (2 * hc / f + 2) > MAX_CELLS:
@@ -113,7 +118,7 @@ def gaussian_boxes(params: np.ndarray, n: int, R: int):
         c0s = np.arange(np.floor((mc - hc) / f), np.floor((mc + hc) / f) + 1) * f
         R0, C0 = np.meshgrid(r0s, c0s, indexing="ij")
         d = np.stack([R0 + (f - 1) / 2 - mr, C0 + (f - 1) / 2 - mc], axis=-1)
-        q = np.einsum("...i,ij,...j->...", d, np.linalg.inv(S), d)
+        q = ((d @ V) ** 2 / lam).sum(axis=-1)
         mass = np.exp(-q / 2) * f * f
         R1, C1 = np.minimum(R0 + f, n), np.minimum(C0 + f, n)
         R0, C0 = np.maximum(R0, 0), np.maximum(C0, 0)

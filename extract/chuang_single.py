@@ -26,7 +26,7 @@ fails that check; where more than ``tolerance`` of the foreground fails, the
 extraction refuses with :class:`~envmatte.errors.AssumptionError`, naming
 what failed, rather than return a matte that is wrong by construction.
 
-Choices the paper leaves open (``docs/methods.md``): the backdrop's colour
+Choices the paper leaves open (``docs/methods/chuang-single.md``): the backdrop's colour
 code (ours is linear, so the decoding is exact, and uses the full range of
 red and green); ``F`` from the calibration's black frame (the paper assumes
 none; in a dark room ours is zero too); the assumption check (the paper has

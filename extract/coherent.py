@@ -20,7 +20,7 @@ frames see only its row marginal), so the recovery does not need the frequency d
    the candidate lines, every row of the monitor): the weights are chosen among ``J >> M`` candidates, and
    under camera noise the plain BIC's ``log M`` let the best-correlated of them fit noise, a haze of weight
    over far rows (noise 0.02, 128 x 128, n = 1024: W1 29 / 37 / 75 px on the sphere, goblet, pie pan, with
-   EBIC 8.5 / 15 / 27 px, docs/methods.md). The others are dropped and the fit repeated. No threshold.
+   EBIC 8.5 / 15 / 27 px, docs/methods/qian-coherent.md). The others are dropped and the fit repeated. No threshold.
 3. **Spatial coherence.** Neighbouring pixels see neighbouring rows. Where a pixel's marginal lies farther
    (1-D Wasserstein, median over its 8 neighbours) than ``FAR_PX`` texels plus twice as far as the
    neighbours lie from each other, it is solved again on the union of their supports, widened by that

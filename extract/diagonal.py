@@ -15,7 +15,7 @@ recovers them. Their product (Eq. (4)) is then reshaped by the diagonal frames, 
   least squares (``scipy.optimize.nnls``); such pixels' mattes are single-texel boxes (:mod:`extract.boxes`).
   The other pixels get cells as above.
 
-Measured (docs/methods.md): cells everywhere beat texels on the ambiguous pixels on three of four scenes
+Measured (docs/methods/qian-diagonal.md): cells everywhere beat texels on the ambiguous pixels on three of four scenes
 (the texel fit reproduces a 64-path capture's sampling noise, which the truth renders do not have), and
 equal them on the fourth within 2.5%.
 

@@ -17,7 +17,7 @@ line of frequencies), hierarchically:
 
 The matte is the fine blocks' weights as boxes (:mod:`extract.boxes`): blocky
 by construction, as the paper says. Choices the papers leave open, and ours
-(``docs/methods.md``): on/off patterns with probability 1/2; negative
+(``docs/methods/duan.md``): on/off patterns with probability 1/2; negative
 weights clipped to 0; coarse candidates the ``max_coarse`` strongest blocks
 above ``coarse_threshold`` times the strongest; fine blocks below
 ``threshold`` times a pixel's strongest dropped (the rule of Qian et al.'s

@@ -309,7 +309,7 @@ QIAN_DIAGONAL = Method(
                 Parameter("refit", "cells", "the ambiguous pixels: cells like the others, or texels (the first "
                           "version)", check=check_refit),
                 # (qian-coherent: the configuration the docs measure below the separable oracle; qian is the cheaper
-                # base, 14-28x faster and 1.55x the oracle on goblet-on-pan: docs/methods/qian-diagonal.md)
+                # base, 4.7x faster and 1.556x the oracle on goblet-on-pan: docs/methods/qian-diagonal.md)
                 Parameter("base", QIAN_COHERENT.name, "the method whose row and column weights it starts from "
                           "(any with marginals: qian-coherent, qian (cheaper), dft, or a plug-in)", check=check_base)),
     plan=diagonal_plan,

@@ -210,6 +210,18 @@ def test_the_jacobian_is_the_derivative():
         np.testing.assert_allclose(jacobian(x, G, u, s, 4.0), num, atol=1e-7)
 
 
+def test_a_needle_gaussian_is_drawn_not_a_singular_matrix():
+    # a long off-diagonal Cholesky factor makes Sigma a needle whose narrow variance rounds to zero: here exactly
+    # singular (a line r - 500 = c - 300, std 14 along it). np.linalg.inv raised LinAlgError (the whole
+    # extraction stopped), and near it gave NaN weights (sweeps/methods.toml's run of 2026-12-21 warned of
+    # them); drawn at the fit's MIN_STD across, it is the line's texels
+    idx, wts = gaussian_boxes(np.array([[1.0, 500.0, 300.0, 100.0, 100.0, 100.0]]), 1024, 64)
+    kept = idx[wts > 0]
+    assert np.all(np.isfinite(wts)) and wts.sum() == pytest.approx(1.0) and len(kept) == 64
+    dr, dc = (kept[:, 0] + kept[:, 1] - 1) / 2 - 500, (kept[:, 2] + kept[:, 3] - 1) / 2 - 300
+    assert np.all(np.abs(dr - dc) <= 1) and np.ptp(dr) >= 20
+
+
 def test_a_runaway_gaussian_gets_coarse_cells_not_all_the_memory():
     # a fit that diverged to a std of 1e6 texels along rows and 0.5 along columns: texel cells would be ~10^13
     # (a 256 x 256 sphere's extraction was killed at 19.7 GB for such a pixel); capped at MAX_CELLS they are
