@@ -154,10 +154,8 @@ def _expected_skip(run: dict, seen: set) -> str | None:
     return None
 
 
-@pytest.mark.parametrize("name", ["quick", "paper-fig2", "paper-table1", "findings", "dispersion", "noise", "gamma",
-                                  "methods", "single-image", "duan-images", "fidelity", "fidelity-extra", "diagonal",
-                                  "diagonal-families",
-                                  "diagonal-families-goblet", "fidelity-noise", "coherent-price", "fidelity-extra-noise"])
+# every sweep the repository ships (a new one is checked without being listed)
+@pytest.mark.parametrize("name", sorted(p.stem for p in QUICK.parent.glob("*.toml")))
 def test_shipped_sweeps_are_valid(name):
     from math import prod
 
