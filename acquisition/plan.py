@@ -9,6 +9,7 @@ follow the paper: ``n``, ``k``, ``N``, ``omega`` (frame ids), ``sigma``
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -55,6 +56,15 @@ def frames_per_family(n: int, k: int, sigma: float) -> int:
         msg = f"measurement cost sigma must be a positive number, got {sigma!r}"
         raise ValueError(msg)
     return int(round(sigma * n / phases.n_settings(k)))
+
+
+@lru_cache(maxsize=1024)
+def drawn_phase_settings(k: int, seed: int, candidates: int = phases.CANDIDATES) -> tuple[tuple[float, ...], ...]:
+    """The phase settings a plan of seed ``seed`` draws (:func:`acquisition.phases.draw_phase_settings` on the
+    seed's own ``phases`` stream), remembered: a pure function of its arguments that takes 60 ms, asked for
+    again by every plan of a sweep that varies only ``sigma`` (``sweeps/paper-fig2.toml``'s 164: 10 s)."""
+    drawn = phases.draw_phase_settings(k, np.random.default_rng(seeds.derive(seed, "phases")), candidates=candidates)
+    return tuple(tuple(float(v) for v in row) for row in drawn)
 
 
 def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
@@ -104,8 +114,7 @@ def make_plan(n: int, k: int = 2, sigma: float = 0.1, seed: int = 0,
         raise ValueError(msg)
     # one stream each, so that a knob of the phase draw (phase_candidates) leaves the frame ids alone
     if phase_settings is None:
-        settings = phases.draw_phase_settings(k, np.random.default_rng(seeds.derive(seed, "phases")),
-                                              candidates=phase_candidates)
+        settings = np.array(drawn_phase_settings(k, int(seed), int(phase_candidates)), dtype=float)
     else:
         settings = np.atleast_2d(np.asarray(phase_settings, dtype=float))
         phases.check_phase_settings(settings, k)

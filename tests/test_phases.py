@@ -73,3 +73,18 @@ def test_best_conditioned_of_the_candidates_is_kept(k, bound):
     assert max(conds) < bound
     with pytest.raises(ValueError, match="candidates"):
         phases.draw_phase_settings(k, np.random.default_rng(0), candidates=0)
+
+
+def test_a_plans_remembered_draw_is_the_draw():
+    # acquisition.plan.drawn_phase_settings remembers each (k, seed, candidates): the same settings as drawing
+    # them on the seed's stream, the second plan's too, and a plan's arrays are its own (not the cache's)
+    from envmatte.acquisition import plan, seeds
+
+    for k, seed in ((2, 0), (4, 7), (8, 3)):
+        fresh = phases.draw_phase_settings(k, np.random.default_rng(seeds.derive(seed, "phases")))
+        a, b = (plan.make_plan(64, k, 0.2, seed) for _ in range(2))
+        got = [[e["phases_deg"] for e in p.frames if e["family"] == "frequency" and e["axis"] == "row"
+                and e["t"] == p.frames[-1]["t"]] for p in (a, b)]
+        assert got[0] == got[1] == fresh.tolist()
+        a.frames[-1]["phases_deg"][0] = -1.0
+        assert plan.make_plan(64, k, 0.2, seed).frames[-1]["phases_deg"] == fresh.tolist()[-1]
