@@ -10,8 +10,14 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from .cache import acquisition_path
 from .runs import extract_run, score_run, truth_key
+
+#: Below this many pixels to score in all (0.3 ms each), the default is this process alone: spawning the
+#: workers costs about 3 s, more than they save (e.g. 2 runs at 128 x 128 or 32 at 32 x 32 reach it).
+POOL_MIN_PIXELS = 2**15
 
 
 def run_local(todo, settings, mode, cache, versions, progress, workers: int | None = None) -> list[dict]:
@@ -34,6 +40,11 @@ def run_local(todo, settings, mode, cache, versions, progress, workers: int | No
         seen[key] = rank[-1] + 1
     if workers is None:
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        # a spawned process starts in seconds (it imports numpy, zarr, Mitsuba's bindings); runs this small
+        # score in less than that in this one (a 24 x 24 run: about 0.2 s)
+        if sum(int(np.prod(scene.resolution)) for (_, scene), r in zip(todo, done, strict=True)
+               if r["status"] == "ok") < POOL_MIN_PIXELS:
+            workers = 1
     # each truth's first run early: its oracle, computed once on disk, is then ready for the runs after it;
     # the runs not extracted have nothing to score
     order = [i for i in sorted(range(len(done)), key=rank.__getitem__) if done[i]["status"] == "ok"]
