@@ -60,9 +60,7 @@ def frames_per_family(n: int, k: int, sigma: float) -> int:
 
 @lru_cache(maxsize=1024)
 def drawn_phase_settings(k: int, seed: int, candidates: int = phases.CANDIDATES) -> tuple[tuple[float, ...], ...]:
-    """The phase settings a plan of seed ``seed`` draws (:func:`acquisition.phases.draw_phase_settings` on the
-    seed's own ``phases`` stream), remembered: a pure function of its arguments that takes 60 ms, asked for
-    again by every plan of a sweep that varies only ``sigma`` (``sweeps/paper-fig2.toml``'s 164: 10 s)."""
+    """A plan's phase draw (:func:`phases.draw_phase_settings`, 60 ms) remembered, as tuples no caller can change."""
     drawn = phases.draw_phase_settings(k, np.random.default_rng(seeds.derive(seed, "phases")), candidates=candidates)
     return tuple(tuple(float(v) for v in row) for row in drawn)
 

@@ -201,10 +201,8 @@ def _methods_table(t: Tiny):
     out, used = t.run(t.fixture("sweep")["out"])
     rows = table(out, "| run | images |")
     assert [r[0].split()[0] for r in rows] == ["dft", "qian", "qian-coherent"] and finite(*(c for r in rows for c in r[1:-1]))
-    assert "| the papers say |" in out.splitlines()[2]  # (their numbers: tests/test_report.py)
-    assert [r[0] for r in table(out, "| scene | dft k=2")] == ["sphere"]
-    # a second sweep's runs of the same scene and setting replace the first's, not add to them
-    again, twice = t.run(t.fixture("sweep")["out"], t.fixture("sweep")["out"])
+    assert "| the papers say |" in out.splitlines()[2] and [r[0] for r in table(out, "| scene | dft k=2")] == ["sphere"]
+    again, twice = t.run(t.fixture("sweep")["out"], t.fixture("sweep")["out"])  # (replacing, not adding to)
     assert again == out and len(twice) == len(used) == len(t.fixture("sweep")["rows"])
 
 
