@@ -84,7 +84,7 @@ def _refine(model, z, yx, axes, s0):
         if k == 1:
             res = optimize.minimize_scalar(lambda t, zk=zk, yk=yk: float((_misfit(model, zk, yk, axes, s0, [t])[0] ** 2).sum()),
                                            bounds=(q[0] - GRID, q[0] + GRID), method="bounded",
-                                           options={"xatol": 1e-4})
+                                           options={"xatol": 1e-3})  # (SURE is 0.04 px: 1e-4 cost 20% more)
             q = np.array([res.x])
         else:
             q = optimize.least_squares(lambda t, zk=zk, yk=yk: _misfit(model, zk, yk, axes, s0, t)[0], q,

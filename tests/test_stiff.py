@@ -115,8 +115,11 @@ def test_sigma_below_the_sparsity_is_flagged_not_invented(tmp_path):
 
 @pytest.mark.parametrize("k", [8, 16])
 def test_many_phase_regions_with_few_frequencies(tmp_path, k):
-    # n = 64: k = 16 leaves 4 rows per region; with every frame the planted marginals come back exactly
-    path, truth = planted_acquisition(tmp_path / "p", n=64, k=k, sigma=1.0, h=3, w=3, rows=[5, 22, 47])
+    # n = 64: k = 16 leaves 4 rows per region; with every frame the planted marginals come back exactly. (The
+    # first valid phase draw, not the best-conditioned of 64: at k = 16 the rejection sampling of 64 sets takes
+    # 11 s; noise-free, any valid setting serves.)
+    path, truth = planted_acquisition(tmp_path / "p", n=64, k=k, sigma=1.0, h=3, w=3, rows=[5, 22, 47],
+                                      phase_candidates=1)
     m = extract(path, mask="all", threshold=0.0, progress=False)
     assert_finite(m)
     row = np.zeros((9, 64))
