@@ -13,17 +13,28 @@ from envmatte.simulate.scene import from_dict, load_scene
 OUT = Path(__file__).parent / "output"
 
 
+#: The longest test files (seconds on 2 cores, 2026-12-21), handed out first after the named groups: the
+#: files go to the workers in this order, so the last to finish is a short one, not test_sweep.py's 55 s.
+LONGEST = ("test_sweep.py", "test_sweep_faults.py", "test_chuang.py", "test_capture.py", "test_scripts.py",
+           "test_stiff.py", "test_register.py", "test_report_browser.py")
+
+
 def pytest_collection_modifyitems(items):
     """Under ``--dist loadgroup`` (``run.sh test``): a test file's tests run on one worker, its module fixtures
     built once, as ``--dist loadfile`` would; a test that names its own ``xdist_group`` (the random rigs of
     test_rig.py) joins that group instead, so one file of long tests is shared out. The named groups go first,
-    the files fill in behind them."""
+    then the :data:`LONGEST` files, then the rest."""
     own = [item.get_closest_marker("xdist_group") is not None for item in items]
     for item, named in zip(items, own, strict=True):
         if not named:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
-    items[:] = [i for i, named in zip(items, own, strict=True) if named] + [
-        i for i, named in zip(items, own, strict=True) if not named]
+
+    def rank(pair):
+        item, named = pair
+        name = item.nodeid.split("::")[0].rsplit("/", 1)[-1]
+        return (0, 0) if named else (1, LONGEST.index(name)) if name in LONGEST else (2, 0)
+
+    items[:] = [i for i, _ in sorted(zip(items, own, strict=True), key=rank)]  # (stable: a file's order kept)
 
 
 def tiny(name: str = "sphere", res: int = 32, n: int = 32, spp: int = 16, **kw):

@@ -186,11 +186,19 @@ def test_shipped_sweeps_are_valid(name):
             assert fams["row"][0].k == run["k"] and full == (run["method"] == "dft" or plan.M == plan.N)
 
 
-def test_sweep_on_a_local_dask_cluster(tmp_path):
+def test_one_ground_truth_serves_every_k_and_sigma_here_and_on_a_local_dask_cluster(tmp_path, monkeypatch):
     from dask.distributed import LocalCluster
 
+    import envmatte.simulate.pipeline as sp
+
+    calls = []
+    real = sp._write_truth
+    monkeypatch.setattr(sp, "_write_truth", lambda *a, **k: calls.append(1) or real(*a, **k))
     s = _tiny(tmp_path, method=["qian"], k=[1, 2])
     local = sw.read_results(sw.run_sweep(s, tmp_path / "local", progress=False))
+    assert [r["status"] for r in local] == ["ok"] * 4
+    assert len(calls) == 1  # four acquisitions, one transport trace and one set of truth renders
+    assert len({r["acquisition"] for r in local}) == 4
     # two worker processes, as on a real cluster (each process renders from one thread at a time)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         rows = sw.read_results(sw.run_sweep(s, tmp_path / "dask", progress=False, scheduler=cluster.scheduler_address))
@@ -198,19 +206,6 @@ def test_sweep_on_a_local_dask_cluster(tmp_path):
     # same grid, same order, same numbers as the local run
     assert [(r["k"], r["sigma_requested"]) for r in rows] == [(r["k"], r["sigma_requested"]) for r in local]
     assert [r["mse"] for r in rows] == pytest.approx([r["mse"] for r in local])
-
-
-def test_one_ground_truth_serves_every_k_and_sigma(tmp_path, monkeypatch):
-    import envmatte.simulate.pipeline as sp
-
-    calls = []
-    real = sp._write_truth
-    monkeypatch.setattr(sp, "_write_truth", lambda *a, **k: calls.append(1) or real(*a, **k))
-    s = _tiny(tmp_path, method=["qian"], k=[1, 2])
-    rows = sw.read_results(sw.run_sweep(s, tmp_path / "out", progress=False))
-    assert [r["status"] for r in rows] == ["ok"] * 4
-    assert len(calls) == 1  # four acquisitions, one transport trace and one set of truth renders
-    assert len({r["acquisition"] for r in rows}) == 4
 
 
 def test_camera_variants_share_one_ground_truth(tmp_path, monkeypatch):
