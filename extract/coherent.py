@@ -35,14 +35,15 @@ as for every method).
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import nnls
 
 from envmatte.acquisition import backdrops
 from envmatte.acquisition import plan as plan_mod
 
+from . import marginals
 from . import mask as mask_mod
 from .frequency import empty_lines
 from .matte import EnvironmentMatte
+from .solvers import nnls
 from .stream import ambient_frames, stream_pixels
 
 AXES = ("row", "col")
@@ -71,67 +72,54 @@ def line_patterns(fams: list, entries: list[dict]) -> tuple[np.ndarray, np.ndarr
     return np.concatenate(idx), np.concatenate(tab)
 
 
-def nnls_working_set(X: np.ndarray, y: np.ndarray, fixed=(), start: int | None = None, grow: int = 32):
-    """``scipy.optimize.nnls(X, y)``, solved on a working set of columns grown until no column outside it
-    could lower the residual (the KKT conditions of the whole problem): the same solution, far fewer columns.
-
-    The set starts with ``fixed`` and the ``start`` (default ``M / 3``: about twice a sparse marginal's
-    support; measured 2x faster than the whole problem at ``n = 1024``) columns most correlated with ``y``.
-    """
-    M, J = X.shape
-    start = min(J, max(16, M // 3) if start is None else start)
-    if J <= start + len(fixed):
-        return nnls(X, y, maxiter=20 * J)
-    ws = np.zeros(J, bool)
-    ws[list(fixed)] = True
-    ws[np.argsort(-(X.T @ (y - y.mean())))[:start]] = True
-    scale = np.linalg.norm(X, axis=0)
-    while True:
-        cols = np.flatnonzero(ws)
-        c, r = nnls(X[:, cols], y, maxiter=20 * len(cols))
-        g = X.T @ (y - X[:, cols] @ c)
-        g[ws] = -np.inf
-        viol = np.flatnonzero(g > 1e-9 * scale * max(r, 1e-300))
-        if not len(viol):
-            coef = np.zeros(J)
-            coef[cols] = c
-            return coef, r
-        ws[viol[np.argsort(-g[viol])[:grow]]] = True
+def gram(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What :func:`fit` needs of the patterns ``A`` ``(M, J)``, computed once per axis: the centred patterns,
+    their Gram matrix (:func:`extract.solvers.nnls.centred`) and each column's squared norm."""
+    Ac, G, _ = nnls.centred(A)
+    return Ac, G, np.einsum("mj,mj->j", A, A)
 
 
 def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray | None = None,
-        gamma: float = GAMMA):
+        gamma: float = GAMMA, prepared=None, g: np.ndarray | None = None):
     """Non-negative ``y ~ c + A v`` (offset ``c`` free) on columns ``cols`` (default all), pruned by the
     extended BIC.
 
     Returns ``(v, relative residual)`` with ``v`` over every column of ``A``. A weight stays where it explains
     more than ``var (log M + 2 gamma log J)`` of the residual (the extended BIC, ``J`` the candidate columns;
-    ``gamma = 0``: the plain BIC).
+    ``gamma = 0``: the plain BIC). ``prepared``: :func:`gram` of ``A`` (computed here if not given); ``g``:
+    the centred patterns times ``y`` (:func:`fit_batch` computes a batch's at once).
     """
-    M = len(y)
-    cols = np.arange(A.shape[1]) if cols is None else np.asarray(cols)
-    ones = np.ones((M, 1))
+    M, J = A.shape
+    Ac, G, colsq = gram(A) if prepared is None else prepared
+    yc = y - y.mean()
+    g = Ac.T @ yc if g is None else g
+    yy = float(yc @ yc)
+    allowed = np.ones(J, bool) if cols is None else np.isin(np.arange(J), cols)
+    n_cols = int(allowed.sum())
 
-    def solve(c):
-        X = np.hstack([A[:, c], ones, -ones])
-        coef, r = nnls_working_set(X, y, fixed=[len(c), len(c) + 1])
-        return coef[:len(c)], r
+    def solve(allow):
+        v = np.zeros(J)
+        nnls.nnls_gram(G, g, yy, allow, v, M + 2, 3 * J + 10)
+        nz = np.flatnonzero(v)
+        return v, float(np.linalg.norm(yc - Ac[:, nz] @ v[nz]))
 
-    v_c, r = solve(cols)
-    live = v_c > 0
+    v, r = solve(allowed)
+    live = v > 0
     var = max(noise_var, r**2 / max(M - live.sum() - 1, 1))
-    saves = v_c**2 * np.einsum("mj,mj->j", A[:, cols], A[:, cols])  # to first order, what each weight explains
-    keep = live & (saves > var * (np.log(M) + 2 * gamma * np.log(len(cols))))
+    saves = v**2 * colsq  # to first order, what each weight explains
+    keep = live & (saves > var * (np.log(M) + 2 * gamma * np.log(n_cols)))
     if keep.sum() < live.sum():
-        v_c = np.zeros(len(cols))
         if keep.any():
-            v_c[keep], r = solve(cols[keep])
+            v, r = solve(keep)
         else:
-            r = np.linalg.norm(y - np.median(y))
-    v = np.zeros(A.shape[1])
-    v[cols] = v_c
+            v, r = np.zeros(J), float(np.linalg.norm(y - np.median(y)))
     ny = np.linalg.norm(y)
     return v, (r / ny if ny > 0 else 0.0)
+
+
+def _prepared(pattern: tuple) -> tuple:
+    """``(frame positions, patterns, gram(patterns))`` from :func:`line_patterns`' pair (or a prepared triple)."""
+    return pattern if len(pattern) == 3 else (*pattern, gram(pattern[1]))
 
 
 def _lines(v: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray]:
@@ -148,20 +136,17 @@ def first_batch(sig, patterns, ambient, max_lines, noise, gamma: float = GAMMA) 
     for ch in range(C):
         F, rho = mask_mod.ambient_and_attenuation(sig[:, ch, black], sig[:, ch, solid], b)
         for a, axis in enumerate(AXES):
-            idx, tab = patterns[axis]
-            for i in np.flatnonzero(rho > 0):
+            idx, tab, prep = _prepared(patterns[axis])
+            live = np.flatnonzero(rho > 0)
+            Y = sig[live][:, ch][:, idx] - F[live, None]
+            gs = Y @ prep[0]  # each pixel's A_c^T y in one product (A_c's columns sum to 0: no centring of y)
+            for row, i in enumerate(live):
                 var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i], rho[i])) ** 2
-                v, res = fit(tab, sig[i, ch, idx] - F[i], var, gamma=gamma)
+                v, res = fit(tab, Y[row], var, gamma=gamma, prepared=prep, g=gs[row])
                 order, wts = _lines(v, max_lines)
                 out[f"{axis}_index"][i, ch, :len(order)], out[f"{axis}_weight"][i, ch, :len(order)] = order, wts
                 out["residual"][i, ch, a] = res
     return out
-
-
-def _dense(index, weight, n):
-    d = np.zeros((len(index), n))
-    np.add.at(d, (np.repeat(np.arange(len(index)), index.shape[1]), np.maximum(index, 0).ravel()), weight.ravel())
-    return d
 
 
 def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise, gamma: float = GAMMA) -> dict:
@@ -177,27 +162,22 @@ def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise, gamm
     for ch in range(C):
         F, rho = mask_mod.ambient_and_attenuation(sig[:, ch, black], sig[:, ch, solid], b)
         for a, axis in enumerate(AXES):
-            idx, tab = patterns[axis]
+            idx, tab, prep = _prepared(patterns[axis])
             index, weight = first[f"{axis}_index"][:, ch], first[f"{axis}_weight"][:, ch]
-            for i in np.flatnonzero(rho > 0):
+            live = np.flatnonzero(rho > 0)
+            # neighbours differ by the local magnification: at odds means farther than they are apart
+            own, apart, _ = marginals.neighbour_spread(px[live].astype(np.int64), rows[live], lookup, index,
+                                                       weight, n)
+            for i, scale in zip(live[own > 2 * apart + FAR_PX], apart[own > 2 * apart + FAR_PX], strict=True):
                 y, x = divmod(int(px[i]), w)
                 near = lookup[max(0, y - 1):y + 2, max(0, x - 1):x + 2].ravel()
                 near = near[(near >= 0) & (near != rows[i])]
                 near = near[weight[near].sum(1) > 0]
-                if len(near) < 3:
-                    continue
-                D = np.cumsum(_dense(index[near], weight[near], n), axis=1)
-                own = np.cumsum(_dense(index[rows[i]][None], weight[rows[i]][None], n), axis=1)
-                # neighbours differ by the local magnification: at odds means farther than they are apart
-                apart = np.abs(D[:, None] - D[None]).sum(axis=2)[np.triu_indices(len(near), 1)]
-                scale = float(np.median(apart))
-                if np.median(np.abs(D - own).sum(axis=1)) <= 2 * scale + FAR_PX:
-                    continue
                 reach = int(np.ceil(scale)) + 1  # the neighbours' rows, and as far around them as they spread
                 found = np.unique(index[near][weight[near] > 0])
                 support = np.unique(np.clip(found[:, None] + np.arange(-reach, reach + 1), 0, n - 1))
                 var = 0.0 if noise is None else float(noise.std(F[i] + 0.5 * rho[i], rho[i])) ** 2
-                v, res = fit(tab, sig[i, ch, idx] - F[i], var, cols=support, gamma=gamma)
+                v, res = fit(tab, sig[i, ch, idx] - F[i], var, cols=support, gamma=gamma, prepared=prep)
                 if res <= first["residual"][rows[i], ch, a] + ACCEPT:
                     order, wts = _lines(v, max_lines)
                     out[f"{axis}_index"][i, ch] = 0
@@ -217,7 +197,7 @@ def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progres
     fams = families(acq.entries)
     h, w, c = acq.shape
     n, k = int(acq.manifest["n"]), fams["row"][0].k
-    patterns = {axis: line_patterns(fams[axis], acq.entries) for axis in AXES}
+    patterns = {axis: _prepared(line_patterns(fams[axis], acq.entries)) for axis in AXES}
     ambient = ambient_frames(acq.entries)
     extra = {} if batch is None else {"batch": batch}
     # per-pixel SciPy NNLS holds the GIL: forked processes, not threads, use every core (both passes)

@@ -1,0 +1,247 @@
+"""Non-negative least squares from the Gram matrix, compiled (numba): ``qian-coherent``'s row-domain fits.
+
+Every pixel of an axis solves ``min ||A v - y||, v >= 0`` with the *same* ``A`` (the frames' patterns, ``M``
+frames by ``J`` monitor lines): Lawson & Hanson's active-set method needs ``A`` only through ``G = A^T A``
+and ``g = A^T y`` (Bro & De Jong 1997, "A fast non-negativity-constrained least squares algorithm", J.
+Chemometrics 11(5)). ``G`` is computed once per axis and ``g`` for a whole batch of pixels in one matrix
+product, so a pixel costs its support's Cholesky factor, grown one column at a time, and one gradient
+``g - G[:, P] v_P`` per column added, instead of SciPy's per-pixel QR of ``A``'s columns (measured: the
+SciPy solve was 60% of ``qian-coherent``'s time, docs/methods/qian-coherent.md).
+
+A free offset (``y ~ c + A v``, ``c`` of any sign) is the same problem with ``A`` and ``y`` centred on their
+means (the offset that minimises the residual for any ``v`` is the mean of ``y - A v``): :func:`centred`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: A column joins the passive set only where its gradient exceeds this share of ``||a_j|| ||r||`` (the
+#: cosine between the column and the residual: the KKT test, to rounding).
+TOL = 1e-9
+#: A column whose Cholesky pivot is below this share of its own norm is (numerically) a combination of the
+#: passive ones: it is not added (adding it cannot lower the residual beyond rounding).
+PIVOT = 1e-10
+
+
+def centred(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A - mean, G, mean)``: the centred patterns, their Gram matrix and the column means, for fits with
+    a free offset (module docstring)."""
+    mu = A.mean(axis=0)
+    Ac = np.ascontiguousarray(A - mu)
+    return Ac, Ac.T @ Ac, mu
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _chol_append(L, s, G, cols, j):
+    """Append column ``j`` to the Cholesky factor ``L[:s, :s]`` of ``G[cols[:s], cols[:s]]``; False (and
+    ``L`` unchanged in use) where ``j`` is numerically a combination of the others."""
+    for a in range(s):
+        acc = G[cols[a], j]
+        for b in range(a):
+            acc -= L[a, b] * L[s, b]
+        L[s, a] = acc / L[a, a]
+    d = G[j, j]
+    for b in range(s):
+        d -= L[s, b] * L[s, b]
+    if d <= PIVOT * G[j, j] or d <= 0.0:
+        return False
+    L[s, s] = np.sqrt(d)
+    return True
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _forward(L, s, g, cols, u, start):
+    """``u[start:s]`` of ``L u = g[cols]`` (the entries before ``start`` are already solved: appending a
+    column to the factor leaves them as they were)."""
+    for a in range(start, s):
+        acc = g[cols[a]]
+        for b in range(a):
+            acc -= L[a, b] * u[b]
+        u[a] = acc / L[a, a]
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _back(L, s, u, z):
+    """``z[:s]`` of ``L^T z = u``: with :func:`_forward`, ``z = G[P, P]^-1 g[P]``."""
+    for a in range(s - 1, -1, -1):
+        acc = u[a]
+        for b in range(a + 1, s):
+            acc -= L[b, a] * z[b]
+        z[a] = acc / L[a, a]
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _refactor(L, s, G, cols, first):
+    """Rows ``first`` on of ``L`` again, after columns left the passive set (the rows before the first that
+    left are unchanged); the count kept (a column whose pivot fails is dropped from ``cols``)."""
+    kept = first
+    for a in range(first, s):
+        cols[kept] = cols[a]
+        if _chol_append(L, kept, G, cols, cols[a]):
+            kept += 1
+    return kept
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _feasible(G, g, v, cols, s, L, u, z, passive):
+    """Lawson & Hanson's inner loop, from ``z``, the passive set's unconstrained solution (``u``: its forward
+    solve): taken as far towards ``z`` as feasibility allows from ``v``, the columns that reach zero leaving,
+    until it is positive; returns the set's size."""
+    while s > 0:
+        alpha = 2.0
+        for a in range(s):
+            if z[a] <= 0.0:
+                xa = v[cols[a]]
+                alpha = min(alpha, xa / (xa - z[a]))
+        if alpha > 1.0:
+            for a in range(s):
+                v[cols[a]] = z[a]
+            return s
+        kept, first = 0, s
+        for a in range(s):
+            c = cols[a]
+            v[c] += alpha * (z[a] - v[c])
+            if v[c] <= 0.0 or (z[a] <= 0.0 and v[c] <= 1e-12 * abs(z[a])):
+                v[c] = 0.0
+                passive[c] = False
+                first = min(first, a)
+            else:
+                cols[kept] = c
+                kept += 1
+        before = cols[:kept].copy()
+        s = _refactor(L, kept, G, cols, first)
+        if s < kept:  # (the refactorisation dropped a numerically dependent column)
+            for c in before:
+                passive[c] = False
+            for a in range(s):
+                passive[cols[a]] = True
+            for c in before:
+                if not passive[c]:
+                    v[c] = 0.0
+        _forward(L, s, g, cols, u, first)
+        _back(L, s, u, z)
+    return s
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _gradient(G, g, v, cols, s, w, passive, skip):
+    """``w = g - G v`` over the passive set ``cols[:s]``, and the column outside it (nor skipped) of largest
+    ``w`` (-1: none); returns ``(v.(g + w), that column)``: the squared
+    residual is ``y.y`` minus the first (``w = g - G v`` gives ``v.G v = v.g - v.w``)."""
+    J = len(g)
+    w[:] = g
+    for a in range(s - 1):
+        va = v[cols[a]]
+        row = G[cols[a]]  # (G is symmetric: its contiguous rows are its columns, and vectorise)
+        for c in range(J):
+            w[c] -= va * row[c]
+    done = 0.0
+    for a in range(s - 1):
+        done += v[cols[a]] * (g[cols[a]] + w[cols[a]])
+    best, j = 0.0, -1
+    # the last row, with the KKT test (a column outside the passive set whose gradient is positive could
+    # lower the residual) in the same pass
+    va = v[cols[s - 1]] if s > 0 else 0.0
+    row = G[cols[s - 1]] if s > 0 else G[0]
+    for c in range(J):
+        wc = w[c] - va * row[c]
+        w[c] = wc
+        if wc > best and not passive[c] and not skip[c]:
+            best, j = wc, c
+    if s > 0:
+        done += va * (g[cols[s - 1]] + w[cols[s - 1]])
+    return done, j
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _next(G, w, passive, skip, tol, j):
+    """``j`` if its gradient passes the KKT test at ``tol`` (else the next best such column, -1: none)."""
+    while j >= 0:
+        if w[j] > tol * np.sqrt(G[j, j]):
+            return j
+        # (the largest failed on its norm: a smaller one may pass on its own)
+        skip[j] = True
+        best, j = 0.0, -1
+        for c in range(len(w)):
+            if w[c] > best and not passive[c] and not skip[c]:
+                best, j = w[c], c
+    return -1
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _lawson_hanson(G, g, yy, v, cols, L, max_iter):
+    """Lawson & Hanson over every column of ``G`` from ``v = 0``; returns ``(s, squared residual)`` with the
+    passive set in ``cols[:s]``."""
+    J, cap = len(g), len(cols)
+    u, z, w = np.empty(cap), np.empty(cap), np.empty(J)
+    passive, skip = np.zeros(J, np.bool_), np.zeros(J, np.bool_)
+    s = 0
+    done, j = _gradient(G, g, v, cols, s, w, passive, skip)
+    r2 = yy - done
+    for _ in range(max_iter):
+        j = _next(G, w, passive, skip, TOL * np.sqrt(max(r2, 0.0)), j)
+        if j < 0 or s == cap:
+            break
+        if not _chol_append(L, s, G, cols, j):
+            skip[j] = True  # numerically a combination of the passive columns
+            j = _best(w, passive, skip)
+            continue
+        cols[s] = j
+        _forward(L, s + 1, g, cols, u, s)
+        _back(L, s + 1, u, z)
+        if z[s] <= 0.0:
+            # a column that would enter at zero or below makes no progress (rounding): skipped until another
+            # enters
+            skip[j] = True
+            j = _best(w, passive, skip)
+            continue
+        passive[j] = True
+        s = _feasible(G, g, v, cols, s + 1, L, u, z, passive)
+        skip[:] = False
+        done, j = _gradient(G, g, v, cols, s, w, passive, skip)
+        r2 = yy - done
+    return s, max(r2, 0.0)
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _best(w, passive, skip):
+    """The column outside the passive set, not skipped, of largest positive gradient (-1: none)."""
+    best, j = 0.0, -1
+    for c in range(len(w)):
+        if w[c] > best and not passive[c] and not skip[c]:
+            best, j = w[c], c
+    return j
+
+
+@njit(nogil=True, cache=True)
+def nnls_gram(G, g, yy, allowed, v, cap, max_iter):
+    """``min ||A v - y||, v >= 0`` over the columns where ``allowed``, from ``G = A^T A``, ``g = A^T y`` and
+    ``yy = y^T y``; the solution is written to ``v`` (``(J,)``, zero elsewhere). Returns the squared residual.
+
+    Bro & De Jong's formulation of Lawson & Hanson's algorithm (Lawson & Hanson 1974, algorithm 23.10). Over
+    a subset of the columns it runs on their own (contiguous) block of ``G``. ``cap``: the most passive
+    columns (``A``'s rank: its rows, at most). (A working set grown from the columns most correlated with
+    ``y``, as SciPy's solve was run before, measured slower here: a noise-fitting marginal's support is
+    two thirds of ``M`` columns, few of them among the most correlated.)
+    """
+    J = len(g)
+    v[:] = 0.0
+    idx = np.flatnonzero(allowed)
+    m = len(idx)
+    cap = min(m, cap)
+    L = np.empty((cap, cap))
+    cols = np.empty(cap, np.int64)
+    if m == J:
+        _, r2 = _lawson_hanson(G, g, yy, v, cols, L, max_iter)
+        return r2
+    Gs = np.empty((m, m))
+    for a in range(m):
+        for b in range(m):
+            Gs[a, b] = G[idx[a], idx[b]]
+    vs = np.zeros(m)
+    s, r2 = _lawson_hanson(Gs, g[idx], yy, vs, cols, L, max_iter)
+    for a in range(s):
+        v[idx[cols[a]]] = vs[cols[a]]
+    return r2
