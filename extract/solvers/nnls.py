@@ -137,9 +137,6 @@ def _gradient(G, g, v, cols, s, w, passive, skip):
         row = G[cols[a]]  # (G is symmetric: its contiguous rows are its columns, and vectorise)
         for c in range(J):
             w[c] -= va * row[c]
-    done = 0.0
-    for a in range(s - 1):
-        done += v[cols[a]] * (g[cols[a]] + w[cols[a]])
     best, j = 0.0, -1
     # the last row, with the KKT test (a column outside the passive set whose gradient is positive could
     # lower the residual) in the same pass
@@ -150,8 +147,9 @@ def _gradient(G, g, v, cols, s, w, passive, skip):
         w[c] = wc
         if wc > best and not passive[c] and not skip[c]:
             best, j = wc, c
-    if s > 0:
-        done += va * (g[cols[s - 1]] + w[cols[s - 1]])
+    done = 0.0
+    for a in range(s):
+        done += v[cols[a]] * (g[cols[a]] + w[cols[a]])
     return done, j
 
 
