@@ -20,6 +20,12 @@ from numba import njit
 #: A column joins the passive set only where its gradient exceeds this share of ``||a_j|| ||r||`` (the
 #: cosine between the column and the residual: the KKT test, to rounding).
 TOL = 1e-9
+#: A fit whose residual is below this share of ``||y||`` is exact (a pixel that sees the monitor directly, in
+#: noise-free frames): columns that would lower it further fit rounding, and only slow the solve (measured:
+#: up to 200 ms a pixel where others take 0.7 ms). 1e-6 is 15 times below a 16-bit camera's step.
+EXACT = 1e-7
+#: Columns that may enter the passive set with the one of largest gradient (:func:`_extras`).
+EXTRA = 3
 #: A column whose Cholesky pivot is below this share of its own norm is (numerically) a combination of the
 #: passive ones: it is not added (adding it cannot lower the residual beyond rounding).
 PIVOT = 1e-10
@@ -179,7 +185,10 @@ def _lawson_hanson(G, g, yy, v, cols, L, max_iter):
     done, j = _gradient(G, g, v, cols, s, w, passive, skip)
     r2 = yy - done
     for _ in range(max_iter):
-        j = _next(G, w, passive, skip, TOL * np.sqrt(max(r2, 0.0)), j)
+        if r2 <= EXACT**2 * yy:
+            break  # exact to far below any camera's noise: more columns would fit rounding
+        tol_r = TOL * np.sqrt(max(r2, 0.0))
+        j = _next(G, w, passive, skip, tol_r, j)
         if j < 0 or s == cap:
             break
         if not _chol_append(L, s, G, cols, j):
@@ -196,11 +205,71 @@ def _lawson_hanson(G, g, yy, v, cols, L, max_iter):
             j = _best(w, passive, skip)
             continue
         passive[j] = True
-        s = _feasible(G, g, v, cols, s + 1, L, u, z, passive)
+        s = _extras(G, g, w, v, cols, s + 1, L, u, z, passive, skip, tol_r)
+        s = _feasible(G, g, v, cols, s, L, u, z, passive)
         skip[:] = False
         done, j = _gradient(G, g, v, cols, s, w, passive, skip)
         r2 = yy - done
     return s, max(r2, 0.0)
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _extras(G, g, w, v, cols, s, L, u, z, passive, skip, tol_r):
+    """After column ``cols[s - 1]`` entered (its coefficient positive, ``z``: the passive set's solution): up
+    to :data:`EXTRA` more columns of the largest gradients join with it, those of them whose coefficient
+    comes out non-positive leaving again at once (``v`` is 0 there: no step is taken); returns the set's size.
+
+    Each column that enters costs one gradient over every column (``J`` by the passive set's size): entering
+    several per gradient is the same algorithm's iterations taken together (the solution is still the one
+    that satisfies the KKT conditions), and cuts the gradients several times over (measured in
+    docs/methods/qian-coherent.md)."""
+    first = s
+    cap = len(cols)
+    for _ in range(EXTRA):
+        if s == cap:
+            break
+        j = _best(w, passive, skip)
+        if j < 0 or w[j] <= tol_r * np.sqrt(G[j, j]):
+            break
+        if not _chol_append(L, s, G, cols, j):
+            skip[j] = True
+            continue
+        cols[s] = j
+        passive[j] = True
+        s += 1
+    if s == first:
+        return s
+    _forward(L, s, g, cols, u, first)
+    _back(L, s, u, z)
+    while True:
+        bad = s
+        for a in range(first, s):
+            if z[a] <= 0.0:
+                bad = a
+                break
+        if bad == s and z[first - 1] > 0.0:
+            return s
+        # the extras of non-positive coefficient leave; or, where only the first column's went non-positive
+        # with them, all of them (alone, its coefficient is positive: the step makes progress)
+        everyone = bad == s
+        bad = first if everyone else bad
+        kept = first
+        for a in range(first, s):
+            if z[a] > 0.0 and not everyone:
+                cols[kept] = cols[a]
+                kept += 1
+            else:
+                passive[cols[a]] = False
+                skip[cols[a]] = True
+        before = cols[bad:kept].copy()
+        s = _refactor(L, kept, G, cols, bad)
+        if s < kept:  # (the refactorisation dropped a numerically dependent column)
+            for c in before:
+                passive[c] = False
+            for a in range(bad, s):
+                passive[cols[a]] = True
+        _forward(L, s, g, cols, u, bad)
+        _back(L, s, u, z)
 
 
 @njit(nogil=True, cache=True, fastmath=True)
