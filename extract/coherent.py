@@ -99,7 +99,7 @@ def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray |
 
     def solve(allow):
         v = np.zeros(J)
-        nnls.nnls_gram(G, g, yy, allow, v, M + 2, 3 * J + 10)
+        nnls.nnls_gram(G, g, yy, allow, v, M + 2, max(16, M // 3), 3 * J + 10)
         nz = np.flatnonzero(v)
         return v, float(np.linalg.norm(yc - Ac[:, nz] @ v[nz]))
 

@@ -15,7 +15,7 @@ def _solve(A, y, allowed=None):
     yc = y - y.mean()
     v = np.zeros(A.shape[1])
     allowed = np.ones(A.shape[1], bool) if allowed is None else allowed
-    r2 = nnls.nnls_gram(G, Ac.T @ yc, float(yc @ yc), allowed, v, A.shape[0] + 2, 3 * A.shape[1] + 10)
+    r2 = nnls.nnls_gram(G, Ac.T @ yc, float(yc @ yc), allowed, v, A.shape[0] + 2, A.shape[0] // 3, 3 * A.shape[1] + 10)
     return v, r2
 
 

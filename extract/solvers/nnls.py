@@ -175,13 +175,16 @@ def _next(G, w, passive, skip, tol, j):
 
 
 @njit(nogil=True, cache=True, fastmath=True)
-def _lawson_hanson(G, g, yy, v, cols, L, max_iter):
-    """Lawson & Hanson over every column of ``G`` from ``v = 0``; returns ``(s, squared residual)`` with the
-    passive set in ``cols[:s]``."""
+def _lawson_hanson(G, g, yy, v, cols, s, L, max_iter):
+    """Lawson & Hanson over every column of ``G``, from the feasible ``v`` whose passive set is ``cols[:s]``
+    (factor ``L``; ``s = 0``: from ``v = 0``); returns ``(s, squared residual)``, the passive set in
+    ``cols[:s]``."""
     J, cap = len(g), len(cols)
     u, z, w = np.empty(cap), np.empty(cap), np.empty(J)
     passive, skip = np.zeros(J, np.bool_), np.zeros(J, np.bool_)
-    s = 0
+    for a in range(s):
+        passive[cols[a]] = True
+    _forward(L, s, g, cols, u, 0)  # (the warm start's forward solve: each column entering extends it)
     done, j = _gradient(G, g, v, cols, s, w, passive, skip)
     r2 = yy - done
     for _ in range(max_iter):
@@ -283,32 +286,70 @@ def _best(w, passive, skip):
 
 
 @njit(nogil=True, cache=True)
-def nnls_gram(G, g, yy, allowed, v, cap, max_iter):
-    """``min ||A v - y||, v >= 0`` over the columns where ``allowed``, from ``G = A^T A``, ``g = A^T y`` and
-    ``yy = y^T y``; the solution is written to ``v`` (``(J,)``, zero elsewhere). Returns the squared residual.
-
-    Bro & De Jong's formulation of Lawson & Hanson's algorithm (Lawson & Hanson 1974, algorithm 23.10). Over
-    a subset of the columns it runs on their own (contiguous) block of ``G``. ``cap``: the most passive
-    columns (``A``'s rank: its rows, at most). (A working set grown from the columns most correlated with
-    ``y``, as SciPy's solve was run before, measured slower here: a noise-fitting marginal's support is
-    two thirds of ``M`` columns, few of them among the most correlated.)
-    """
-    J = len(g)
-    v[:] = 0.0
-    idx = np.flatnonzero(allowed)
-    m = len(idx)
+def _solve_on(G, g, yy, idx, v, gcols, s, cap, max_iter):
+    """Lawson & Hanson over columns ``idx`` of ``G`` (their own contiguous block, or ``G`` itself where they
+    are all its columns), from the feasible ``v`` whose passive set is ``gcols[:s]`` (columns of ``G``, all
+    in ``idx``); ``v`` and ``gcols`` updated, returns ``(s, squared residual)``."""
+    J, m = len(g), len(idx)
     cap = min(m, cap)
-    L = np.empty((cap, cap))
     cols = np.empty(cap, np.int64)
+    L = np.empty((cap, cap))
     if m == J:
-        _, r2 = _lawson_hanson(G, g, yy, v, cols, L, max_iter)
-        return r2
+        cols[:s] = gcols[:s]
+        s0 = s
+        s = _refactor(L, s, G, cols, 0)
+        if s < s0:  # (a column the refactorisation dropped leaves v too)
+            keep = v[cols[:s]].copy()
+            v[:] = 0.0
+            v[cols[:s]] = keep
+        s, r2 = _lawson_hanson(G, g, yy, v, cols, s, L, max_iter)
+        gcols[:s] = cols[:s]
+        return s, r2
+    local = np.full(J, -1, np.int64)
+    local[idx] = np.arange(m)
     Gs = np.empty((m, m))
     for a in range(m):
         for b in range(m):
             Gs[a, b] = G[idx[a], idx[b]]
     vs = np.zeros(m)
-    s, r2 = _lawson_hanson(Gs, g[idx], yy, vs, cols, L, max_iter)
     for a in range(s):
-        v[idx[cols[a]]] = vs[cols[a]]
+        cols[a] = local[gcols[a]]
+        vs[cols[a]] = v[gcols[a]]
+    s0 = s
+    s = _refactor(L, s, Gs, cols, 0)
+    if s < s0:
+        vs[:] = 0.0
+        for a in range(s):
+            vs[cols[a]] = v[idx[cols[a]]]
+    s, r2 = _lawson_hanson(Gs, g[idx], yy, vs, cols, s, L, max_iter)
+    v[:] = 0.0
+    for a in range(s):
+        gcols[a] = idx[cols[a]]
+        v[gcols[a]] = vs[cols[a]]
+    return s, r2
+
+
+@njit(nogil=True, cache=True)
+def nnls_gram(G, g, yy, allowed, v, cap, start, max_iter):
+    """``min ||A v - y||, v >= 0`` over the columns where ``allowed``, from ``G = A^T A``, ``g = A^T y`` and
+    ``yy = y^T y``; the solution is written to ``v`` (``(J,)``, zero elsewhere). Returns the squared residual.
+
+    Bro & De Jong's formulation of Lawson & Hanson's algorithm (Lawson & Hanson 1974, algorithm 23.10),
+    first over the ``start`` allowed columns most correlated with ``y`` (as SciPy's solve was run before),
+    then over every allowed one from that solution. Noise-free frames are often fitted exactly by several
+    non-negative marginals: starting among the lines that look most like the pixel's signal picks the one
+    made of them (measured: transport W1 2.65 px from the correlated start, 2.88 px from none, on the same
+    matte MSE; docs/methods/qian-coherent.md), and such a fit is exact before the rest are looked at.
+    ``cap``: the most passive columns (``A``'s rank: its rows, at most).
+    """
+    v[:] = 0.0
+    idx = np.flatnonzero(allowed)
+    gcols = np.empty(min(len(idx), cap), np.int64)
+    s = 0
+    if start < len(idx):
+        ws = np.sort(idx[np.argsort(-g[idx])[:start]])
+        s, r2 = _solve_on(G, g, yy, ws, v, gcols, 0, cap, max_iter)
+        if r2 <= EXACT**2 * yy:
+            return r2
+    s, r2 = _solve_on(G, g, yy, idx, v, gcols, s, cap, max_iter)
     return r2
