@@ -29,8 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-#: Methods timed by default; ``qian-coherent`` takes tens of minutes at this scale (pass it to include it).
-DEFAULT = ("qian", "dft")
+#: Methods timed by default (``qian-coherent``: 33 s at this scale since issue 31, 707 s before).
+DEFAULT = ("qian", "dft", "qian-coherent")
 
 
 def child(method: str, acq_path: str, out: str, workers: int | None) -> None:
