@@ -26,6 +26,7 @@ Measured against texels and the separable oracle on four scenes by ``experiments
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.optimize import nnls
 
 #: Segments per axis (``q``): 4 measured best of 3, 4 and 6 on the pie pan and the goblet on the pan.
@@ -50,17 +51,6 @@ def segments(weight: np.ndarray, q: int) -> np.ndarray:
     return lab
 
 
-def _line_response(ra, cb, axis: str, r0: int, c0: int, n: int):
-    """``(first line, weights)``: the diagonal (or anti-diagonal) lines that ``ra`` x ``cb`` lights.
-
-    ``ra`` covers rows ``r0 ..``, ``cb`` columns ``c0 ..`` (dense runs); a texel ``(r, c)`` lies on line
-    ``r + c`` (``diag``) or ``r - c + n - 1`` (``anti``).
-    """
-    if axis == "diag":
-        return r0 + c0, np.convolve(ra, cb)
-    return r0 - (c0 + len(cb) - 1) + n - 1, np.convolve(ra, cb[::-1])
-
-
 def frame_tables(axes, profiles) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """The diagonal frames by axis, once per extraction: ``(axis, frame positions, profiles (m, lines))``.
 
@@ -78,33 +68,58 @@ def design(rows: np.ndarray, rw: np.ndarray, rlab: np.ndarray, cols: np.ndarray,
     ``rows``, ``rw``, ``rlab``: a pixel's row lines (ascending), weights and segments; the same for columns;
     ``tables``: :func:`frame_tables` of the diagonal frames.
     """
-    r0, c0 = int(rows[0]), int(cols[0])
     X = np.zeros((sum(len(on) for _, on, _ in tables), q * q))
-    for a in range(q):
-        ra = np.zeros(int(rows[-1]) - r0 + 1)
-        ra[rows - r0] = np.where(rlab == a, rw, 0.0)
-        for b in range(q):
-            cb = np.zeros(int(cols[-1]) - c0 + 1)
-            cb[cols - c0] = np.where(clab == b, cw, 0.0)
-            mass = ra.sum() * cb.sum()
-            if mass <= 0:
-                continue
-            for axis, on, prof in tables:
-                lo, resp = _line_response(ra, cb, axis, r0, c0, n)
-                # a contiguous copy: the same product, to the bit, as the one the measurements were made with
-                X[on, a * q + b] = np.ascontiguousarray(prof[:, lo:lo + len(resp)]) @ resp / mass
+    for axis, on, prof in tables:
+        X[on] = _design_axis(np.asarray(rows, np.int64), np.asarray(rw, np.float64), np.asarray(rlab, np.int64),
+                             np.asarray(cols, np.int64), np.asarray(cw, np.float64), np.asarray(clab, np.int64),
+                             q, prof, axis == "anti", n)
+    return X
+
+
+@njit(cache=True, nogil=True)
+def _design_axis(rows, rw, rlab, cols, cw, clab, q, prof, anti, n):
+    # (compiled, texel pair by texel pair: the cells' products as dense runs convolved in numpy were most of
+    # qian-diagonal's refit; a texel (r, c) lies on line r + c, or r - c + n - 1 for the anti-diagonals)
+    m = prof.shape[0]
+    X = np.zeros((m, q * q))
+    mass_r, mass_c = np.zeros(q), np.zeros(q)
+    for i in range(len(rows)):
+        mass_r[rlab[i]] += rw[i]
+    for i in range(len(cols)):
+        mass_c[clab[i]] += cw[i]
+    for i in range(len(rows)):
+        for k in range(len(cols)):
+            cell = rlab[i] * q + clab[k]
+            line = rows[i] - cols[k] + n - 1 if anti else rows[i] + cols[k]
+            wt = rw[i] * cw[k] / (mass_r[rlab[i]] * mass_c[clab[k]])
+            for j in range(m):
+                X[j, cell] += wt * prof[j, line]
     return X
 
 
 def proportional_fit(M: np.ndarray, row_sums: np.ndarray, col_sums: np.ndarray, sweeps: int = 100) -> np.ndarray:
     """``M`` (non-negative) rescaled to the given row and column sums (iterative proportional fitting)."""
-    M = M.astype(float).copy()
+    return _ipf(np.array(M, dtype=np.float64), np.asarray(row_sums, np.float64), np.asarray(col_sums, np.float64),
+                sweeps)
+
+
+@njit(cache=True, nogil=True)
+def _ipf(M, row_sums, col_sums, sweeps):
+    # (compiled: a q x q matrix's sweeps in numpy were a quarter of qian-diagonal's refit)
+    q, p = M.shape
     for _ in range(sweeps):
-        s = M.sum(axis=1)
-        M *= np.where(s > 0, row_sums / np.maximum(s, 1e-300), 0.0)[:, None]
-        s = M.sum(axis=0)
-        M *= np.where(s > 0, col_sums / np.maximum(s, 1e-300), 0.0)[None, :]
-        if np.abs(M.sum(axis=1) - row_sums).max() < 1e-12:
+        for a in range(q):
+            s = M[a].sum()
+            f = row_sums[a] / max(s, 1e-300) if s > 0 else 0.0
+            M[a] *= f
+        for b in range(p):
+            s = M[:, b].sum()
+            f = col_sums[b] / max(s, 1e-300) if s > 0 else 0.0
+            M[:, b] *= f
+        err = 0.0
+        for a in range(q):
+            err = max(err, abs(M[a].sum() - row_sums[a]))
+        if err < 1e-12:
             break
     return M
 
