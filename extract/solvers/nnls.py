@@ -20,9 +20,8 @@ from numba import njit
 #: A column joins the passive set only where its gradient exceeds this share of ``||a_j|| ||r||`` (the
 #: cosine between the column and the residual: the KKT test, to rounding).
 TOL = 1e-9
-#: A fit whose residual is below this share of ``||y||`` is exact (a pixel that sees the monitor directly, in
-#: noise-free frames): columns that would lower it further fit rounding, and only slow the solve (measured:
-#: up to 200 ms a pixel where others take 0.7 ms). 1e-6 is 15 times below a 16-bit camera's step.
+#: A fit whose residual is below this share of ``||y||`` is exact: frames are float32 (rounding 6e-8), and
+#: columns that lower it further fit that rounding (measured: 80 of them, up to 200 ms a pixel against 0.7).
 EXACT = 1e-7
 #: Columns that may enter the passive set with the one of largest gradient (:func:`_extras`).
 EXTRA = 3
@@ -167,10 +166,7 @@ def _next(G, w, passive, skip, tol, j):
             return j
         # (the largest failed on its norm: a smaller one may pass on its own)
         skip[j] = True
-        best, j = 0.0, -1
-        for c in range(len(w)):
-            if w[c] > best and not passive[c] and not skip[c]:
-                best, j = w[c], c
+        j = _best(w, passive, skip)
     return -1
 
 
@@ -334,13 +330,11 @@ def nnls_gram(G, g, yy, allowed, v, cap, start, max_iter):
     """``min ||A v - y||, v >= 0`` over the columns where ``allowed``, from ``G = A^T A``, ``g = A^T y`` and
     ``yy = y^T y``; the solution is written to ``v`` (``(J,)``, zero elsewhere). Returns the squared residual.
 
-    Bro & De Jong's formulation of Lawson & Hanson's algorithm (Lawson & Hanson 1974, algorithm 23.10),
-    first over the ``start`` allowed columns most correlated with ``y`` (as SciPy's solve was run before),
-    then over every allowed one from that solution. Noise-free frames are often fitted exactly by several
-    non-negative marginals: starting among the lines that look most like the pixel's signal picks the one
-    made of them (measured: transport W1 2.65 px from the correlated start, 2.88 px from none, on the same
-    matte MSE; docs/methods/qian-coherent.md), and such a fit is exact before the rest are looked at.
-    ``cap``: the most passive columns (``A``'s rank: its rows, at most).
+    Bro & De Jong's form of Lawson & Hanson's algorithm 23.10 (1974), first over the ``start`` allowed columns
+    most correlated with ``y`` (as SciPy's working set was), then over all from that solution: frames fitted
+    exactly by several marginals get the one made of the lines most like the signal (transport W1 2.78 px
+    against 2.88 from no start, the same MSE; docs/methods/qian-coherent.md). ``cap``: the most passive
+    columns (``A``'s rank: its rows, at most).
     """
     v[:] = 0.0
     idx = np.flatnonzero(allowed)
