@@ -5,8 +5,7 @@ process (``main(argv)``: no interpreter, Mitsuba or numba start-up per script) w
 16-32 px camera, n = 32-128, 2-4 spp, one seed); the scripts that read a finished sweep share one tiny sweep
 (the :func:`sweep` fixture). Where a script starts processes, the smoke run asks it not to: ``paper_scale.py``
 and ``diagonal_cells.py`` take ``--in-process``, ``frame_ambiguity.py`` and ``support_limit.py`` ``--workers 1``,
-and ``extract_throughput.py`` runs without ``--memory`` (its child process). Also here: the results tables'
-module, :mod:`envmatte.evaluate.tables`.
+and ``extract_throughput.py`` runs without ``--memory`` (its child process). And :mod:`envmatte.evaluate.tables`.
 """
 
 from __future__ import annotations
@@ -210,7 +209,8 @@ def _methods_table(t: Tiny):
 def _paper_scale(t: Tiny):
     out, _ = t.run("--scene", "sphere", *SMALL, "--truth-spp", 2, "--in-process")
     rows = [line.split() for line in out.splitlines() if line.startswith("    1 ")]
-    assert [r[1] for r in rows] == ["qian", "dft"] and rows[1][-1] == "1.00x" and finite(*(c for r in rows for c in r[2:]))
+    assert [r[1] for r in rows] == ["qian", "dft", "qian-coherent"] and rows[1][-1] == "1.00x" and finite(*(
+        c for r in rows for c in r[2:]))
 
 
 @tiny("benchmarks/simulate_modes.py")
