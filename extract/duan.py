@@ -39,8 +39,13 @@ from .operators import BlockOperator
 from .solvers import adadgs
 from .stream import ambient_frames, stream_pixels
 
-#: Fine-level pixels solved together (each holds its own M_f x candidates matrix).
+#: Fine-level pixels solved together (each holds its own M_f x candidates matrix), at most.
 FINE_BATCH = 128
+#: Memory a fine batch may take: each pixel holds its ``M_f x K`` matrix and the solver a ``K x K`` Gram
+#: block (``K`` its fine unknowns; three copies counted). At the defaults (K = 256) all 128 pixels fit; at
+#: ``max_coarse = 16``, ``fine = 16`` (K = 4096) and 1200 fine patterns 128 pixels took over 24 GB and were
+#: killed (sweeps/duan-limits.toml): now 2 at a time.
+FINE_BYTES = 2**30
 
 
 def block_families(entries: list[dict]) -> dict:
@@ -131,8 +136,10 @@ def solve_batch(sig: np.ndarray, fams: dict, ambient: tuple, n: int, opts: dict)
         yc = s[:, ic] - dc
         rc = adadgs(coarse_op, yc, noise=_noise(yc, dc[:, 0], rho, opts["noise"]), **opts["solver_options"])
         cand, valid = candidates(rc.X, Gc, f, opts["max_coarse"], opts["coarse_threshold"])
-        for p0 in range(0, P, FINE_BATCH):
-            sl = slice(p0, p0 + FINE_BATCH)
+        K = cand.shape[1]
+        step = int(min(FINE_BATCH, max(1, FINE_BYTES // (3 * 8 * (len(jf) * K + K * K)))))
+        for p0 in range(0, P, step):
+            sl = slice(p0, p0 + step)
             A = A_f[:, cand[sl]].transpose(1, 0, 2) * valid[sl, None, :]  # (p, M_f, candidates)
             yf = s[sl][:, jf] - dc[sl]
             grid = (cand.shape[1] // (f * f), f, f)  # each candidate coarse block's fine blocks
