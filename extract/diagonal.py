@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import nnls
 
-from envmatte.acquisition import plan as plan_mod
+from envmatte.acquisition import backdrops
 from envmatte.acquisition.backdrops import DEFAULT_O
 from envmatte.acquisition.phases import CANDIDATES
 from envmatte.acquisition.plan import make_plan
@@ -74,7 +74,24 @@ def frame_profiles(entries: list[dict], n: int):
         msg = ("method 'qian-diagonal' needs diagonal frequency families (axis 'diag' or 'anti'); simulate with "
                "--method qian-diagonal")
         raise AcquisitionError(msg)
-    return np.array(idx), axes, [plan_mod.profile(entries[i], n)[1] for i in idx]
+    return np.array(idx), axes, _profiles([entries[i] for i in idx], n)
+
+
+def _profiles(freq: list[dict], n: int) -> list[np.ndarray]:
+    """Each frequency frame's profile over its axis's lines (:func:`acquisition.plan.profile`'s), the frames of
+    one family (axis, ``k``, phase setting, ``N``) in one :func:`backdrops.frequency_table` call: frame by
+    frame it was a fifth of ``qian-diagonal``'s refit at ``n = 1024``."""
+    groups: dict = {}
+    for pos, e in enumerate(freq):
+        key = (e["axis"], int(e.get("n", n)) if e["axis"] in ("diag", "anti") else n, e["k"],
+               tuple(e["phases_deg"]), e["N"], e.get("f_offset", backdrops.F_OFFSET))
+        groups.setdefault(key, []).append(pos)
+    out: list = [None] * len(freq)
+    for (axis, lines, k, phases, N, f_offset), where in groups.items():
+        table = backdrops.frequency_table(lines, k, list(phases), [freq[p]["t"] for p in where], N, f_offset)
+        for col, p in enumerate(where):
+            out[p] = table[:2 * n - 1, col] if axis in ("diag", "anti") else table[:, col]
+    return out
 
 
 def design(rows: np.ndarray, cols: np.ndarray, axes, profiles, n: int) -> np.ndarray:

@@ -127,3 +127,15 @@ def test_a_plug_in_method_serves_as_the_base(tmp_path, rng):
     got, want = d.transport().toarray()[d.pixels], ref.transport().toarray()[ref.pixels]
     np.testing.assert_allclose(got, want, atol=1e-4)
     np.testing.assert_allclose(got, T.toarray(), atol=1e-3)
+
+
+def test_the_frames_profiles_by_family_are_each_frames_own():
+    # extract.diagonal's profiles, one frequency_table call per family, against plan.profile frame by frame (the
+    # composer's): bit for bit, on every frequency frame of a plan with both diagonal families
+    from envmatte.acquisition.plan import profile
+    from envmatte.extract.diagonal import _profiles, diagonal_plan
+
+    frames = [e for e in diagonal_plan(256, diagonals="both").frames if e["family"] == "frequency"]
+    assert {e["axis"] for e in frames} == {"row", "col", "diag", "anti"}
+    for got, e in zip(_profiles(frames, 256), frames, strict=True):
+        np.testing.assert_array_equal(got, profile(e, 256)[1])
