@@ -87,7 +87,7 @@ def fit(A: np.ndarray, y: np.ndarray, noise_var: float = 0.0, cols: np.ndarray |
     Returns ``(v, relative residual)`` with ``v`` over every column of ``A``. A weight stays where it explains
     more than ``var (log M + 2 gamma log J)`` of the residual (the extended BIC, ``J`` the candidate columns;
     ``gamma = 0``: the plain BIC). ``prepared``: :func:`gram` of ``A`` (computed here if not given); ``g``:
-    the centred patterns times ``y`` (:func:`fit_batch` computes a batch's at once).
+    the centred patterns times ``y`` (:func:`first_batch` computes a batch's at once).
     """
     M, J = A.shape
     Ac, G, colsq = gram(A) if prepared is None else prepared
@@ -200,7 +200,8 @@ def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progres
     patterns = {axis: _prepared(line_patterns(fams[axis], acq.entries)) for axis in AXES}
     ambient = ambient_frames(acq.entries)
     extra = {} if batch is None else {"batch": batch}
-    # per-pixel SciPy NNLS holds the GIL: forked processes, not threads, use every core (both passes)
+    # the per-pixel Python around the compiled NNLS holds the GIL: forked processes, not threads, use every
+    # core (both passes)
     F, rho, px, lines = stream_pixels(
         acq, fg, lambda sig: first_batch(sig, patterns, ambient, max_lines, noise, gamma),
         desc="extracting (qian-coherent, pass 1)", progress=progress, workers=workers, processes=True, **extra)

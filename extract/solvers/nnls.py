@@ -290,38 +290,31 @@ def _solve_on(G, g, yy, idx, v, gcols, s, cap, max_iter):
     cap = min(m, cap)
     cols = np.empty(cap, np.int64)
     L = np.empty((cap, cap))
-    if m == J:
+    whole = m == J
+    if whole:
+        Gs, gs, vs = G, g, v
         cols[:s] = gcols[:s]
-        s0 = s
-        s = _refactor(L, s, G, cols, 0)
-        if s < s0:  # (a column the refactorisation dropped leaves v too)
-            keep = v[cols[:s]].copy()
-            v[:] = 0.0
-            v[cols[:s]] = keep
-        s, r2 = _lawson_hanson(G, g, yy, v, cols, s, L, max_iter)
-        gcols[:s] = cols[:s]
-        return s, r2
-    local = np.full(J, -1, np.int64)
-    local[idx] = np.arange(m)
-    Gs = np.empty((m, m))
-    for a in range(m):
-        for b in range(m):
-            Gs[a, b] = G[idx[a], idx[b]]
-    vs = np.zeros(m)
-    for a in range(s):
-        cols[a] = local[gcols[a]]
-        vs[cols[a]] = v[gcols[a]]
+    else:
+        Gs, gs, vs = np.empty((m, m)), g[idx], np.zeros(m)
+        for a in range(m):
+            for b in range(m):
+                Gs[a, b] = G[idx[a], idx[b]]
+        local = np.full(J, -1, np.int64)
+        local[idx] = np.arange(m)
+        for a in range(s):
+            cols[a] = local[gcols[a]]
+            vs[cols[a]] = v[gcols[a]]
     s0 = s
     s = _refactor(L, s, Gs, cols, 0)
-    if s < s0:
+    if s < s0:  # (a column the refactorisation dropped leaves the solution too)
+        keep = vs[cols[:s]].copy()
         vs[:] = 0.0
-        for a in range(s):
-            vs[cols[a]] = v[idx[cols[a]]]
-    s, r2 = _lawson_hanson(Gs, g[idx], yy, vs, cols, s, L, max_iter)
-    v[:] = 0.0
-    for a in range(s):
-        gcols[a] = idx[cols[a]]
-        v[gcols[a]] = vs[cols[a]]
+        vs[cols[:s]] = keep
+    s, r2 = _lawson_hanson(Gs, gs, yy, vs, cols, s, L, max_iter)
+    if not whole:
+        v[:] = 0.0
+        v[idx[cols[:s]]] = vs[cols[:s]]
+    gcols[:s] = idx[cols[:s]]
     return s, r2
 
 
