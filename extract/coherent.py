@@ -149,10 +149,14 @@ def first_batch(sig, patterns, ambient, max_lines, noise, gamma: float = GAMMA) 
     return out
 
 
-def second_batch(sig, px, first, patterns, ambient, w, n, max_lines, noise, gamma: float = GAMMA) -> dict:
-    """Step 3: pixels at odds with most of their neighbours solved again on the neighbours' supports."""
+def second_batch(sig, px, first, patterns, ambient, n, max_lines, noise, gamma: float = GAMMA) -> dict:
+    """Step 3: pixels at odds with most of their neighbours solved again on the neighbours' supports.
+
+    ``first``: the first pass's results over a window holding the batch's pixels and their neighbours
+    (:func:`extract.stream.window`), ``px`` flat indices into its ``lookup``."""
     black, solid, b = ambient
     lookup = first["lookup"]
+    w = lookup.shape[1]
     P, C, _ = sig.shape
     rows = lookup.ravel()[px]
     out = {key: first[key][rows].copy() for key in ("row_index", "row_weight", "col_index", "col_weight",
@@ -195,7 +199,7 @@ def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progres
     from .families import families
 
     fams = families(acq.entries)
-    h, w, c = acq.shape
+    c = acq.shape[2]
     n, k = int(acq.manifest["n"]), fams["row"][0].k
     patterns = {axis: _prepared(line_patterns(fams[axis], acq.entries)) for axis in AXES}
     ambient = ambient_frames(acq.entries)
@@ -204,17 +208,11 @@ def extract_coherent(acq, fg: np.ndarray, *, max_lines: int, noise=None, progres
     # core (both passes)
     F, rho, px, lines = stream_pixels(
         acq, fg, lambda sig: first_batch(sig, patterns, ambient, max_lines, noise, gamma),
-        desc="extracting (qian-coherent, pass 1)", progress=progress, workers=workers, processes=True, **extra)
+        desc="extracting (qian-coherent, pass 1)", progress=progress, workers=workers, processes=True,
+        then=lambda sig, p, first: second_batch(sig, p, first, patterns, ambient, n, max_lines, noise, gamma),
+        **extra)
+    resolved = lines.pop("resolved") if lines else np.zeros((0, c, 2), bool)
     lines = lines or empty_lines(0, c, max_lines)
-    lookup = np.full((h, w), -1, np.int64)
-    lookup.ravel()[px] = np.arange(len(px))
-    first = {**lines, "lookup": lookup}
-    _, _, px2, lines2 = stream_pixels(
-        acq, fg, lambda sig, p: second_batch(sig, p, first, patterns, ambient, w, n, max_lines, noise, gamma),
-        desc="extracting (qian-coherent, pass 2)", progress=progress, workers=workers, with_pixels=True,
-        processes=True, **extra)
-    resolved = lines2.pop("resolved") if lines2 else np.zeros((0, c, 2), bool)
-    lines = lines2 or lines
     meta = {"k": k, "N": fams["row"][0].N, "M": [f.M for f in fams["row"]],
             "m": sum(f.M for fl in fams.values() for f in fl), "threshold": 0.0, "ebic_gamma": float(gamma),
             "resolved_fraction": float(resolved.any(axis=(1, 2)).mean()) if len(resolved) else 0.0}

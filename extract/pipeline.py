@@ -9,6 +9,7 @@ the method's extractor, and record what was done.
 from __future__ import annotations
 
 import time
+from contextlib import ExitStack
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from envmatte.acquisition.store import Acquisition, open_acquisition
 from . import mask as mask_mod
 from .matte import EnvironmentMatte
 from .methods import DEFAULT_METHOD, get_method
-from .stream import BATCH, check_workers, compute_mask
+from .stream import BATCH, check_workers, compute_mask, running
 
 
 def foreground(acq: Acquisition, mask: str | np.ndarray = "stripes",
@@ -40,7 +41,7 @@ def foreground(acq: Acquisition, mask: str | np.ndarray = "stripes",
 
 def extract(acquisition, method: str = DEFAULT_METHOD, mask: str | np.ndarray = "stripes",
             mask_threshold: float = mask_mod.MASK_THRESHOLD, progress: bool = True, workers: int | None = None,
-            batch: int = BATCH, **params) -> EnvironmentMatte:
+            batch: int = BATCH, scheduler=None, **params) -> EnvironmentMatte:
     """Extract an environment matte from an acquisition.
 
     Parameters
@@ -60,6 +61,10 @@ def extract(acquisition, method: str = DEFAULT_METHOD, mask: str | np.ndarray = 
         Pixel batches solved in parallel threads (default: all cores).
     batch : int
         Most foreground pixels solved together.
+    scheduler : str or dask.distributed.Client, optional
+        Solve on a Dask cluster (``'tcp://HOST:8786'``; :mod:`extract.cluster`): a task per pixel
+        block, each reading its own chunks of the acquisition, which the workers must reach at the
+        same path. The matte is the local run's. ``workers`` is then the cluster's, not given here.
     **params
         The method's extract parameters (``envmatte methods --long``): for
         ``qian`` ``solver`` (``'dgs'``), ``threshold`` (the paper's 0.5),
@@ -86,17 +91,31 @@ def extract(acquisition, method: str = DEFAULT_METHOD, mask: str | np.ndarray = 
     entry = get_method(method)
     if workers is not None:
         check_workers(workers)  # before any work: a bad count is the caller's mistake, not a run's failure
+        if scheduler is not None:
+            msg = "workers counts this machine's cores; a cluster's (scheduler) are its own: give one or the other"
+            raise ValueError(msg)
     options = entry.options(params)
     entry.needs(acq)
-    fg = foreground(acq, mask, mask_threshold)
-    t_mask = time.perf_counter()
-    if entry.load is not None:
-        entry.load()
-    t_load = time.perf_counter()
-    matte = entry.extract(acq, fg, progress=progress, workers=workers, batch=batch, **options)
-    t_end = time.perf_counter()
+    with ExitStack() as stack:
+        cluster = {}
+        if scheduler is not None:
+            from . import cluster as cluster_mod  # lazy: dask.distributed only for a cluster run
+
+            client = cluster_mod.connect(scheduler)
+            if client is not scheduler:
+                stack.callback(client.close)
+            stack.enter_context(running(cluster_mod.DaskRunner(client)))
+            cluster = {"cluster": {"scheduler": client.scheduler.address,
+                                   "workers": len(client.scheduler_info().get("workers", {}))}}
+        fg = foreground(acq, mask, mask_threshold)
+        t_mask = time.perf_counter()
+        if entry.load is not None:
+            entry.load()
+        t_load = time.perf_counter()
+        matte = entry.extract(acq, fg, progress=progress, workers=workers, batch=batch, **options)
+        t_end = time.perf_counter()
     matte.meta = {"method": entry.name, **options, **matte.meta, "acquisition": str(acq.path),
-                  "foreground_pixels": int(fg.sum()),
+                  "foreground_pixels": int(fg.sum()), **cluster,
                   "seconds": {"mask": t_mask - t_start, "load": t_load - t_mask, "solve": t_end - t_load,
                               "total": t_end - t_start}}
     return matte

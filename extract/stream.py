@@ -12,6 +12,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from contextlib import contextmanager
+from contextvars import ContextVar
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -23,6 +25,19 @@ from . import mask as mask_mod
 
 #: Foreground pixels solved together.
 BATCH = 4096
+#: Where the pixels are solved, when not on this machine's cores: a runner with ``blockwise`` and ``stream``
+#: (:class:`extract.cluster.DaskRunner`), set by :func:`running` around one extraction.
+RUNNER: ContextVar = ContextVar("envmatte.extract.runner", default=None)
+
+
+@contextmanager
+def running(runner):
+    """Solve every extraction's pixels inside the block with ``runner`` (None: on this machine's cores)."""
+    token = RUNNER.set(runner)
+    try:
+        yield runner
+    finally:
+        RUNNER.reset(token)
 
 
 def frame_index(entries: list[dict], family: str, what: str) -> int:
@@ -64,6 +79,34 @@ def tiles(shape, chunks):
             yield y0, min(h, y0 + th), x0, min(w, x0 + tw)
 
 
+def read_tile(acq, y0: int, y1: int, x0: int, x1: int, where: str = "frames") -> np.ndarray:
+    """The frames (or ``where='reference frames'``) of a tile, checked finite."""
+    tile = np.asarray((acq.frames if where == "frames" else acq.reference)[y0:y1, x0:x1])
+    check_finite(tile, y0, x0, where)
+    return tile
+
+
+def stripe_difference(acq, y0: int, y1: int, x0: int, x1: int, fi, ri, levels: bool) -> np.ndarray:
+    """A tile's largest difference between the stripe frames ``fi`` and their references ``ri``: per stripe
+    pair ``(h, w, pairs)`` with ``levels``, else over them ``(h, w, 1)``."""
+    a = read_tile(acq, y0, y1, x0, x1)[..., fi]
+    b = read_tile(acq, y0, y1, x0, x1, "reference frames")[..., ri]
+    d = np.abs(a - b).max(axis=2).astype(np.float32)
+    return d if levels else d.max(axis=2, keepdims=True)
+
+
+def blockwise(acq, fn, depth: int, *args) -> np.ndarray:
+    """``fn(acq, y0, y1, x0, x1, *args)`` (an ``(y1 - y0, x1 - x0, depth)`` float32 array) over every tile,
+    as one ``(h, w, depth)`` image: here, tile by tile, or on the :data:`RUNNER`."""
+    if RUNNER.get() is not None:
+        return RUNNER.get().blockwise(acq, fn, depth, *args)
+    h, w, _ = acq.shape
+    out = np.zeros((h, w, depth), np.float32)
+    for y0, y1, x0, x1 in tiles(acq.frames.shape, acq.frames.chunks):
+        out[y0:y1, x0:x1] = fn(acq, y0, y1, x0, x1, *args)
+    return out
+
+
 def compute_mask(acq, threshold: float = mask_mod.MASK_THRESHOLD) -> np.ndarray:
     """Object mask from the stripe frames and their backdrop-only references (Section 3); for a camera the
     import found moving, over the stripe levels whose passes agree on the background
@@ -79,17 +122,12 @@ def compute_mask(acq, threshold: float = mask_mod.MASK_THRESHOLD) -> np.ndarray:
         msg = f"{acq.path} has no stripe frames with matching references: cannot compute the mask"
         raise AcquisitionError(msg)
     fi, ri = (np.array(x) for x in zip(*pairs, strict=True))
-    h, w, _ = acq.shape
-    diff = np.zeros((h, w, len(pairs)))
-    for y0, y1, x0, x1 in tiles(acq.frames.shape, acq.frames.chunks):
-        a = acq.frames[y0:y1, x0:x1][..., fi]
-        b = ref[y0:y1, x0:x1][..., ri]
-        check_finite(a, y0, x0, "frames")
-        check_finite(b, y0, x0, "reference frames")
-        diff[y0:y1, x0:x1] = np.abs(a - b).max(axis=2)
-    # the stripe levels both passes agree on away from the object, when the camera moved (else all)
-    resolved = (mask_mod.agreeing(diff, [int(ref_entries[r]["level"]) for r in ri], threshold)
-                if mask_mod.camera_moved(acq.manifest) else np.ones(len(pairs), bool))
+    # each stripe level's difference only when the camera moved (then only the levels both passes agree on
+    # away from the object count); else their largest, a 20th of the memory
+    moved = mask_mod.camera_moved(acq.manifest)
+    diff = blockwise(acq, stripe_difference, len(pairs) if moved else 1, fi, ri, moved).astype(np.float64)
+    resolved = (mask_mod.agreeing(diff, [int(ref_entries[r]["level"]) for r in ri], threshold) if moved
+                else np.ones(diff.shape[2], bool))
     return mask_mod.object_mask(diff[..., resolved].max(axis=2), threshold)
 
 
@@ -123,9 +161,28 @@ def _executor(workers: int, processes: bool, solve):
     return ThreadPoolExecutor(workers), False
 
 
+def batch_size(total: int, workers: int, batch: int) -> int:
+    """Enough batches to keep every worker busy to the end (the last batch's time is the idle tail of the
+    others; measured at the paper's scale, qian, two threads: 34.1 s solving in batches of 4096, 31.3 in 2048,
+    31.0 in 1024), none larger than ``batch``."""
+    return int(min(batch, max(256, -(-total // (16 * workers)))))
+
+
+def window(px: np.ndarray, out: dict, width: int, bounds: tuple[int, int, int, int]) -> dict:
+    """A neighbour pass's view of a first pass's results (:func:`stream_pixels`' ``then``): ``out``'s rows
+    for the pixels ``px`` (flat image indices, image ``width`` wide) that lie in ``bounds`` ``(y0, y1, x0,
+    x1)``, and ``lookup``: the window's image of those rows (-1 where none)."""
+    y0, y1, x0, x1 = bounds
+    y, x = px // width, px % width
+    sel = np.flatnonzero((y >= y0) & (y < y1) & (x >= x0) & (x < x1))
+    lookup = np.full((y1 - y0, x1 - x0), -1, np.int64)
+    lookup[y[sel] - y0, x[sel] - x0] = np.arange(len(sel))
+    return {**{key: v[sel] for key, v in out.items()}, "lookup": lookup}
+
+
 def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progress: bool = True,
                   workers: int | None = None, batch: int = BATCH, with_pixels: bool = False,
-                  processes: bool = False):
+                  processes: bool = False, then=None):
     """``F``, ``rho`` of every pixel, and ``solve`` over the foreground pixels in batches.
 
     Parameters
@@ -135,7 +192,8 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
     solve : callable
         ``solve(signals)`` with ``signals`` of shape ``(P, c, frames)``
         (float64, every frame of the acquisition in its order) returns a dict
-        of arrays whose first axis is the ``P`` pixels.
+        of arrays whose first axis is the ``P`` pixels. A pixel's results must not depend on the
+        other pixels of its batch (batches differ between runs, machines and clusters).
     workers : int, optional
         Batches solved in parallel threads (default: all cores): the cores used. Each thread's
         BLAS runs single-threaded: the batched small solves scale across cores
@@ -149,6 +207,12 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
         Solve in forked worker processes instead of threads: for solvers that hold the GIL (per-pixel
         SciPy calls), which threads cannot run on two cores at once. Batches and results are pickled;
         ``solve`` is inherited through the fork. Threads where the platform cannot fork.
+    then : callable, optional
+        A neighbour pass over ``solve``'s results: ``then(signals, pixels, first)``, ``first`` the first
+        pass's results (:func:`window`) over a window that holds every batch pixel's 8 neighbours, and
+        ``pixels`` the batch's flat indices into ``first['lookup']``. Its results are returned (``F`` and
+        ``rho`` are the first pass's). Here the window is the whole image; on a cluster each tile's own
+        with a one-pixel border, so that the tiles exchange only their borders.
 
     Returns
     -------
@@ -156,9 +220,25 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
     pixels : ndarray of int64, shape (P,)
         Flat indices ``y * w + x`` of the foreground pixels, ascending.
     results : dict
-        ``solve``'s outputs, concatenated and ordered like ``pixels``; empty
+        ``solve``'s outputs (``then``'s, if given), concatenated and ordered like ``pixels``; empty
         when there is no foreground pixel.
     """
+    runner = RUNNER.get()
+    if runner is not None:
+        return runner.stream(acq, fg, solve, desc=desc, progress=progress, batch=batch, with_pixels=with_pixels,
+                             then=then)
+    F, rho, px, out = _stream_here(acq, fg, solve, desc, progress, workers, batch, with_pixels, processes)
+    if then is None or not len(px):
+        return F, rho, px, out
+    h, w, _ = acq.shape
+    first = window(px, out, w, (0, h, 0, w))
+    _, _, px, out = _stream_here(acq, fg, lambda sig, p: then(sig, p, first), desc.replace("pass 1", "pass 2"),
+                                 progress, workers, batch, True, processes)
+    return F, rho, px, out
+
+
+def _stream_here(acq, fg, solve, desc, progress, workers, batch, with_pixels, processes):
+    """:func:`stream_pixels` on this machine's cores (one pass)."""
     black, solid, b = ambient_frames(acq.entries)
     h, w, c = acq.shape
     F = np.zeros((h, w, c), np.float32)
@@ -166,10 +246,7 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
     pixels, futures, pending, pending_px = [], [], [], []
     workers = max(1, os.cpu_count() or 1) if workers is None else check_workers(workers)
     total = int(fg.sum())
-    # enough batches to keep every worker busy to the end (the last batch's time is the idle tail of the others;
-    # measured at the paper's scale, qian, two threads: 34.1 s solving in batches of 4096, 31.3 in 2048, 31.0 in
-    # 1024), none larger than `batch`
-    batch = int(min(batch, max(256, -(-total // (16 * workers)))))
+    batch = batch_size(total, workers, batch)
     # one BLAS thread per worker: the batched small solves scale across workers far better than BLAS threads
     limits = threadpool_limits(1)
     pool, forked = _executor(workers, processes, solve)
@@ -197,8 +274,7 @@ def stream_pixels(acq, fg: np.ndarray, solve, *, desc: str = "extracting", progr
 
         try:
             for y0, y1, x0, x1 in tiles(acq.frames.shape, acq.frames.chunks):
-                tile = acq.frames[y0:y1, x0:x1]
-                check_finite(tile, y0, x0, "frames")
+                tile = read_tile(acq, y0, y1, x0, x1)
                 F[y0:y1, x0:x1], rho[y0:y1, x0:x1] = mask_mod.ambient_and_attenuation(
                     tile[..., black], tile[..., solid], b)
                 ys, xs = np.nonzero(fg[y0:y1, x0:x1])

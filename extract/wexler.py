@@ -247,13 +247,16 @@ def _texels(index: np.ndarray, weight: np.ndarray, n: int):
     return index[used, 0] * n + index[used, 2], weight[used].astype(float)
 
 
-def second_batch(sig, px, first: dict, idx, ambient, bg: Backgrounds, beam, R, coherence, width) -> dict:
+def second_batch(sig, px, first: dict, idx, ambient, bg: Backgrounds, beam, R, coherence) -> dict:
     """Pass 2, spatial coherence: each pixel's search again from its own and its 8 neighbours' pass-1 texels
-    (cells of a few texels), its prior centred on the neighbours' median source (module docstring)."""
+    (cells of a few texels), its prior centred on the neighbours' median source (module docstring).
+
+    ``first``: pass 1's results over a window holding the batch's pixels and their neighbours
+    (:func:`extract.stream.window`), ``px`` flat indices into its ``lookup``."""
     black, solid, b = ambient
     P, C, _ = sig.shape
     n, lookup = bg.n, first["lookup"]
-    h = lookup.shape[0]
+    h, width = lookup.shape
     start = max(len(bg.levels) - 3, 0)
     G = bg.levels[start][0]
     out = {key: first[key][lookup.ravel()[px]].copy() for key in ("box_index", "box_weight", "residual", "capped")}
@@ -283,23 +286,17 @@ def extract_natural(acq, fg: np.ndarray, *, beam: int, smooth: float, coherence:
     """Wexler et al.'s matte of the foreground pixels ``fg`` from the natural backdrops: pass 1, then (with
     ``coherence`` > 0) pass 2 (module docstring)."""
     n, R = int(acq.manifest["n"]), int(max_boxes)
-    h, w, c = acq.shape
+    c = acq.shape[2]
     idx = natural_frames(acq.entries)
     bg = backgrounds(acq.entries, idx, n, smooth)
     ambient = ambient_frames(acq.entries)
     extra = {} if batch is None else {"batch": batch}
     # per-pixel SciPy NNLS holds the GIL: forked processes, not threads, use every core (both passes)
+    second = None if coherence <= 0 else (
+        lambda sig, p, first: second_batch(sig, p, first, idx, ambient, bg, beam, R, coherence))
     F, rho, px, parts = stream_pixels(acq, fg, lambda sig: first_batch(sig, idx, ambient, bg, beam, R),
                                       desc="extracting (wexler, pass 1)", progress=progress, workers=workers,
-                                      processes=True, **extra)
-    if parts and coherence > 0:
-        lookup = np.full((h, w), -1, np.int64)
-        lookup.ravel()[px] = np.arange(len(px))
-        first = {**parts, "lookup": lookup}
-        _, _, px, parts = stream_pixels(
-            acq, fg, lambda sig, p: second_batch(sig, p, first, idx, ambient, bg, beam, R, coherence, w),
-            desc="extracting (wexler, pass 2)", progress=progress, workers=workers, with_pixels=True,
-            processes=True, **extra)
+                                      processes=True, then=second, **extra)
     if not parts:
         parts = {"box_index": np.full((0, c, R, 4), -1, np.int32), "box_weight": np.zeros((0, c, R), np.float32)}
     meta = {"m": len(idx), "lambda": bg.lam, "coherence": float(coherence)}

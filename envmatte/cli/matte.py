@@ -47,7 +47,7 @@ def _extract(args) -> int:
 
     method = get_method(args.method)
     matte = extract(args.acquisition, method=args.method, mask=args.mask, mask_threshold=args.mask_threshold,
-                    progress=not args.quiet, workers=args.workers, **method_params(args))
+                    progress=not args.quiet, workers=args.workers, scheduler=args.scheduler, **method_params(args))
     matte.save(args.output, overwrite=args.overwrite)
     s = matte.meta["seconds"]
     low = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
@@ -106,6 +106,9 @@ def register(sub) -> None:
                    help="any other parameter of the method (envmatte methods --long); repeatable")
     p.add_argument("--workers", type=int, help="cores to solve on (threads, or processes for solvers that hold "
                                               "the GIL; default: all)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="solve on a Dask cluster (tcp://HOST:8786), a task per pixel block; its workers must reach "
+                        "the acquisition at the same path (docs/extraction.md#on-a-cluster)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_extract)
