@@ -93,12 +93,8 @@ def _first(path, bounds, fg, ambient, solve, with_pixels, batch) -> dict:
     return {"F": F, "rho": rho, "px": px, "out": out}
 
 
-def _ambient(first: dict) -> tuple:
-    return first["F"], first["rho"]
-
-
-def _solved(result: dict) -> tuple:
-    return result["px"], result["out"]
+def _ambient(first: dict) -> dict:
+    return {"F": first["F"], "rho": first["rho"]}
 
 
 def _border(first: dict, width: int, bounds) -> tuple:
@@ -158,30 +154,38 @@ class DaskRunner:
     def _blocks(self, acq):
         return blocks(acq.frames.shape, acq.frames.chunks, self.block)
 
-    def _wait(self, futures, counts, desc, progress):
-        """Wait for ``futures`` with a progress bar over their ``counts`` of pixels; the first error raised."""
+    def _collect(self, futures: list, counts: list[int], desc: str, progress: bool, take) -> None:
+        """``take(i, result)`` for each of ``futures`` as it completes (``i`` its position), with a progress bar
+        over their ``counts`` of pixels. The list is emptied: once taken, a result is forgotten by the cluster
+        (a worker holds only what is in flight and what later tasks still need). A task's error is raised
+        here (an AcquisitionError names the file), the other tasks cancelled."""
         from dask.distributed import as_completed
 
-        count = dict(zip((f.key for f in futures), counts, strict=True))
+        index = {f.key: i for i, f in enumerate(futures)}
+        pending = as_completed(futures)
+        futures.clear()
         try:
             with tqdm(total=sum(counts), desc=desc, unit="px", disable=not progress, leave=False) as bar:
-                for f in as_completed(futures):
-                    if f.status == "error":
-                        f.result()  # raises the task's own error (an AcquisitionError names the file)
-                    bar.update(count[f.key])
+                for f in pending:
+                    i = index[f.key]
+                    take(i, f.result())
+                    bar.update(counts[i])
         except BaseException:
-            self.client.cancel(futures)
+            self.client.cancel(list(pending.futures))
             raise
 
     def blockwise(self, acq, fn, depth: int, *args) -> np.ndarray:
         """:func:`extract.stream.blockwise` on the cluster, a task per block."""
         h, w, _ = acq.shape
         bl = self._blocks(acq)
-        futures = self.client.map(_tile_task, [str(acq.path.resolve())] * len(bl), bl, fn=fn, args=args, pure=False)
-        self._wait(futures, [(b[1] - b[0]) * (b[3] - b[2]) for b in bl], "reading the mask", False)
         out = np.zeros((h, w, depth), np.float32)
-        for (y0, y1, x0, x1), part in zip(bl, self.client.gather(futures), strict=True):
+
+        def take(i, part):
+            y0, y1, x0, x1 = bl[i]
             out[y0:y1, x0:x1] = part
+
+        futures = self.client.map(_tile_task, [str(acq.path.resolve())] * len(bl), bl, fn=fn, args=args, pure=False)
+        self._collect(futures, [(b[1] - b[0]) * (b[3] - b[2]) for b in bl], "reading the mask", False, take)
         return out
 
     def stream(self, acq, fg, solve, *, desc, progress, batch, with_pixels, then) -> tuple:
@@ -193,12 +197,26 @@ class DaskRunner:
         n_workers = max(1, len(self.client.scheduler_info().get("workers", {})))
         batch = batch_size(int(fg.sum()), n_workers, batch)
         client = self.client
+        F = np.zeros((h, w, c), np.float32)
+        rho = np.zeros((h, w, c), np.float32)
+        solved = []
+
+        def take(i, result):
+            """A block's first pass (or its ``F`` and ``rho`` alone: :func:`_ambient`), or its second pass."""
+            if "F" in result:
+                y0, y1, x0, x1 = bl[i]
+                F[y0:y1, x0:x1], rho[y0:y1, x0:x1] = result["F"], result["rho"]
+            if result.get("out") is not None:
+                solved.append((result["px"], result["out"]))
+
         [solve_f] = client.scatter([solve], broadcast=True, hash=False)
         first = [client.submit(_first, path, b, fg[b[0]:b[1], b[2]:b[3]], ambient, solve_f, with_pixels, batch,
                                pure=False) for b in bl]
-        self._wait(first, counts, desc, progress)
-        last = first
-        if then is not None and sum(counts):
+        if then is None or not sum(counts):
+            self._collect(first, counts, desc, progress, take)
+        else:
+            # the second pass's tasks wait on their block's first pass and their neighbours' borders; the
+            # first passes' results stay on the workers (never gathered) until no second pass needs them
             [then_f] = client.scatter([then], broadcast=True, hash=False)
             last = []
             for i, b in enumerate(bl):
@@ -207,13 +225,10 @@ class DaskRunner:
                            for j, o in enumerate(bl) if j != i and counts[j] and _meets(o, view)]
                 last.append(client.submit(_second, path, b, fg[b[0]:b[1], b[2]:b[3]], then_f, batch, view, first[i],
                                           *borders, pure=False))
-            self._wait(last, counts, desc.replace("pass 1", "pass 2"), progress)
-        F = np.zeros((h, w, c), np.float32)
-        rho = np.zeros((h, w, c), np.float32)
-        for (y0, y1, x0, x1), (f, r) in zip(bl, client.gather([client.submit(_ambient, f) for f in first]),
-                                           strict=True):
-            F[y0:y1, x0:x1], rho[y0:y1, x0:x1] = f, r
-        solved = [(p, o) for p, o in client.gather([client.submit(_solved, f) for f in last]) if o is not None]
+            amb = [client.submit(_ambient, f, pure=False) for f in first]
+            del first, borders
+            self._collect(amb, counts, desc, progress, take)
+            self._collect(last, counts, desc.replace("pass 1", "pass 2"), progress, take)
         if not solved:
             return F, rho, np.zeros(0, np.int64), {}
         px = np.concatenate([p for p, _ in solved])

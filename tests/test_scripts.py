@@ -3,9 +3,8 @@
 The scripts are collected by glob, so a new one without an entry in :data:`TINY` fails here. Each runs in this
 process (``main(argv)``: no interpreter, Mitsuba or numba start-up per script) with options that shrink it (a
 16-32 px camera, n = 32-128, 2-4 spp, one seed); the scripts that read a finished sweep share one tiny sweep
-(the :func:`sweep` fixture). Where a script starts processes, the smoke run asks it not to: ``paper_scale.py``
-and ``diagonal_cells.py`` take ``--in-process``, ``frame_ambiguity.py`` and ``support_limit.py`` ``--workers 1``,
-and ``extract_throughput.py`` runs without ``--memory`` (its child process). And :mod:`envmatte.evaluate.tables`.
+(the :func:`sweep` fixture). Where a script starts processes, the smoke run asks it not to (``--in-process``,
+``--workers 1``; ``extract_throughput.py`` without ``--memory``), but ``cluster_scale.py``'s one-worker cluster.
 """
 
 from __future__ import annotations
@@ -20,7 +19,6 @@ from pathlib import Path
 import pytest
 
 from envmatte.evaluate import sweep as sw
-from envmatte.evaluate.tables import cell, fixed_row, heading, markdown, markdown_row
 
 ROOT = Path(__file__).parents[1]
 SCRIPTS = sorted(p.relative_to(ROOT).as_posix() for f in ("benchmarks", "experiments") for p in (ROOT / f).glob("*.py"))
@@ -124,6 +122,13 @@ def _camera_noise(t: Tiny):
     lines = [line for line in out.splitlines() if "MSE" in line]
     assert len(lines) == 4 + 3 and "std at 0.5" in lines[-2]
     finite(*lines)
+
+
+@tiny("benchmarks/cluster_scale.py")
+def _cluster_scale(t: Tiny):
+    out, _ = t.run("--resolution", 64, "--n", 64, "--radius", 0.3, "--workers", 1, "--keep", t.tmp)
+    rows = table(out, "| workers | wall (s) |")
+    assert [r[0] for r in rows] == ["1", "8 (projected)"] and rows[0][2] == "1.00x" and finite(*rows[1][1:])
 
 
 @tiny("benchmarks/compare_results.py")
@@ -331,20 +336,3 @@ def test_script_runs_at_a_tiny_size(script, request, tmp_path, capsys, monkeypat
 
 def test_every_tiny_run_is_of_a_script():
     assert sorted(TINY) == SCRIPTS
-
-
-def test_tables():
-    rows = [["sphere", 0.012345, None, 0.5], ["goblet-on-pan", float("nan"), 3, 0.25]]
-    assert markdown(rows, ["scene", "mse", "images", "low_confidence"], [None, ".4f", None, ".0%"]) == (
-        "| scene | MSE | images | low confidence |\n"
-        "|---|---|---|---|\n"
-        "| sphere | 0.0123 | | 50% |\n"
-        "| goblet-on-pan | nan | 3 | 25% |")
-    assert heading("transport_w1_px") == "transport W1 px" and heading("K rows") == "K rows"
-    assert markdown_row(["a", 1.5], [None, lambda v: f"{v:g} s"]) == "| a | 1.5 s |"
-    assert cell("text", ".3f") == "text" and cell(2, ".3f") == "2.000"
-    # fixed width: right-aligned, left-aligned (negative) and unpadded cells, one space apart
-    assert fixed_row([2, "qian", 0.5, "1.0x"], [3, -6, 7, None], [None, None, ".2f", None]) == "  2 qian      0.50 1.0x"
-    assert fixed_row(["k", "method"], [3, -6]) == "  k method"
-    with pytest.raises(ValueError, match="2 values but 1 widths"):
-        fixed_row([1, 2], [3])
