@@ -17,6 +17,7 @@ client's side, noise estimate, gathering): what eight cores would take, from mea
 
     .venv/bin/python benchmarks/cluster_scale.py [--resolution 2048] [--radius 0.15] [--workers 1 2 8]
     .venv/bin/python benchmarks/cluster_scale.py --keep DIR   # keep the capture (a rerun with it reuses it)
+    .venv/bin/python benchmarks/cluster_scale.py --local      # and each worker count's run without a cluster
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ from __future__ import annotations
 import argparse
 import heapq
 import json
+import os
 import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -66,8 +69,7 @@ def write_capture(path: Path, res: int, n: int, radius: float, seed: int = 0) ->
     """The capture (module docstring), written tile by tile into ``path``."""
     from tqdm.auto import tqdm
 
-    from envmatte.acquisition import compose
-    from envmatte.acquisition import store
+    from envmatte.acquisition import compose, store
     from envmatte.extract.methods import get_method
 
     entries = get_method("qian").make_plan(n, seed).frames
@@ -95,6 +97,11 @@ def write_capture(path: Path, res: int, n: int, radius: float, seed: int = 0) ->
 
 
 def _peak_mb() -> float:
+    """This process's peak resident memory (MB): ``VmHWM``, which starts again at an ``exec`` (``ru_maxrss``
+    keeps the forking parent's, so that every worker spawned by a grown client reported the client's)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
@@ -121,8 +128,19 @@ def run(acq: Path, workers: int, method: str) -> dict:
         peaks = client.run(_peak_mb)
     tasks = [sum(s["stop"] - s["start"] for s in t["startstops"] if s["action"] == "compute") for t in ts.data]
     return {"workers": workers, "wall_s": wall, "pixels": int(matte.pixels.size), "tasks": len(tasks),
+            "client_peak_mb": _peak_mb(),
             "task_s": sum(tasks), "durations": tasks, "worker_peak_mb": sorted(peaks.values()),
             "low_confidence": float(matte.low_confidence.mean()), "seconds": matte.meta["seconds"]}
+
+
+def run_here(acq: Path, workers: int, method: str) -> dict:
+    """Extract ``acq`` on this machine's ``workers`` cores, no cluster (in a child process: its own peak)."""
+    code = ("import json, resource, sys, time; from envmatte.extract.pipeline import extract; t = time.perf_counter(); "
+            f"m = extract({str(acq)!r}, method={method!r}, progress=False, workers={workers}); "
+            "print(json.dumps({'wall_s': time.perf_counter() - t, 'pixels': int(m.pixels.size), "
+            "'peak_mb': int(open('/proc/self/status').read().split('VmHWM:')[1].split()[0]) / 1024}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    return {"workers": workers, **json.loads(out.splitlines()[-1])}
 
 
 def _task_stream(client):
@@ -139,7 +157,13 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2, 8])
     ap.add_argument("--method", default="qian")
     ap.add_argument("--keep", type=Path, help="keep the capture here (reused when it exists)")
+    ap.add_argument("--local", action="store_true",
+                    help="also extract without a cluster on as many cores (a child process each): the overhead")
+    ap.add_argument("--child", nargs=3, metavar=("ACQ", "WORKERS", "METHOD"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.child:
+        print(json.dumps(run(Path(args.child[0]), int(args.child[1]), args.child[2])))
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         acq = (args.keep or Path(tmp)) / f"disc-{args.resolution}-{args.n}"
         t0 = time.perf_counter()
@@ -149,21 +173,29 @@ def main(argv=None) -> int:
               f"({time.perf_counter() - t0:.1f} s to write; client peak so far {_peak_mb():.0f} MB)", flush=True)
         rows = []
         for w in args.workers:
-            r = run(acq, w, args.method)
+            # each worker count's client in a child process of its own (its peak memory its own)
+            out = subprocess.run([sys.executable, __file__, "--child", str(acq), str(w), args.method],
+                                 capture_output=True, text=True, check=True).stdout
+            r = json.loads(out.splitlines()[-1])
             rows.append(r)
             print(json.dumps({k: v for k, v in r.items() if k != "durations"}), flush=True)
         one = next((r for r in rows if r["workers"] == 1), rows[0])
         outside = one["wall_s"] - one["task_s"] / one["workers"]
-        print(f"\n{args.method}, {one['pixels']} foreground pixels, {one['tasks']} tasks; client peak "
-              f"{_peak_mb():.0f} MB\n")
-        print("| workers | wall (s) | speed-up | task seconds | peak per worker (MB) |")
-        print("|---|---|---|---|---|")
+        print(f"\n{args.method}, {one['pixels']} foreground pixels, {one['tasks']} tasks\n")
+        print("| workers | wall (s) | speed-up | task seconds | peak per worker (MB) | client peak (MB) |")
+        print("|---|---|---|---|---|---|")
         for r in rows:
             print(f"| {r['workers']} | {r['wall_s']:.1f} | {one['wall_s'] / r['wall_s']:.2f}x | {r['task_s']:.1f} | "
-                  f"{max(r['worker_peak_mb']):.0f} |")
+                  f"{max(r['worker_peak_mb']):.0f} | {r['client_peak_mb']:.0f} |")
         p8 = outside + projected(one["durations"], 8)
         print(f"| 8 (projected) | {p8:.1f} | {one['wall_s'] / p8:.2f}x | {one['task_s']:.1f} | "
-              f"{max(one['worker_peak_mb']):.0f} |")
+              f"{max(one['worker_peak_mb']):.0f} | {one['client_peak_mb']:.0f} |")
+        if args.local:
+            print("\n| cores, no cluster | wall (s) | the cluster's over it | peak (MB) |\n|---|---|---|---|")
+            for r in (r for r in rows if r["workers"] <= (os.cpu_count() or 1)):
+                here = run_here(acq, r["workers"], args.method)
+                print(f"| {r['workers']} | {here['wall_s']:.1f} | {r['wall_s'] / here['wall_s']:.2f}x | "
+                      f"{here['peak_mb']:.0f} |", flush=True)
     return 0
 
 
