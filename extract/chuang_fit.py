@@ -21,8 +21,12 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from scipy.optimize import least_squares, nnls
+from scipy.optimize import nnls
 
+from .chuang_lm import levenberg_marquardt
+
+#: (The lobes' fit has no directions.)
+_NO_U = np.zeros((0, 2))
 #: Unit direction (row, column) of each sweep angle: the stripe moves along it.
 DIRECTIONS = {0: (1.0, 0.0), 90: (0.0, 1.0), 45: (2**-0.5, 2**-0.5), 135: (2**-0.5, -(2**-0.5))}
 #: Smallest Gaussian std fitted (texels): a point source is a third of a texel wide, so that sampling
@@ -136,10 +140,17 @@ def moments(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float) -> np.ndarray
     return np.array([1.0, mu[0], mu[1], S[0, 0], S[0, 1], S[1, 1]])
 
 
+def directions(u: np.ndarray):
+    """``(direction, its frames)`` of each sweep direction among the frames' ``u``, in ``np.unique(u, axis=0)``'s
+    order (rows sorted), found as complex numbers: a row-wise unique cost a tenth of a pixel's fit."""
+    key = u[:, 0] + 1j * u[:, 1]
+    for d in np.unique(key):
+        yield np.array([d.real, d.imag]), key == d
+
+
 def direction_moments(z: np.ndarray, u: np.ndarray, s: np.ndarray):
     """Per sweep direction with any light: ``(direction, its frames, mean position, variance)`` of the response."""
-    for d in np.unique(u, axis=0):
-        sel = np.all(u == d, axis=1)
+    for d, sel in directions(u):
         zz = np.maximum(z[sel], 0.0)
         if zz.sum() <= 0:
             continue
@@ -175,12 +186,6 @@ def _peak(r: np.ndarray, s: np.ndarray, tmin: float) -> list:
     return [r[j], s[j], max(((s[hi] - s[lo]) / 2.355) ** 2, tmin)]
 
 
-def _lobes(p: np.ndarray, s: np.ndarray):
-    A, m, t = p.reshape(-1, 3).T
-    e = np.exp(-((s[:, None] - m) ** 2) / (2 * t))
-    return A, m, t, e
-
-
 def fit_sweep(z: np.ndarray, s: np.ndarray, w: float, max_lobes: int, floor: float) -> np.ndarray:
     """One sweep's response as a sum of 1-D Gaussians ``A exp(-(s - m)^2 / (2 t))``: rows ``(A, m, t)``.
 
@@ -191,26 +196,18 @@ def fit_sweep(z: np.ndarray, s: np.ndarray, w: float, max_lobes: int, floor: flo
     z, s = z[order], s[order]
     tmin, top = w**2 + MIN_STD**2, max(float(z.max()), 1e-12)
 
-    def res(p):
-        return (p.reshape(-1, 3)[:, 0] * _lobes(p, s)[3]).sum(1) - z
-
-    def jac(p):
-        A, m, t, e = _lobes(p, s)
-        d = s[:, None] - m
-        return np.stack([e, A * e * d / t, A * e * d**2 / (2 * t**2)], axis=2).reshape(len(s), -1)
-
     best, best_b, start = np.zeros((0, 3)), bic(z, 0, floor * top), [_peak(z, s, tmin)]
     for K in range(1, max_lobes + 1):
         x0 = np.array(start, dtype=float).ravel()
         lo = np.tile([0.0, -np.inf, tmin], K)
         x0 = np.maximum(x0, lo + 1e-9)
-        fit = least_squares(res, x0, jac=jac, bounds=(lo, np.inf), method="trf", max_nfev=MAX_EVALS * len(x0),
-                            ftol=TOL, xtol=TOL)
-        b = bic(fit.fun, 3 * K, floor * top)
+        x, fun, _ = levenberg_marquardt(1, x0, lo, np.full(3 * K, np.inf), 0, _NO_U, s, w, z, MIN_STD,
+                                        MAX_EVALS * len(x0), TOL, TOL)
+        b = bic(fun, 3 * K, floor * top)
         if b >= best_b:
             break
-        best, best_b = fit.x.reshape(-1, 3), b
-        r = -fit.fun
+        best, best_b = x.reshape(-1, 3), b
+        r = -fun
         if r.max() <= floor * top:  # nothing left above the floor to start another lobe on
             break
         start = [*best.tolist(), _peak(r, s, tmin)]
@@ -265,13 +262,13 @@ def match(cands: list[np.ndarray], z: np.ndarray, u: np.ndarray, s: np.ndarray, 
 
 
 def refine(start: np.ndarray, z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float):
-    """Every parameter of ``len(start)`` Gaussians fitted to all frames (``scipy.optimize.least_squares``,
-    analytic Jacobian): ``(Gaussians, residuals)``."""
+    """Every parameter of ``len(start)`` Gaussians fitted to all frames (compiled Levenberg-Marquardt,
+    analytic Jacobian: :mod:`extract.chuang_lm`): ``(Gaussians, residuals)``."""
     G, x0 = len(start), pack(start)
-    with np.errstate(all="ignore"):  # trial steps far out overflow harmlessly; the fit rejects them
-        r = least_squares(lambda x: response(unpack(x, G), u, s, w) - z, x0, method="trf",
-                          jac=lambda x: jacobian(x, G, u, s, w), max_nfev=MAX_EVALS * len(x0), ftol=TOL, xtol=TOL)
-    return unpack(r.x, G), r.fun
+    free = np.full(len(x0), np.inf)
+    x, r, _ = levenberg_marquardt(0, x0, -free, free, G, np.ascontiguousarray(u, np.float64), s, w, z, MIN_STD,
+                                  MAX_EVALS * len(x0), TOL, TOL)
+    return unpack(x, G), r
 
 
 def fit_pixel(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float, *, max_gaussians: int = 3,
@@ -292,8 +289,7 @@ def fit_pixel(z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float, *, max_gaus
         return best, np.linalg.norm(r) / norm
     best_b = bic(r, 5, floor * top)
     lobes = {}
-    for d in np.unique(u, axis=0):
-        sel = np.all(u == d, axis=1)
+    for d, sel in directions(u):
         lobes[tuple(d)] = fit_sweep(z[sel], s[sel], w, max_gaussians, floor)
     cands = candidates(lobes, w)
     start = match(cands, z, u, s, w, max_gaussians) if len(cands) > 1 else np.zeros((0, 6))

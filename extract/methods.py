@@ -38,6 +38,7 @@ from envmatte.registry import Method, Parameter, Published, Registry
 from .cells import CELLS
 from .chuang import PARAMETERS as CHUANG_PARAMETERS
 from .chuang import extract_gaussians, sweep_frames, sweep_plan
+from .chuang_lm import load_kernels as load_chuang_kernels
 from .chuang_single import extract_single, ramp_frame
 from .coherent import GAMMA, extract_coherent
 from .diagonal import check_axes, check_refit, diagonal_plan, extract_diagonal, frame_profiles
@@ -224,6 +225,7 @@ CHUANG = Method(
     captures="a Gaussian stripe swept across the monitor horizontally, vertically and diagonally (Section 3)",
     parameters=CHUANG_PARAMETERS, plan=sweep_plan, needs=frames_needed(sweep_frames), extract=extract_gaussians,
     assumes="a sum of up to m = 3 oriented elliptical Gaussians per pixel (multi-region, smooth)",
+    load=load_chuang_kernels,
     # Table 2 counts the stripes only ("O(n), 1800 images"); here 1784 of them, 1806 with the calibration
     published=(Published("the seed paper's Table 2 (Chuang et al. [5])", {}, 1024, 1800),))
 

@@ -210,6 +210,51 @@ def test_the_jacobian_is_the_derivative():
         np.testing.assert_allclose(jacobian(x, G, u, s, 4.0), num, atol=1e-7)
 
 
+def test_the_compiled_fits_model_what_the_reference_does(rng):
+    # extract/chuang_lm.py's residuals and Jacobians against chuang_fit's numpy response and jacobian (the mixture)
+    # and the lobes' sum and its derivatives by central differences; then a fit from a start a few texels off
+    # finds the planted Gaussians (noise-free: to 1e-4 texels), and the lobes' bounds hold
+    from envmatte.extract.chuang_lm import _lobes, _mixture, levenberg_marquardt
+    from envmatte.extract.chuang_fit import MIN_STD
+
+    _, u, s = _sweeps(32)
+    z = rng.random(len(s))
+    truth = np.array([[0.6, 12.0, 14.0, 5.0, 1.0, 3.0], [0.4, 20.0, 9.0, 2.0, -0.5, 4.0]])
+    for G in (1, 2):
+        x = pack(truth[:G] / [truth[:G, 0].sum(), 1, 1, 1, 1, 1])
+        r, J = np.empty(len(s)), np.empty((len(s), len(x)))
+        _mixture(x, G, u, s, 4.0, z, MIN_STD, r, J, True)
+        np.testing.assert_allclose(r, response(unpack(x, G), u, s, 4.0) - z, atol=1e-12)
+        np.testing.assert_allclose(J, jacobian(x, G, u, s, 4.0), atol=1e-12)
+        # from 20 starts scattered by 2 texels (centres, log-weight) and 0.5 (log-stds, the factor's off-diagonal)
+        # around the truth, the fit finds it from every one (measured: 100 of 100 starts; with Marquardt's
+        # diagonal scaling 45, SciPy's trust-region reflective 95)
+        want = response(unpack(x, G), u, s, 4.0)
+        scatter = np.tile([2.0, 2.0, 0.5, 0.5, 0.5], G)
+        found = 0
+        for _ in range(20):
+            x0 = x + rng.normal(0, 1, len(x)) * np.concatenate([scatter, [2.0] * (G - 1)])
+            got, fit, _ = levenberg_marquardt(0, x0, np.full(len(x), -np.inf), np.full(len(x), np.inf), G, u, s,
+                                              4.0, want, MIN_STD, 100 * len(x), 1e-12, 1e-12)
+            found += bool(np.allclose(unpack(got, G)[:, 1:3], truth[:G, 1:3], atol=1e-4))
+        assert found == 20, (G, found)
+    lobes = np.array([0.5, 10.0, 20.0, 0.3, 22.0, 30.0])
+    r, J = np.empty(len(s)), np.empty((len(s), 6))
+    _lobes(lobes, s, z, r, J, True)
+    h = 1e-6
+    num = np.stack([(_res(lobes + h * e, s, z) - _res(lobes - h * e, s, z)) / (2 * h) for e in np.eye(6)], axis=1)
+    np.testing.assert_allclose(J, num, atol=1e-7)
+    lo = np.tile([0.0, -np.inf, 16.09], 2)
+    got, _, _ = levenberg_marquardt(1, lobes + 1.0, lo, np.full(6, np.inf), 0, np.zeros((0, 2)), s, 4.0, -z, MIN_STD,
+                                    60, 1e-4, 1e-4)
+    assert np.all(got >= lo)  # a response of negative light: the amplitudes stay at their bound, 0
+
+
+def _res(x, s, z):
+    A, m, t = x.reshape(-1, 3).T
+    return (A * np.exp(-((s[:, None] - m) ** 2) / (2 * t))).sum(axis=1) - z
+
+
 def test_a_needle_gaussian_is_drawn_not_a_singular_matrix():
     # a long off-diagonal Cholesky factor makes Sigma a needle whose narrow variance rounds to zero: here exactly
     # singular (a line r - 500 = c - 300, std 14 along it). np.linalg.inv raised LinAlgError (the whole

@@ -1,0 +1,164 @@
+"""Chuang et al.'s nonlinear fits, compiled (numba): Levenberg-Marquardt on the Gaussians' own models.
+
+A pixel's fit (:mod:`extract.chuang_fit`) is a few small nonlinear least squares: the joint fit of 1 to 3
+oriented 2-D Gaussians to every windowed frame (``refine``: 5 parameters a Gaussian and ``G - 1`` weights,
+a few hundred frames), and each sweep's 1-D lobes (``fit_sweep``: ``(A, m, t)`` a lobe, ``A >= 0`` and
+``t >= w^2 + MIN_STD^2``). SciPy's ``least_squares`` spent nine tenths of ``chuang``'s time in its own Python
+around residuals of a few hundred numbers (py-spy, goblet-on-pan 48 x 48, n = 64: docs/methods/chuang.md),
+so the model, its analytic Jacobian and the iteration are compiled here:
+
+- the models are :func:`extract.chuang_fit.response` and :func:`extract.chuang_fit.jacobian` (the mixture
+  through :func:`extract.chuang_fit.unpack`'s parametrisation) and the lobes' sum, the same formulas
+  (``tests/test_chuang.py`` holds the compiled residuals and Jacobians to them);
+- the iteration is Levenberg-Marquardt (Nocedal & Wright, *Numerical Optimization*, 2nd ed., Section 10.3)
+  with Levenberg's damping, the identity times the largest diagonal entry of ``J^T J``, not Marquardt's
+  diagonal: that scaling takes long steps along the weakly determined parameters (a log-std, a log-weight)
+  onto the flat clipped ends of :func:`extract.chuang_fit.unpack`'s parametrisation, and on a two-Gaussian
+  pixel it reached the planted Gaussians from fewer than half of the random starts where this does from
+  all (``tests/test_chuang.py``). A step is accepted where it lowers the misfit, the damping then falling by
+  Nielsen's rule (by up to 3: the better the linear model predicted the fall, the more), else doubling,
+  then quadrupling and so on. Bounds are kept by projecting each trial point onto them. It stops by SciPy's
+  rules and tolerances (``ftol``: a well-predicted step lowered the misfit by less than that fraction;
+  ``xtol``: the step was below that fraction of ``||x||``) and at the same budget of evaluations
+  (:data:`extract.chuang_fit.MAX_EVALS` per parameter). SciPy's trust-region reflective method takes other
+  steps to nearly the same minima, so the mattes agree to the tolerance, not bit for bit (what changed:
+  docs/methods/chuang.md#run-time).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: Damping's start (times the largest diagonal entry of ``J^T J``), its largest fall and its first growth.
+DAMP, SHRINK, GROW = 1e-3, 3.0, 2.0
+
+
+@njit(cache=True, nogil=True)
+def _mixture(x, G, u, s, w, z, min_std, r, J, want_jac):
+    """Residuals ``response(unpack(x)) - z`` into ``r`` and (``want_jac``) their Jacobian into ``J``."""
+    F = len(s)
+    lw = np.zeros(G)
+    lw[:G - 1] = x[5 * G:]
+    e = np.exp(np.minimum(np.maximum(lw - lw.max(), -60.0), 0.0))
+    a = e / e.sum()
+    for i in range(F):
+        r[i] = -z[i]
+    if want_jac:
+        J[:, :] = 0.0
+    total = np.zeros(F)
+    fk = np.zeros((G, F))
+    for g in range(G):
+        mr, mc, l1, l21, l2 = x[5 * g], x[5 * g + 1], x[5 * g + 2], x[5 * g + 3], x[5 * g + 4]
+        L11 = np.exp(min(max(l1, -20.0), 8.0)) + min_std
+        L22 = np.exp(min(max(l2, -20.0), 8.0)) + min_std
+        srr, src, scc = L11 * L11, L11 * l21, l21 * l21 + L22 * L22
+        g1 = np.exp(l1) if -20.0 < l1 < 8.0 else 0.0  # (the clip is flat outside)
+        g2 = np.exp(l2) if -20.0 < l2 < 8.0 else 0.0
+        for i in range(F):
+            u0, u1 = u[i, 0], u[i, 1]
+            m = u0 * mr + u1 * mc
+            v = u0 * u0 * srr + 2.0 * u0 * u1 * src + u1 * u1 * scc
+            d = s[i] - m
+            f = a[g] * w / np.sqrt(w * w + max(v, 0.0)) * np.exp(-(d * d) / (2.0 * (w * w + max(v, 0.0))))
+            r[i] += f
+            fk[g, i] = f
+            total[i] += f
+            if want_jac:
+                t = w * w + v
+                dm = f * d / t
+                dt = f * (-1.0 / (2.0 * t) + d * d / (2.0 * t * t))
+                J[i, 5 * g] = dm * u0
+                J[i, 5 * g + 1] = dm * u1
+                J[i, 5 * g + 2] = dt * (2.0 * u0 * u0 * L11 + 2.0 * u0 * u1 * l21) * g1
+                J[i, 5 * g + 3] = dt * (2.0 * u0 * u1 * L11 + 2.0 * u1 * u1 * l21)
+                J[i, 5 * g + 4] = dt * (2.0 * u1 * u1 * L22) * g2
+    if want_jac:
+        for k in range(G - 1):  # softmax: d a_g / d x_k = a_g (delta_gk - a_k)
+            for i in range(F):
+                J[i, 5 * G + k] = fk[k, i] - a[k] * total[i]
+
+
+@njit(cache=True, nogil=True)
+def _lobes(x, s, z, r, J, want_jac):
+    """Residuals ``sum_k A_k exp(-(s - m_k)^2 / (2 t_k)) - z`` into ``r`` and their Jacobian into ``J``."""
+    K = len(x) // 3
+    for i in range(len(s)):
+        r[i] = -z[i]
+        for k in range(K):
+            A, m, t = x[3 * k], x[3 * k + 1], x[3 * k + 2]
+            d = s[i] - m
+            e = np.exp(-(d * d) / (2.0 * t))
+            r[i] += A * e
+            if want_jac:
+                J[i, 3 * k] = e
+                J[i, 3 * k + 1] = A * e * d / t
+                J[i, 3 * k + 2] = A * e * d * d / (2.0 * t * t)
+
+
+@njit(cache=True, nogil=True)
+def _evaluate(kind, x, G, u, s, w, z, min_std, r, J, want_jac):
+    if kind == 0:
+        _mixture(x, G, u, s, w, z, min_std, r, J, want_jac)
+    else:
+        _lobes(x, s, z, r, J, want_jac)
+
+
+@njit(cache=True, nogil=True)
+def levenberg_marquardt(kind, x0, lo, hi, G, u, s, w, z, min_std, max_nfev, ftol, xtol):
+    """Minimise ``||r(x)||^2`` from ``x0`` within ``[lo, hi]``: ``kind`` 0 the Gaussian mixture of ``G``
+    (:func:`_mixture`), 1 the 1-D lobes (:func:`_lobes`). Returns ``(x, r, evaluations)``."""
+    n, F = len(x0), len(s)
+    x = np.minimum(np.maximum(x0.copy(), lo), hi)
+    r, J = np.empty(F), np.empty((F, n))
+    rt, Jt = np.empty(F), np.empty((F, n))
+    _evaluate(kind, x, G, u, s, w, z, min_std, r, J, True)
+    cost = r @ r
+    nfev = 1
+    A = J.T @ J
+    gvec = J.T @ r
+    lam, nu = DAMP, GROW
+    while nfev < max_nfev:
+        D = np.full(n, max(np.max(np.diag(A)), 1e-300))
+        try:
+            step = -np.linalg.solve(A + lam * np.diag(D), gvec)
+        except Exception:  # noqa: BLE001 - a singular damped system: damp more
+            lam *= nu
+            nu *= GROW
+            continue
+        xt = np.minimum(np.maximum(x + step, lo), hi)
+        dx = xt - x
+        _evaluate(kind, xt, G, u, s, w, z, min_std, rt, Jt, False)
+        nfev += 1
+        ct = rt @ rt
+        # the gain ratio: the misfit's fall against what the linear model predicted for the step taken
+        predicted = -(2.0 * (gvec @ dx) + dx @ (A @ dx))
+        ratio = (cost - ct) / predicted if predicted > 0 else -1.0
+        small = np.sqrt(dx @ dx) < xtol * (xtol + np.sqrt(x @ x))
+        if ct < cost:  # (a NaN or an overflow is never lower: rejected)
+            fell = cost - ct < ftol * cost and ratio > 0.25
+            x, cost = xt, ct
+            _evaluate(kind, x, G, u, s, w, z, min_std, r, J, True)
+            A = J.T @ J
+            gvec = J.T @ r
+            # Nielsen's update: less damping the better the model predicted the fall
+            lam *= max(1.0 / SHRINK, 1.0 - (2.0 * ratio - 1.0) ** 3) if ratio > 0 else 1.0
+            nu = GROW
+            if fell or small:
+                break
+        else:
+            if small:
+                break
+            lam *= nu
+            nu *= GROW
+    return x, r, nfev
+
+
+def load_kernels() -> None:
+    """Load the compiled fits from numba's cache (a fifth of a 48 x 48 extraction's time, once per process):
+    the registry entry's ``load``, which the pipeline times apart from the solve."""
+    s = np.arange(4.0)
+    levenberg_marquardt(0, np.zeros(5), np.full(5, -np.inf), np.full(5, np.inf), 1, np.ones((4, 2)), s, 1.0,
+                        s, 0.3, 2, 1e-4, 1e-4)
+    levenberg_marquardt(1, np.array([1.0, 1.0, 1.0]), np.zeros(3), np.full(3, np.inf), 0, np.zeros((0, 2)), s, 1.0,
+                        s, 0.3, 2, 1e-4, 1e-4)
