@@ -37,17 +37,24 @@ DAMP, SHRINK, GROW = 1e-3, 3.0, 2.0
 @njit(cache=True, nogil=True)
 def _mixture(x, G, u, s, w, z, min_std, r, J, want_jac):
     """Residuals ``response(unpack(x)) - z`` into ``r`` and (``want_jac``) their Jacobian into ``J``."""
+    # (scalar loops throughout, no array expressions: they took most of the module's compilation time)
     F = len(s)
-    lw = np.zeros(G)
-    lw[:G - 1] = x[5 * G:]
-    e = np.exp(np.minimum(np.maximum(lw - lw.max(), -60.0), 0.0))
-    a = e / e.sum()
+    top = 0.0
+    for g in range(G - 1):
+        top = max(top, x[5 * G + g])
+    a = np.empty(G)
+    total_a = 0.0
+    for g in range(G):
+        lw = x[5 * G + g] if g < G - 1 else 0.0
+        a[g] = np.exp(min(max(lw - top, -60.0), 0.0))
+        total_a += a[g]
+    for g in range(G):
+        a[g] /= total_a
+    total = np.empty(F)
     for i in range(F):
         r[i] = -z[i]
-    if want_jac:
-        J[:, :] = 0.0
-    total = np.zeros(F)
-    fk = np.zeros((G, F))
+        total[i] = 0.0
+    fk = np.empty((G, F))
     for g in range(G):
         mr, mc, l1, l21, l2 = x[5 * g], x[5 * g + 1], x[5 * g + 2], x[5 * g + 3], x[5 * g + 4]
         L11 = np.exp(min(max(l1, -20.0), 8.0)) + min_std
@@ -105,42 +112,107 @@ def _evaluate(kind, x, G, u, s, w, z, min_std, r, J, want_jac):
 
 
 @njit(cache=True, nogil=True)
+def _damped_step(A, g, damp, step) -> bool:
+    """``step = -(A + damp I)^{-1} g`` by Cholesky (``A`` is ``J^T J``: the damped matrix is positive definite
+    but for rounding); False where a pivot is not positive. (Loops here and below rather than numpy's array
+    expressions and ``np.linalg.solve``: the module compiled in 20 s with them, 6 s so, once per fresh
+    install.)"""
+    n = len(g)
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j] + damp
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    for i in range(n):  # L y = -g
+        v = -g[i]
+        for k in range(i):
+            v -= L[i, k] * step[k]
+        step[i] = v / L[i, i]
+    for i in range(n - 1, -1, -1):  # L^T step = y
+        v = step[i]
+        for k in range(i + 1, n):
+            v -= L[k, i] * step[k]
+        step[i] = v / L[i, i]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _normal(J, r, A, g) -> None:
+    """``A = J^T J`` and ``g = J^T r`` (loops: small, and quick to compile)."""
+    F, n = J.shape
+    for a in range(n):
+        v = 0.0
+        for i in range(F):
+            v += J[i, a] * r[i]
+        g[a] = v
+        for b in range(a + 1):
+            v = 0.0
+            for i in range(F):
+                v += J[i, a] * J[i, b]
+            A[a, b] = v
+            A[b, a] = v
+
+
+@njit(cache=True, nogil=True)
 def levenberg_marquardt(kind, x0, lo, hi, G, u, s, w, z, min_std, max_nfev, ftol, xtol):
     """Minimise ``||r(x)||^2`` from ``x0`` within ``[lo, hi]``: ``kind`` 0 the Gaussian mixture of ``G``
     (:func:`_mixture`), 1 the 1-D lobes (:func:`_lobes`). Returns ``(x, r, evaluations)``."""
     n, F = len(x0), len(s)
-    x = np.minimum(np.maximum(x0.copy(), lo), hi)
+    x, xt, dx, step = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for k in range(n):
+        x[k] = min(max(x0[k], lo[k]), hi[k])
     r, J = np.empty(F), np.empty((F, n))
     rt, Jt = np.empty(F), np.empty((F, n))
+    A, gvec = np.empty((n, n)), np.empty(n)
     _evaluate(kind, x, G, u, s, w, z, min_std, r, J, True)
-    cost = r @ r
+    _normal(J, r, A, gvec)
+    cost = 0.0
+    for i in range(F):
+        cost += r[i] * r[i]
     nfev = 1
-    A = J.T @ J
-    gvec = J.T @ r
     lam, nu = DAMP, GROW
     while nfev < max_nfev:
-        D = np.full(n, max(np.max(np.diag(A)), 1e-300))
-        try:
-            step = -np.linalg.solve(A + lam * np.diag(D), gvec)
-        except Exception:  # noqa: BLE001 - a singular damped system: damp more
-            lam *= nu
+        top = 1e-300
+        for k in range(n):
+            top = max(top, A[k, k])
+        if not _damped_step(A, gvec, lam * top, step):
+            lam *= nu  # (a singular damped system: damp more)
             nu *= GROW
             continue
-        xt = np.minimum(np.maximum(x + step, lo), hi)
-        dx = xt - x
+        dxx, xx, lin, quad = 0.0, 0.0, 0.0, 0.0
+        for k in range(n):
+            xt[k] = min(max(x[k] + step[k], lo[k]), hi[k])
+            dx[k] = xt[k] - x[k]
+            dxx += dx[k] * dx[k]
+            xx += x[k] * x[k]
+            lin += gvec[k] * dx[k]
+        for a in range(n):
+            for b in range(n):
+                quad += dx[a] * A[a, b] * dx[b]
         _evaluate(kind, xt, G, u, s, w, z, min_std, rt, Jt, False)
         nfev += 1
-        ct = rt @ rt
+        ct = 0.0
+        for i in range(F):
+            ct += rt[i] * rt[i]
         # the gain ratio: the misfit's fall against what the linear model predicted for the step taken
-        predicted = -(2.0 * (gvec @ dx) + dx @ (A @ dx))
+        predicted = -(2.0 * lin + quad)
         ratio = (cost - ct) / predicted if predicted > 0 else -1.0
-        small = np.sqrt(dx @ dx) < xtol * (xtol + np.sqrt(x @ x))
+        small = np.sqrt(dxx) < xtol * (xtol + np.sqrt(xx))
         if ct < cost:  # (a NaN or an overflow is never lower: rejected)
             fell = cost - ct < ftol * cost and ratio > 0.25
-            x, cost = xt, ct
+            cost = ct
+            for k in range(n):
+                x[k] = xt[k]
             _evaluate(kind, x, G, u, s, w, z, min_std, r, J, True)
-            A = J.T @ J
-            gvec = J.T @ r
+            _normal(J, r, A, gvec)
             # Nielsen's update: less damping the better the model predicted the fall
             lam *= max(1.0 / SHRINK, 1.0 - (2.0 * ratio - 1.0) ** 3) if ratio > 0 else 1.0
             nu = GROW

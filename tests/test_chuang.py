@@ -212,10 +212,10 @@ def test_the_jacobian_is_the_derivative():
 
 def test_the_compiled_fits_model_what_the_reference_does(rng):
     # extract/chuang_lm.py's residuals and Jacobians against chuang_fit's numpy response and jacobian (the mixture)
-    # and the lobes' sum and its derivatives by central differences; then a fit from a start a few texels off
+    # and the lobes' sum and its derivatives by central differences; then fits from scattered starts
     # finds the planted Gaussians (noise-free: to 1e-4 texels), and the lobes' bounds hold
-    from envmatte.extract.chuang_lm import _lobes, _mixture, levenberg_marquardt
     from envmatte.extract.chuang_fit import MIN_STD
+    from envmatte.extract.chuang_lm import _lobes, _mixture, levenberg_marquardt
 
     _, u, s = _sweeps(32)
     z = rng.random(len(s))
