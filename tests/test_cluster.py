@@ -40,11 +40,13 @@ def scheduler(tmp_path_factory):
         with Client(scheduler_file=str(file), timeout=60) as client:
             client.wait_for_workers(2, timeout=120)
             yield client.scheduler.address
+            client.shutdown()  # the scheduler and its workers at once (terminated one by one, 8 s)
     finally:
-        for p in procs[::-1]:
-            p.terminate()
         for p in procs:
-            p.wait(30)
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
 
 
 @pytest.fixture(scope="module")
