@@ -10,7 +10,7 @@ blurred spot of the monitor (a Gaussian row and column marginal whose width grow
 Each worker count gets a fresh ``LocalCluster`` of single-threaded worker processes (as
 ``docs/extraction.md#on-a-cluster`` tells a user to start them), extracts the acquisition with
 ``extract(..., scheduler=client)`` and prints: the wall time, the client's and each worker's peak resident
-memory (``ru_maxrss``), and the task stream's busy seconds. Eight workers on a 2-core machine share its
+memory (``VmHWM``), and the task stream's busy seconds. Eight workers on a 2-core machine share its
 cores; the line "8 (projected)" schedules the 1-worker run's measured task times on eight cores (longest
 first, each task to the earliest free worker) and adds the run's time outside tasks (mask reading on the
 client's side, noise estimate, gathering): what eight cores would take, from measured parts.

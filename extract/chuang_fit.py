@@ -92,7 +92,8 @@ def pack(params: np.ndarray) -> np.ndarray:
 
 def jacobian(x: np.ndarray, G: int, u: np.ndarray, s: np.ndarray, w: float) -> np.ndarray:
     """``d z(s) / d x`` ``(J, len(x))`` for :func:`unpack`'s parameters (the chain rule through
-    ``m = u . mu``, ``t = w^2 + u^T L L^T u`` and the softmax), so the fit needs no finite differences."""
+    ``m = u . mu``, ``t = w^2 + u^T L L^T u`` and the softmax): the reference the compiled fit's Jacobian
+    (:mod:`extract.chuang_lm`) is tested against."""
     params = unpack(x, G)
     out = np.zeros((len(s), len(x)))
     ts = np.stack([u[:, 0] ** 2, 2 * u[:, 0] * u[:, 1], u[:, 1] ** 2], axis=1)

@@ -15,14 +15,15 @@ so the model, its analytic Jacobian and the iteration are compiled here:
   diagonal: that scaling takes long steps along the weakly determined parameters (a log-std, a log-weight)
   onto the flat clipped ends of :func:`extract.chuang_fit.unpack`'s parametrisation, and on a two-Gaussian
   pixel it reached the planted Gaussians from fewer than half of the random starts where this does from
-  all (``tests/test_chuang.py``). A step is accepted where it lowers the misfit, the damping then falling by
-  Nielsen's rule (by up to 3: the better the linear model predicted the fall, the more), else doubling,
-  then quadrupling and so on. Bounds are kept by projecting each trial point onto them. It stops by SciPy's
-  rules and tolerances (``ftol``: a well-predicted step lowered the misfit by less than that fraction;
-  ``xtol``: the step was below that fraction of ``||x||``) and at the same budget of evaluations
-  (:data:`extract.chuang_fit.MAX_EVALS` per parameter). SciPy's trust-region reflective method takes other
-  steps to nearly the same minima, so the mattes agree to the tolerance, not bit for bit (what changed:
-  docs/methods/chuang.md#run-time).
+  all (``tests/test_chuang.py``). A step is accepted where it lowers the misfit, the damping then rescaled
+  by Nielsen's rule (down by up to 3 where the linear model predicted the fall well, up by up to 2 where
+  it did not), else doubled, then quadrupled and so on. Bounds are kept by projecting each trial point
+  onto them. It stops by SciPy's ``ftol`` (a well-predicted step lowered the misfit by less than that
+  fraction) and ``xtol`` (the step was below that fraction of ``||x||``) and at the same budget of
+  evaluations (:data:`extract.chuang_fit.MAX_EVALS` per parameter; a failed factorisation counts as one);
+  SciPy's third rule, ``gtol`` (a gradient of at most 1e-8), is not used. SciPy's trust-region reflective
+  method takes other steps to nearly the same minima, so the mattes agree to the tolerance, not bit for bit
+  (what changed: docs/methods/chuang.md#run-time).
 """
 
 from __future__ import annotations
@@ -184,7 +185,9 @@ def levenberg_marquardt(kind, x0, lo, hi, G, u, s, w, z, min_std, max_nfev, ftol
         for k in range(n):
             top = max(top, A[k, k])
         if not _damped_step(A, gvec, lam * top, step):
-            lam *= nu  # (a singular damped system: damp more)
+            # a singular damped system (or a NaN in it): damp more, counted as an evaluation so that it ends
+            nfev += 1
+            lam *= nu
             nu *= GROW
             continue
         dxx, xx, lin, quad = 0.0, 0.0, 0.0, 0.0

@@ -14,10 +14,13 @@ first pass's results stay on the workers that computed them, and only the border
 neighbouring blocks move. The client gathers ``F``, ``rho`` and the last pass's results; the matte is
 assembled and written on the client (:meth:`EnvironmentMatte.save`, atomically) exactly as a local run's.
 
-A pixel's results do not depend on the other pixels of its batch, so the matte is the local run's, bit for
-bit (``tests/test_cluster.py``, on a real ``dask scheduler`` and two ``dask worker`` processes).
+The matte is the local run's up to what the batches change, as between two local runs on different numbers
+of cores: ``qian``'s compiled DGS starts a pixel's schedule from its predecessor's in the batch
+(docs/extraction.md#speed), and a batched matrix product may round a row differently; on the tests'
+acquisitions every array is the same bit for bit (``tests/test_cluster.py``, on a real ``dask scheduler``
+and two ``dask worker`` processes).
 
-Methods whose solvers hold the GIL (``qian-coherent``, ``wexler``, ``chuang``; ``envmatte methods --long``)
+Methods whose solvers hold the GIL (``qian-coherent``, ``qian-diagonal``, ``wexler``, ``chuang``)
 run on workers of one thread each: ``dask worker ADDRESS --nworkers CORES --nthreads 1``.
 """
 
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -41,11 +45,15 @@ from .stream import ambient_frames, batch_size, read_tile, window
 BLOCK = 4096
 
 
+#: Seconds to wait for the scheduler to answer.
+CONNECT_S = 10
+
+
 def connect(scheduler):
     """A ``dask.distributed.Client`` for ``scheduler`` (an address, or a Client, returned as it is)."""
     from dask.distributed import Client  # lazy: a second of start-up only a cluster run pays
 
-    return scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    return scheduler if isinstance(scheduler, Client) else Client(scheduler, timeout=CONNECT_S)
 
 
 def blocks(shape, chunks, pixels: int) -> list[tuple[int, int, int, int]]:
@@ -56,9 +64,18 @@ def blocks(shape, chunks, pixels: int) -> list[tuple[int, int, int, int]]:
     return [(y0, min(h, y0 + bh), x0, min(w, x0 + bw)) for y0 in range(0, h, bh) for x0 in range(0, w, bw)]
 
 
-@functools.lru_cache(maxsize=8)
 def _open(path: str):
-    """The acquisition at ``path``, opened once per worker process."""
+    """The acquisition at ``path``, opened once per worker process while its manifest is unchanged (an
+    acquisition written again at the same path, ``--overwrite``, is opened again)."""
+    try:
+        stamp = os.stat(os.path.join(path, "manifest.json")).st_mtime_ns
+    except OSError:
+        stamp = None
+    return _open_at(path, stamp)
+
+
+@functools.lru_cache(maxsize=8)
+def _open_at(path: str, stamp):
     try:
         return open_acquisition(path)
     except AcquisitionError as err:
@@ -184,17 +201,17 @@ class DaskRunner:
             y0, y1, x0, x1 = bl[i]
             out[y0:y1, x0:x1] = part
 
-        futures = self.client.map(_tile_task, [str(acq.path.resolve())] * len(bl), bl, fn=fn, args=args, pure=False)
+        futures = self.client.map(_tile_task, [str(acq.path.absolute())] * len(bl), bl, fn=fn, args=args, pure=False)
         self._collect(futures, [(b[1] - b[0]) * (b[3] - b[2]) for b in bl], "reading the mask", False, take)
         return out
 
     def stream(self, acq, fg, solve, *, desc, progress, batch, with_pixels, then) -> tuple:
         """:func:`extract.stream.stream_pixels` on the cluster (module docstring)."""
         h, w, c = acq.shape
-        path, ambient = str(acq.path.resolve()), ambient_frames(acq.entries)
+        path, ambient = str(acq.path.absolute()), ambient_frames(acq.entries)
         bl = self._blocks(acq)
         counts = [int(fg[y0:y1, x0:x1].sum()) for y0, y1, x0, x1 in bl]
-        n_workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+        n_workers = max(1, len(self.client.nthreads()))
         batch = batch_size(int(fg.sum()), n_workers, batch)
         client = self.client
         F = np.zeros((h, w, c), np.float32)
@@ -227,8 +244,10 @@ class DaskRunner:
                                           *borders, pure=False))
             amb = [client.submit(_ambient, f, pure=False) for f in first]
             del first, borders
-            self._collect(amb, counts, desc, progress, take)
-            self._collect(last, counts, desc.replace("pass 1", "pass 2"), progress, take)
+            # both as they finish (a second pass's results leave its worker at once), one bar over both passes
+            self._collect(amb + last, counts + counts, desc.replace("pass 1", "passes 1 and 2"), progress,
+                          lambda i, result: take(i % len(bl), result))
+            del amb, last
         if not solved:
             return F, rho, np.zeros(0, np.int64), {}
         px = np.concatenate([p for p, _ in solved])

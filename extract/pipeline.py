@@ -64,7 +64,8 @@ def extract(acquisition, method: str = DEFAULT_METHOD, mask: str | np.ndarray = 
     scheduler : str or dask.distributed.Client, optional
         Solve on a Dask cluster (``'tcp://HOST:8786'``; :mod:`extract.cluster`): a task per pixel
         block, each reading its own chunks of the acquisition, which the workers must reach at the
-        same path. The matte is the local run's. ``workers`` is then the cluster's, not given here.
+        same path. The matte is the local run's (up to what batching changes: :mod:`extract.cluster`).
+        ``workers`` is then the cluster's, not given here.
     **params
         The method's extract parameters (``envmatte methods --long``): for
         ``qian`` ``solver`` (``'dgs'``), ``threshold`` (the paper's 0.5),
@@ -101,12 +102,16 @@ def extract(acquisition, method: str = DEFAULT_METHOD, mask: str | np.ndarray = 
         if scheduler is not None:
             from . import cluster as cluster_mod  # lazy: dask.distributed only for a cluster run
 
-            client = cluster_mod.connect(scheduler)
+            try:
+                client = cluster_mod.connect(scheduler)
+            except (OSError, TimeoutError) as err:
+                msg = f"cannot reach the Dask scheduler at {scheduler!r}: {err}"
+                raise ValueError(msg) from err
             if client is not scheduler:
                 stack.callback(client.close)
             stack.enter_context(running(cluster_mod.DaskRunner(client)))
             cluster = {"cluster": {"scheduler": client.scheduler.address,
-                                   "workers": len(client.scheduler_info().get("workers", {}))}}
+                                   "workers": len(client.nthreads())}}
         fg = foreground(acq, mask, mask_threshold)
         t_mask = time.perf_counter()
         if entry.load is not None:

@@ -177,6 +177,8 @@ def window(px: np.ndarray, out: dict, width: int, bounds: tuple[int, int, int, i
     sel = np.flatnonzero((y >= y0) & (y < y1) & (x >= x0) & (x < x1))
     lookup = np.full((y1 - y0, x1 - x0), -1, np.int64)
     lookup[y[sel] - y0, x[sel] - x0] = np.arange(len(sel))
+    if len(sel) == len(px):  # (the whole image: the results themselves, not a copy of them)
+        return {**out, "lookup": lookup}
     return {**{key: v[sel] for key, v in out.items()}, "lookup": lookup}
 
 

@@ -248,6 +248,10 @@ def test_the_compiled_fits_model_what_the_reference_does(rng):
     got, _, _ = levenberg_marquardt(1, lobes + 1.0, lo, np.full(6, np.inf), 0, np.zeros((0, 2)), s, 4.0, -z, MIN_STD,
                                     60, 1e-4, 1e-4)
     assert np.all(got >= lo)  # a response of negative light: the amplitudes stay at their bound, 0
+    # a start of NaN ends (its damped systems never factor: each try counts against the budget)
+    _, _, used = levenberg_marquardt(1, np.full(3, np.nan), lo[:3], np.full(3, np.inf), 0, np.zeros((0, 2)), s, 4.0,
+                                     z, MIN_STD, 30, 1e-4, 1e-4)
+    assert used == 30
 
 
 def _res(x, s, z):

@@ -71,9 +71,9 @@ def test_the_cluster_gives_the_local_matte(scheduler, acquisition, method, monke
     monkeypatch.setattr(cluster, "BLOCK", 1024)
     local = extract(acquisition, method=method, progress=False, workers=1)
     with Client(scheduler) as client:
-        client.run(cluster._open.cache_clear)
+        client.run(cluster._open_at.cache_clear)
         there = extract(acquisition, method=method, progress=False, scheduler=client)
-        opened = client.run(lambda: cluster._open.cache_info().currsize)
+        opened = client.run(lambda: cluster._open_at.cache_info().currsize)
     assert len(opened) == 2 and all(v >= 1 for v in opened.values()), opened
     assert there.meta["cluster"]["workers"] == 2 and there.pixels.size > 100
     if method == "qian-coherent":
