@@ -13,9 +13,9 @@ so the model, its analytic Jacobian and the iteration are compiled here:
 - the iteration is Levenberg-Marquardt (Nocedal & Wright, *Numerical Optimization*, 2nd ed., Section 10.3)
   with Levenberg's damping, the identity times the largest diagonal entry of ``J^T J``, not Marquardt's
   diagonal: that scaling takes long steps along the weakly determined parameters (a log-std, a log-weight)
-  onto the flat clipped ends of :func:`extract.chuang_fit.unpack`'s parametrisation, and on a two-Gaussian
-  pixel it reached the planted Gaussians from fewer than half of the random starts where this does from
-  all (``tests/test_chuang.py``). A step is accepted where it lowers the misfit, the damping then rescaled
+  onto the flat clipped ends of :func:`extract.chuang_fit.unpack`'s parametrisation, where the fit stalls;
+  ``tests/test_chuang.py`` asks this one to reach two planted Gaussians from every one of 20 random starts.
+  A step is accepted where it lowers the misfit, the damping then rescaled
   by Nielsen's rule (down by up to 3 where the linear model predicted the fall well, up by up to 2 where
   it did not), else doubled, then quadrupled and so on. Bounds are kept by projecting each trial point
   onto them. It stops by SciPy's ``ftol`` (a well-predicted step lowered the misfit by less than that

@@ -227,8 +227,8 @@ def test_the_compiled_fits_model_what_the_reference_does(rng):
         np.testing.assert_allclose(r, response(unpack(x, G), u, s, 4.0) - z, atol=1e-12)
         np.testing.assert_allclose(J, jacobian(x, G, u, s, 4.0), atol=1e-12)
         # from 20 starts scattered by 2 texels (centres, log-weight) and 0.5 (log-stds, the factor's off-diagonal)
-        # around the truth, the fit finds it from every one (measured: 100 of 100 starts; with Marquardt's
-        # diagonal scaling 45, SciPy's trust-region reflective 95)
+        # around the truth, the fit finds it from every one (Marquardt's diagonal scaling, tried first, stalled
+        # on the clipped log-stds from many of them)
         want = response(unpack(x, G), u, s, 4.0)
         scatter = np.tile([2.0, 2.0, 0.5, 0.5, 0.5], G)
         found = 0
