@@ -12,7 +12,7 @@ from __future__ import annotations
 from envmatte.extract.methods import get_method
 
 from .grid import run_plan
-from .runs import acquisition_entry, run_one, simulate_stage, truth_key
+from .runs import acquisition_entry, named_row, run_one, simulate_stage, truth_key
 
 
 def _simulate_task(scene, run, reuse, settings, mode, cache, versions) -> float:
@@ -48,4 +48,10 @@ def run_distributed(todo, settings, mode, cache, versions, scheduler, progress) 
                 pass
         futures = client.map(run_one, [r for r, _ in todo], [s for _, s in todo], settings=settings, mode=mode,
                              cache=cache, versions=versions, pure=False)
-        return client.gather(futures)
+        rows = []
+        for (run, _), future in zip(todo, futures, strict=True):
+            try:
+                rows.append(future.result())
+            except Exception as err:  # noqa: BLE001 - a worker that died (KilledWorker) loses its run only
+                rows.append({**named_row(run), "status": "error", "reason": f"{type(err).__name__}: {err}"})
+        return rows

@@ -23,11 +23,41 @@ from envmatte.extract.cells import ratios_or_one
 BLOCK = 8
 
 
-def _cell_overlap(start: np.ndarray, stop: np.ndarray, cells: int, block: int) -> np.ndarray:
-    """``(..., cells)``: the fraction of the half-open texel range ``[start, stop)`` in each cell."""
-    lo = np.arange(cells) * block
-    inside = np.clip(np.minimum(stop[..., None], lo + block) - np.maximum(start[..., None], lo), 0, None)
-    return inside / np.maximum(stop - start, 1)[..., None]
+def _overlap_at(start, stop, cell, block: int):
+    """The fraction of the half-open texel range ``[start, stop)`` in ``cell`` (broadcast)."""
+    inside = np.clip(np.minimum(stop, (cell + 1) * block) - np.maximum(start, cell * block), 0, None)
+    return inside / np.maximum(stop - start, 1)
+
+
+#: Box-cell pairs per batch: a pixel's boxes cover few cells each (most 1 to 4), but a wide box covers
+#: up to (n / BLOCK)^2, so the pairs come in batches (about 100 MB each).
+PAIRS = 2**21
+
+
+def _box_cells(p, box, wt, cells, block):
+    """Each box's weight on the cells it overlaps, in batches of at most :data:`PAIRS` pairs (or one box):
+    ``(box of each pair, its cell's key (pixel ``p`` of the box, cell row, cell column) as in
+    :func:`lit_cells`, the box's weight on the cell)``.
+
+    Enumerating the cells a box covers, not the pixel's lit cells for every box: a pixel of a Gaussian
+    mixture has hundreds of small boxes, and boxes times lit cells took 16 GB on a 256 x 256 ``chuang``
+    matte of the pie pan (``sweeps/methods.toml``).
+    """
+    r0, c0 = box[:, 0] // block, box[:, 2] // block
+    nr = np.where(box[:, 1] > box[:, 0], (box[:, 1] - 1) // block - r0 + 1, 0)
+    nc = np.where(box[:, 3] > box[:, 2], (box[:, 3] - 1) // block - c0 + 1, 0)
+    count = nr * nc
+    ends = np.cumsum(count)
+    start = 0
+    while start < len(box):
+        stop = max(int(np.searchsorted(ends, (ends[start] - count[start]) + PAIRS, side="right")), start + 1)
+        t = np.arange(start, stop)
+        q = np.repeat(t, count[t])
+        k = np.arange(len(q)) - np.repeat(ends[t] - count[t] - (ends[start] - count[start]), count[t])
+        rr, cc = r0[q] + k // nc[q], c0[q] + k % nc[q]
+        on = wt[q] * _overlap_at(box[q, 0], box[q, 1], rr, block) * _overlap_at(box[q, 2], box[q, 3], cc, block)
+        yield q, (p[q].astype(np.int64) * cells + rr) * cells + cc, on
+        start = stop
 
 
 #: a cell and its eight neighbours: a lit cell lights them too (the module docstring)
@@ -105,16 +135,12 @@ def ghost_weights(matte, T, channel: int = 0, which: np.ndarray | None = None, b
         bi, bw = matte.box_index[sel, channel], matte.box_weight[sel, channel].astype(float)
         p, j = np.nonzero((bi[..., 0] >= 0) & (bw > 0))
         if len(p):
-            box, wt = bi[p, j], bw[p, j]
-            ro = _cell_overlap(box[:, 0], box[:, 1], cells, block)
-            co = _cell_overlap(box[:, 2], box[:, 3], cells, block)
-            total += np.bincount(p, wt * ro.sum(axis=1) * co.sum(axis=1), minlength=B)
-            # every box against its pixel's lit cells (b is sorted, so a pixel's cells are one run)
-            first = np.searchsorted(b, np.arange(B + 1))
-            count = first[p + 1] - first[p]
-            q = np.repeat(np.arange(len(p)), count)
-            at = first[p][q] + np.arange(len(q)) - np.repeat(np.cumsum(count) - count, count)
-            on_lit += np.bincount(p[q], wt[q] * ro[q, r[at]] * co[q, c[at]], minlength=B)
+            lit_keys = (b * cells + r) * cells + c  # sorted (lit_cells' order)
+            for q, key, on in _box_cells(p, bi[p, j], bw[p, j], cells, block):
+                total += np.bincount(p[q], on, minlength=B)
+                if len(lit_keys):
+                    at = np.minimum(np.searchsorted(lit_keys, key), len(lit_keys) - 1)
+                    on_lit += np.bincount(p[q], np.where(lit_keys[at] == key, on, 0.0), minlength=B)
         lit = np.bincount(b, minlength=B) > 0
         ok = (total > 0) & lit
         out[s:s + B] = np.where(ok, (total - on_lit) / np.where(total > 0, total, 1.0), np.nan)

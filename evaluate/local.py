@@ -8,7 +8,10 @@ cluster.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
+import multiprocessing
 import os
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
@@ -54,18 +57,63 @@ def run_local(todo, settings, mode, cache, versions, progress, workers: int | No
                 done[i] = score_run(done[i], cache, versions)
                 bar.update()
             return done
-        import concurrent.futures as cf
-        import multiprocessing
-
-        # spawn: the parent holds drjit's and numba's threads, which a fork would copy mid-flight
-        with cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(score_run, done[i], cache, versions): i for i in order}
-            for future in cf.as_completed(futures):
-                i = futures[future]
-                try:
-                    done[i] = future.result()
-                except Exception as err:  # noqa: BLE001 - a worker that died loses its run, not the sweep
-                    done[i] = {**done[i], "status": "error", "reason": f"{type(err).__name__}: {err}"}
-                bar.update()
+        scored = score_processes([done[i] for i in order], score_run, (cache, versions), workers, bar.update)
+    for i, row in zip(order, scored, strict=True):
+        done[i] = row
     return done
 
+
+def score_processes(rows: list[dict], score, args: tuple, workers: int, tick=lambda: None) -> list[dict]:
+    """``score(row, *args)`` for every row on ``workers`` spawned processes; a row whose process died (the
+    system kills the largest process when memory runs out) is an error row, and only that row.
+
+    A process that dies breaks its whole pool, and every run still pending fails with it (10 of
+    ``sweeps/methods.toml``'s 48 runs once, for one run that took 16 GB), so the runs the pool lost are
+    scored again, each in a process of its own: the one that dies again is the one that died.
+    """
+    out, lost = _pool(rows, score, args, workers, tick)
+    if lost:
+        # a pool of one process per lost run, ``workers`` at a time: a death takes only its own run
+        with cf.ThreadPoolExecutor(workers) as threads:
+            for i, row in zip(lost, threads.map(lambda i: _alone(rows[i], score, args), lost), strict=True):
+                out[i] = row
+                tick()
+    return out
+
+
+def _pool(rows, score, args, workers, tick):
+    """The rows scored on one pool, and the indices of those lost to a broken pool (``None`` in the list)."""
+
+    out, lost = [None] * len(rows), []
+    # spawn: the parent holds drjit's and numba's threads, which a fork would copy mid-flight
+    with cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(score, row, *args): i for i, row in enumerate(rows)}
+        for future in cf.as_completed(futures):
+            i = futures[future]
+            try:
+                out[i] = future.result()
+            except BrokenProcessPool:
+                lost.append(i)
+                continue
+            except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
+                out[i] = _error(rows[i], err)
+            tick()
+    return out, sorted(lost)
+
+
+def _alone(row, score, args):
+    """``score(row, *args)`` in a process of its own: its row, or an error row if the process died."""
+
+    with cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        try:
+            return pool.submit(score, row, *args).result()
+        except BrokenProcessPool:
+            return {**row, "status": "error",
+                    "reason": "its scoring process died (killed by the system: out of memory?); the other runs "
+                              "were scored"}
+        except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
+            return _error(row, err)
+
+
+def _error(row, err):
+    return {**row, "status": "error", "reason": f"{type(err).__name__}: {err}"}

@@ -119,7 +119,7 @@ def _write_images(path: Path, matte_dir: Path, acq_dir: Path) -> None:
     os.replace(tmp, path)  # cache.stage has removed an incomplete or older entry before calling this
 
 
-def _named(run: dict) -> dict:
+def named_row(run: dict) -> dict:
     """A run as a row: the grid's sigma is what was asked; the metrics' sigma = m / 2n is what was captured."""
     return {("sigma_requested" if k == "sigma" else k): v for k, v in run.items()}
 
@@ -133,7 +133,7 @@ def run_one(run: dict, scene, settings: dict, mode: str, cache: Path, versions: 
 def extract_run(run: dict, scene, settings: dict, mode: str, cache: Path, versions: dict,
                 reuse: Path | None = None) -> dict:
     """A run's acquisition and matte (cached): a row without its metrics (status ``ok``, or why not)."""
-    row = _named(run)
+    row = named_row(run)
     try:
         method = get_method(run["method"])
         plan = run_plan(run, scene)

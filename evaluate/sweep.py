@@ -40,7 +40,7 @@ from .grid import (  # noqa: F401
 from .local import run_local
 from .pairs import score_dispersion_pairs
 from .results import read_results, write_results  # noqa: F401  (the sweep's public API)
-from .runs import _named, extract_run, run_one, score_run  # noqa: F401  (the sweep's public API)
+from .runs import extract_run, named_row, run_one, score_run  # noqa: F401  (the sweep's public API)
 from .two_region import two_region_panels
 
 
@@ -52,10 +52,10 @@ def plan_runs(sweep: Sweep, settings: dict) -> tuple[list, list]:
         try:
             scene, reason = plan_run(run, settings, seen)
         except Exception as err:  # noqa: BLE001 - e.g. an unknown scene: record it, go on
-            rows[i] = _named(run) | {"status": "error", "reason": f"{type(err).__name__}: {err}"}
+            rows[i] = named_row(run) | {"status": "error", "reason": f"{type(err).__name__}: {err}"}
             continue
         if reason:
-            rows[i] = _named(run) | {"status": "skipped", "reason": reason}
+            rows[i] = named_row(run) | {"status": "skipped", "reason": reason}
         else:
             todo.append((i, run, scene))
     return rows, todo
@@ -93,7 +93,7 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, progress: bool = True, sched
         done = run_local(pairs, settings, mode, cache, vers, progress, workers)
     for (i, _, _), row in zip(todo, done, strict=True):
         rows[i] = row
-    score_dispersion_pairs(rows, cache, list(_named(dict.fromkeys([*RUN_KEYS, *sweep.params]))))
+    score_dispersion_pairs(rows, cache, list(named_row(dict.fromkeys([*RUN_KEYS, *sweep.params]))))
     two_region_panels(rows, cache)
     results = write_results(rows, out)
     write_json(out / "provenance.json", _provenance(sweep, vers, scheduler, len(rows)))

@@ -79,7 +79,7 @@ def test_ghost_weights_of_exact_weights_and_their_product(tmp_path):
     single-texel boxes (qian-diagonal's form) has none anywhere."""
     from dataclasses import replace
 
-    from envmatte.evaluate.ghosts import _cell_overlap, ghost_weights
+    from envmatte.evaluate.ghosts import _overlap_at, ghost_weights
 
     N_period = make_plan(N, 2, 0.5).N
     p = make_plan(N, 2, N_period / N, seed=0)
@@ -100,7 +100,7 @@ def test_ghost_weights_of_exact_weights_and_their_product(tmp_path):
                     box_index=box_index, box_weight=box_weight)
     np.testing.assert_allclose(ghost_weights(exact, T), 0, atol=1e-6)
     # a box over texels [4, 12) lies half in cell 0 and half in cell 1
-    np.testing.assert_allclose(_cell_overlap(np.array(4), np.array(12), 3, 8), [0.5, 0.5, 0])
+    np.testing.assert_allclose(_overlap_at(4, 12, np.arange(3), 8), [0.5, 0.5, 0])
 
 
 def test_separability_mse_against_a_dense_reference(tmp_path):
@@ -133,3 +133,38 @@ def test_separability_mse_against_a_dense_reference(tmp_path):
                   ** 2)[mask].mean()) for j, e in enumerate(a.manifest["truth"]["checkerboards"])]
     assert capture_mse(a, mask) == pytest.approx(np.mean(own), rel=1e-4)
     assert np.mean(own) > 0  # 8 paths against 4: their noise
+
+
+def test_ghost_weights_of_many_boxes_in_bounded_memory():
+    """A Gaussian mixture's matte (``chuang``): hundreds of small boxes per pixel, against a truth that
+    lights hundreds of cells. Half of each pixel's boxes lie in the lit patch and half in a dark one, so the
+    ghost weight is 0.5 exactly. Pairing every box with every lit cell of its pixel (the first version) took
+    16 GB on a 256 x 256 ``chuang`` matte of ``sweeps/methods.toml`` and 2.1 GB here (tracemalloc's peak);
+    pairing each box with the cells it covers, 160 MB (most of it the lit cells themselves)."""
+    import tracemalloc
+    from types import SimpleNamespace
+
+    from envmatte.evaluate.ghosts import ghost_weights
+
+    n, P, R = 1024, 1024, 128
+    rng = np.random.default_rng(0)
+    # the truth: every pixel lights a random texel of each cell of the patch [0, 128)^2 (16 x 16 cells)
+    tex = (8 * np.stack(np.divmod(np.arange(256), 16), axis=-1) + rng.integers(0, 8, (P, 256, 2)))
+    T = sp.csr_matrix((np.ones(P * 256), (np.repeat(np.arange(P), 256), (tex[..., 0] * n + tex[..., 1]).ravel())),
+                      shape=(P, n * n))
+    # R single-texel boxes: half in the patch, half in the dark square [512, 640)^2
+    at = rng.integers(0, 128, (P, R, 2)) + np.where(np.arange(R) < R // 2, 0, 512)[None, :, None]
+    box = np.stack([at[..., 0], at[..., 0] + 1, at[..., 1], at[..., 1] + 1], axis=-1)[:, None].astype(np.int32)
+    empty = np.zeros((P, 1, 0), np.int32)
+    matte = SimpleNamespace(n=n, pixels=np.arange(P), row_index=empty, row_weight=empty.astype(np.float32),
+                            col_index=empty, col_weight=empty.astype(np.float32),
+                            cell_ratio=np.zeros((P, 1, 0, 0), np.float32), box_index=box,
+                            box_weight=np.full((P, 1, R), 1 / R, np.float32))
+    tracemalloc.start()
+    try:
+        g = ghost_weights(matte, T)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    np.testing.assert_allclose(g, 0.5, atol=1e-9)
+    assert peak < 250e6, f"{peak / 1e6:.0f} MB"

@@ -71,3 +71,28 @@ def test_a_sweep_killed_mid_run_resumes_to_the_same_results(reference, tmp_path)
     _, err = resumed.communicate(timeout=900)
     assert resumed.returncode == 0, err
     assert results(out) == reference
+
+
+def _score_or_die(row: dict, pause: float) -> dict:
+    """A scoring that kills its own process for the row that asks (as the system does when memory runs out)."""
+    time.sleep(pause)  # so the other rows are still pending when the pool breaks
+    if row["die"]:
+        os.kill(os.getpid(), signal.SIGKILL)
+    if row["raise"]:
+        raise ValueError("a metric failed")
+    return {**row, "scored": True}
+
+
+def test_a_scoring_process_killed_fails_its_own_run_only():
+    # sweeps/methods.toml once lost 10 of 48 runs to one OOM-killed scoring process: the broken pool failed
+    # every run still pending with BrokenProcessPool
+    from envmatte.evaluate.local import score_processes
+
+    rows = [{"status": "ok", "i": i, "die": i == 2, "raise": i == 4} for i in range(6)]
+    ticks = []
+    out = score_processes(rows, _score_or_die, (0.3,), 2, lambda: ticks.append(1))
+    assert [r["i"] for r in out] == list(range(6))
+    assert out[2]["status"] == "error" and "process died" in out[2]["reason"]
+    assert out[4]["status"] == "error" and out[4]["reason"] == "ValueError: a metric failed"
+    assert all(out[i].get("scored") for i in (0, 1, 3, 5))
+    assert len(ticks) == 6
