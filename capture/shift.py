@@ -2,7 +2,7 @@
 
 :func:`fit_shift` finds the offset ``s`` that best explains data ``z`` at camera positions ``p`` as ``alpha +
 beta model(p - s)`` (``alpha`` and ``beta`` by least squares at every trial: variable projection): a grid of
-trial offsets finds the basins, each refined (Brent along one axis, ``least_squares`` along two), a basin
+trial offsets finds the basins, each refined (on grids narrowed around the least, each in one call), a basin
 nearly as deep elsewhere makes the offset ambiguous, and its standard error must be small.
 :func:`image_offset` does so between two images of one scene (scikit-image's ``phase_cross_correlation`` to
 start), :func:`find_bump` finds where a run of offsets steps.
@@ -11,7 +11,7 @@ start), :func:`find_bump` finds where a run of offsets steps.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage, optimize
+from scipy import ndimage
 from skimage.registration import phase_cross_correlation
 
 #: A step in the offsets this large (px), and this many times their spread on each side, is a bumped tripod.
@@ -36,6 +36,11 @@ GRID_PIXELS = 400
 BASINS = 4
 #: An offset whose least squares standard error exceeds this (px) is not used.
 SURE = 0.04
+#: The refining Gauss-Newton: forward differences over DIFF px, steps until one is under STEP_TOL px (SURE is
+#: 0.04 px), at most STEPS points.
+DIFF = 1e-3
+STEP_TOL = 1e-3
+STEPS = 30
 
 
 def affine_fit(z: np.ndarray, b: np.ndarray):
@@ -60,35 +65,68 @@ def _misfit(model, z, yx, axes, base, q):
     return zm + beta * (b - bm) - z, beta
 
 
-def _grid_costs(model, z, yx, axes, base, Q):
-    """:func:`_misfit`'s sum of squares at each trial ``Q`` ``(G, len(axes))``, all in one call of ``model``
-    (the trials' points stacked: a grid of hundreds of trials costs one evaluation, not hundreds)."""
+def _residuals(model, z, yx, axes, base, Q):
+    """:func:`_misfit`'s residuals at each trial ``Q`` ``(G, len(axes))``, ``(G, P)``, in one call of ``model``."""
     S = np.repeat(base[None].astype(np.float64), len(Q), axis=0)
     S[:, list(axes)] = Q
     b = model((yx[None] - S[:, None]).reshape(-1, 2)).reshape(len(Q), len(z))
     db, dz = b - b.mean(axis=1, keepdims=True), z - z.mean()
     var = (db**2).sum(axis=1)
     beta = np.clip((db * dz).sum(axis=1) / np.where(var > 0, var, 1.0), 0.0, BETA_MAX) * (var > 0)
-    return ((beta[:, None] * db - dz) ** 2).sum(axis=1)
+    return beta[:, None] * db - dz
+
+
+def _grid_costs(model, z, yx, axes, base, Q):
+    """:func:`_misfit`'s sum of squares at each trial ``Q`` ``(G, len(axes))``, all in one call of ``model``
+    (the trials' points stacked: a grid of hundreds of trials costs one evaluation, not hundreds)."""
+    return (_residuals(model, z, yx, axes, base, Q) ** 2).sum(axis=1)
+
+
+def _descend(model, z, yx, axes, s0, q, bound=None):
+    """The least squares offset from ``q`` (along ``axes``; within ``bound`` px of it if given): Gauss-Newton
+    steps, each point evaluated with its forward differences in one call of ``model`` (:func:`_residuals`), a
+    step that raises the misfit halved, until a step is under :data:`STEP_TOL` px.
+
+    Evaluated together rather than one point at a time (as Brent or SciPy's least squares do): a model's
+    cost is mostly its call, so a few calls of ``1 + k`` points replace about 20 calls of one.
+    """
+    k = len(axes)
+    lo, hi = (q - bound, q + bound) if bound is not None else (-np.inf, np.inf)
+    trial = np.vstack([np.zeros(k), DIFF * np.eye(k)])
+    best, step = None, None
+    for _ in range(STEPS):
+        R = _residuals(model, z, yx, axes, s0, q + trial)
+        cost = float((R[0] ** 2).sum())
+        if best is not None and cost > best[0]:
+            q, step = best[1] - step / 2, step / 2  # back to the last point, half the way
+            if np.abs(step).max() < STEP_TOL:
+                return best[1]
+            q = np.clip(q, lo, hi)
+            continue
+        J = (R[1:] - R[0]) / DIFF
+        A = J @ J.T
+        try:
+            step = -np.linalg.solve(A + 1e-12 * np.trace(A) * np.eye(k), J @ R[0])
+        except np.linalg.LinAlgError:
+            return q
+        best = (cost, q)
+        step = np.clip(q + step, lo, hi) - q
+        if np.abs(step).max() < STEP_TOL:
+            return q + step
+        q = q + step
+    return best[1]
 
 
 def _refine(model, z, yx, axes, s0):
-    """The offset near ``s0`` (bounded Brent within a grid step along one axis, least squares along two), then
-    again without the pixels it explains worst (beyond :data:`TRIM` robust deviations: pixels a large move
+    """The offset near ``s0`` (:func:`_descend`: along one axis within a grid step of it, along two free),
+    then again without the pixels it explains worst (beyond :data:`TRIM` robust deviations: pixels a large move
     has taken onto the object, say). Returns ``(misfit, offset, standard errors, beta)``."""
     keep = np.ones(len(z), bool)
     k = len(axes)
     q = s0[list(axes)].copy()
     for rnd in range(2):
         zk, yk = z[keep], yx[keep]
-        if k == 1:
-            res = optimize.minimize_scalar(lambda t, zk=zk, yk=yk: float((_misfit(model, zk, yk, axes, s0, [t])[0] ** 2).sum()),
-                                           bounds=(q[0] - GRID, q[0] + GRID), method="bounded",
-                                           options={"xatol": 1e-3})  # (SURE is 0.04 px: 1e-4 cost 20% more)
-            q = np.array([res.x])
-        else:
-            q = optimize.least_squares(lambda t, zk=zk, yk=yk: _misfit(model, zk, yk, axes, s0, t)[0], q,
-                                       x_scale=0.1, diff_step=1e-3).x
+        q = _descend(model, zk, yk, axes, s0, q, GRID if k == 1 else None)
         r, beta = _misfit(model, zk, yk, axes, s0, q)
         if rnd == 0:
             out = np.abs(r) > max(TRIM * 1.4826 * np.median(np.abs(r)), 1e-12)

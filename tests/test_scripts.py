@@ -218,6 +218,13 @@ def _paper_scale(t: Tiny):
         c for r in rows for c in r[2:]))
 
 
+@tiny("benchmarks/registration.py")
+def _registration(t: Tiny):
+    out, rows = t.run("--rigs", 1, "--resolution", 32)
+    assert [r[0] for r in table(out, "| rig | shake |")] == ["0", "mean"] and rows[0]["pattern_measured"] > 0
+    finite(str(rows[0]["seconds"]), str(rows[0]["pattern_rms"]))  # (at 32 px the solid photos show too little)
+
+
 @tiny("benchmarks/simulate_modes.py")
 def _simulate_modes(t: Tiny):
     out, _ = t.run("--frames", 30, "--resolution", 16, "--backdrop-res", 32, "--spp", 2)
