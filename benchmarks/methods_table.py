@@ -5,7 +5,7 @@ The same numbers as the report's methods page (``OUT/methods.html``), for docs a
     .venv/bin/envmatte sweep sweeps/methods.toml -o out/methods
     .venv/bin/python benchmarks/methods_table.py out/methods
 
-Several sweeps' rows together (``methods_table.py out/methods out/methods-chuang-gop``): a later sweep's
+Several sweeps' rows together (``methods_table.py out/methods out/methods-rerun``): a later sweep's
 successful run replaces an earlier sweep's run of the same scene, setting and seed (a row rerun after a
 fix).
 """

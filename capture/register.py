@@ -26,7 +26,7 @@ from skimage.transform import ProjectiveTransform
 
 from envmatte.acquisition import plan as plan_mod
 
-from .shift import GRID, GRID_SPAN, affine_fit, fit_shift, image_model, image_offset
+from .shift import GRID, GRID_SPAN, affine_fit, affine_residuals, fit_shift, image_model, image_offset
 
 #: Least share of the fitted pixels RANSAC must find on one plane for the background to be used.
 MIN_INLIERS = 0.2
@@ -217,13 +217,7 @@ def refine(pred: Predictor, z: np.ndarray, yx: np.ndarray, offsets: dict[int, np
         M = H0.copy()
         M.ravel()[:8] = q
         pred.H = ProjectiveTransform(M)
-        out = []
-        for j in photos:
-            b = pred(j, yx - moves[j], sigma)
-            A = np.column_stack([np.ones_like(b), b])
-            coef, *_ = np.linalg.lstsq(A, z[:, j], rcond=None)
-            out.append(A @ coef - z[:, j])
-        return np.concatenate(out)
+        return np.concatenate([affine_residuals(z[:, j], pred(j, yx - moves[j], sigma))[2] for j in photos])
 
     scale = np.abs(H0.ravel()[:8]) * 1e-3 + 1e-9
     fit = optimize.least_squares(resid, H0.ravel()[:8], x_scale=scale, diff_step=1e-6)

@@ -44,10 +44,20 @@ STEPS = 30
 
 
 def affine_fit(z: np.ndarray, b: np.ndarray):
-    """Least squares ``z ~ alpha + beta b``: ``(alpha, beta, residual sum of squares)``."""
-    A = np.column_stack([np.ones_like(b), b])
-    coef, *_ = np.linalg.lstsq(A, z, rcond=None)
-    return coef[0], coef[1], float(((A @ coef - z) ** 2).sum())
+    """Least squares ``z ~ alpha + beta b``: ``(alpha, beta, residual sum of squares)`` (``beta`` 0 for a
+    constant ``b``). In closed form: the fits ask for it tens of thousands of times per photo sequence."""
+    alpha, beta, r = affine_residuals(z, b)
+    return alpha, beta, float((r**2).sum())
+
+
+def affine_residuals(z: np.ndarray, b: np.ndarray):
+    """``(alpha, beta, alpha + beta b - z)`` of the least squares ``z ~ alpha + beta b``."""
+    bm, zm = b.mean(), z.mean()
+    db = b - bm
+    var = float((db**2).sum())
+    beta = float((db * (z - zm)).sum()) / var if var > 0 else 0.0
+    alpha = zm - beta * bm
+    return alpha, beta, alpha + beta * b - z
 
 
 def _misfit(model, z, yx, axes, base, q):
@@ -117,10 +127,11 @@ def _descend(model, z, yx, axes, s0, q, bound=None):
     return best[1]
 
 
-def _refine(model, z, yx, axes, s0):
+def _refine(model, z, yx, axes, s0, errors: bool = True):
     """The offset near ``s0`` (:func:`_descend`: along one axis within a grid step of it, along two free),
     then again without the pixels it explains worst (beyond :data:`TRIM` robust deviations: pixels a large move
-    has taken onto the object, say). Returns ``(misfit, offset, standard errors, beta)``."""
+    has taken onto the object, say). Returns ``(misfit, offset, standard errors (None without ``errors``),
+    beta)``."""
     keep = np.ones(len(z), bool)
     k = len(axes)
     q = s0[list(axes)].copy()
@@ -133,17 +144,19 @@ def _refine(model, z, yx, axes, s0):
             if not out.any():
                 break
             keep[keep] = ~out
-    # the standard errors from the residuals' derivatives (Gauss-Newton)
-    h = 0.01
-    J = np.column_stack([(_misfit(model, zk, yk, axes, s0, q + h * e)[0] - _misfit(model, zk, yk, axes, s0, q - h * e)[0])
-                         / (2 * h) for e in np.eye(k)])
     rss = float((r**2).sum())
+    s = s0.copy()
+    s[list(axes)] = q
+    if not errors:
+        return rss, s, None, beta
+    # the standard errors from the residuals' central differences (Gauss-Newton), in one call of the model
+    h = 0.01
+    R = _residuals(model, zk, yk, axes, s0, q + h * np.vstack([np.eye(k), -np.eye(k)]))
+    J = ((R[:k] - R[k:]) / (2 * h)).T
     try:
         sd = np.sqrt(np.abs(np.diag(np.linalg.inv(J.T @ J))) * rss / max(len(r) - k - 2, 1))
     except np.linalg.LinAlgError:
         sd = np.full(k, np.inf)
-    s = s0.copy()
-    s[list(axes)] = q
     return rss, s, sd, beta
 
 
@@ -179,7 +192,7 @@ def fit_shift(model, z: np.ndarray, yx: np.ndarray, axes: tuple[int, ...], start
     if len(starts) > 1:
         # the basins compared on the grid's sample of the pixels; the deepest then refined on them all
         few = np.linspace(0, len(z) - 1, min(len(z), GRID_PIXELS)).astype(int)
-        fits = [_refine(model, z[few], yx[few], axes, s) for s in starts]
+        fits = [_refine(model, z[few], yx[few], axes, s, errors=False) for s in starts]
         costs = np.array([f[0] for f in fits])
         i = int(np.argmin(costs))
         # another basin nearly as deep: a period of the slide, or nothing that moves
