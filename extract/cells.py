@@ -159,17 +159,36 @@ def pixel_cells(y, ri, rw, ci, cw, q: int, tables, n: int):
     ``cw``; segments are -1 on unused slots. ``y``: the diagonal frames in units of ``(C - F) / rho``, in the
     order of ``tables`` (:func:`frame_tables`).
     """
+    ro, rws, rlab, rmass = _lines(np.asarray(ri, np.int64), np.asarray(rw, np.float64), q)
+    co, cws, clab, cmass = _lines(np.asarray(ci, np.int64), np.asarray(cw, np.float64), q)
     rlab_out, clab_out = np.full(len(ri), -1, np.int8), np.full(len(ci), -1, np.int8)
-    rok, cok = (ri >= 0) & (rw > 0), (ci >= 0) & (cw > 0)
-    if rok.sum() < 2 or cok.sum() < 2:
+    if len(ro) < 2 or len(co) < 2:
         return rlab_out, clab_out, np.ones((q, q)), False
-    ro, co = np.flatnonzero(rok)[np.argsort(ri[rok])], np.flatnonzero(cok)[np.argsort(ci[cok])]
-    rws, cws = rw[ro] / rw[ro].sum(), cw[co] / cw[co].sum()
-    rlab, clab = segments(rws, q), segments(cws, q)
     X = design(ri[ro], rws, rlab, ci[co], cws, clab, q, tables, n)
-    s, used = fit_cells(y, X, np.bincount(rlab, rws, minlength=q), np.bincount(clab, cws, minlength=q))
+    s, used = fit_cells(y, X, rmass, cmass)
     rlab_out[ro], clab_out[co] = rlab, clab
     return rlab_out, clab_out, s, used
+
+
+@njit(cache=True, nogil=True)
+def _lines(index, weight, q):
+    """A pixel's used line slots in line order, their weights (summing to 1), :func:`segments` and the
+    segments' weights: compiled, one pixel's few lines in numpy were a third of the cells' refit."""
+    used = np.flatnonzero((index >= 0) & (weight > 0))
+    order = used[np.argsort(index[used], kind="mergesort")]
+    w = weight[order]
+    total = w.sum()
+    if total > 0:
+        w = w / total
+    lab = np.zeros(len(order), np.int64)
+    mass = np.zeros(q)
+    if not len(order):
+        return order, w, lab, mass
+    mid = (np.cumsum(w) - 0.5 * w) / w.sum()  # (segments' own arithmetic)
+    for i in range(len(order)):
+        lab[i] = min(max(int(mid[i] * q), 0), q - 1)
+        mass[lab[i]] += w[i]
+    return order, w, lab, mass
 
 
 def pair_ratios(row_cell: np.ndarray, col_cell: np.ndarray, ratio: np.ndarray) -> np.ndarray:

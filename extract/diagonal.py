@@ -66,15 +66,22 @@ LINES = {"row": lambda r, c, n: r, "col": lambda r, c, n: c, "diag": lambda r, c
          "anti": lambda r, c, n: r - c + n - 1}
 
 
-def frame_profiles(entries: list[dict], n: int):
-    """Every frequency frame: ``(frame positions, axes, profiles)``, a profile over the axis's lines."""
+def frame_profiles(entries: list[dict], n: int, only: tuple[str, ...] | None = None):
+    """Every frequency frame: ``(frame positions, axes, profiles)``, a profile over the axis's lines (None for
+    the frames of an axis not in ``only``, when given: the cells' refit reads the diagonal frames alone)."""
     idx = [i for i, e in enumerate(entries) if e.get("family") == "frequency"]
     axes = [entries[i]["axis"] for i in idx]
     if not {"diag", "anti"} & set(axes):
         msg = ("method 'qian-diagonal' needs diagonal frequency families (axis 'diag' or 'anti'); simulate with "
                "--method qian-diagonal")
         raise AcquisitionError(msg)
-    return np.array(idx), axes, _profiles([entries[i] for i in idx], n)
+    if only is None:
+        return np.array(idx), axes, _profiles([entries[i] for i in idx], n)
+    some = [j for j, a in enumerate(axes) if a in only]
+    profiles = [None] * len(idx)
+    for j, prof in zip(some, _profiles([entries[idx[j]] for j in some], n), strict=True):
+        profiles[j] = prof
+    return np.array(idx), axes, profiles
 
 
 def _profiles(freq: list[dict], n: int) -> list[np.ndarray]:
@@ -146,7 +153,7 @@ def extract_diagonal(acq, fg: np.ndarray, base, *, max_candidates: int, max_boxe
     instead (module docstring)."""
     check_refit(refit)
     n = int(acq.manifest["n"])
-    idx, axes, profiles = frame_profiles(acq.entries, n)
+    idx, axes, profiles = frame_profiles(acq.entries, n, None if refit == "texels" else ("diag", "anti"))
     diag = [j for j, a in enumerate(axes) if a in ("diag", "anti")]
     tables = frame_tables([axes[j] for j in diag], [profiles[j] for j in diag])
     amb = ambiguous(base)

@@ -315,7 +315,8 @@ QIAN_DIAGONAL = Method(
                 Parameter("base", QIAN_COHERENT.name, "the method whose row and column weights it starts from "
                           "(any with marginals: qian-coherent, qian (cheaper), dft, or a plug-in)", check=check_base)),
     plan=diagonal_plan,
-    needs=lambda acq: (check_families(acq, method="qian-diagonal"), frame_profiles(acq.entries, int(acq.manifest["n"]))),
+    needs=lambda acq: (check_families(acq, method="qian-diagonal"),
+                       frame_profiles(acq.entries, int(acq.manifest["n"]), only=())),  # (the check alone)
     extract=_diagonal,
     assumes="qian's marginals; a pixel's transport is its product with weight moved between q x q cells "
             "(refit = texels: a pixel whose rows and columns both split, any non-negative texel set on their "

@@ -22,6 +22,13 @@ def test_segments_split_the_weight_evenly_in_line_order():
     rng = np.random.default_rng(0)
     lab = cells.segments(rng.uniform(size=40), 4)
     assert np.all(np.diff(lab) >= 0) and set(lab.tolist()) == {0, 1, 2, 3}  # contiguous runs, every segment
+    # a pixel's slots (unused ones -1, lines out of order): the compiled bookkeeping sorts them, normalises
+    # their weights and cuts the same segments as segments() on the sorted lines
+    index = np.array([7, -1, 3, 12, 5, -1, 9])
+    weight = np.array([0.2, 0.0, 0.1, 0.0, 0.4, 0.3, 0.3])
+    order, w, lab, mass = cells._lines(index, weight, 2)
+    assert order.tolist() == [2, 4, 0, 6] and np.allclose(w, [0.1, 0.4, 0.2, 0.3])
+    assert lab.tolist() == cells.segments(w, 2).tolist() == [0, 0, 1, 1] and np.allclose(mass, [0.5, 0.5])
 
 
 def test_proportional_fit_meets_both_marginals_and_keeps_zeros():

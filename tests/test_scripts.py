@@ -145,6 +145,11 @@ def _compare_results(t: Tiny):
     assert code == 1 and "row 1 " in out and out.strip().endswith(": 1 differ")
 
 
+@tiny("benchmarks/diagonal_overhead.py")
+def _diagonal_overhead(t: Tiny):
+    out, ratios = t.run("--resolution", 16, "--n", 32, "--spp", 2, "--repeats", 1)
+    assert len(ratios) == 1 and ratios[0] > 0 and out.splitlines()[-1].startswith("median ratio")
+
 @tiny("benchmarks/dgs_kernel.py")
 def _dgs_kernel(t: Tiny):
     out, _ = t.run("--repeats", 4)
@@ -220,9 +225,9 @@ def _paper_scale(t: Tiny):
 
 @tiny("benchmarks/registration.py")
 def _registration(t: Tiny):
-    out, rows = t.run("--rigs", 1, "--resolution", 32)
+    out, rows = t.run("--rigs", 1, "--resolution", 32)  # (at 32 px the solid photos show too little: NaN)
     assert [r[0] for r in table(out, "| rig | shake |")] == ["0", "mean"] and rows[0]["pattern_measured"] > 0
-    finite(str(rows[0]["seconds"]), str(rows[0]["pattern_rms"]))  # (at 32 px the solid photos show too little)
+    assert finite(str(rows[0]["seconds"]), str(rows[0]["pattern_rms"]))
 
 
 @tiny("benchmarks/simulate_modes.py")
