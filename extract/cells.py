@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy.optimize import nnls
 
 #: Segments per axis (``q``): 4 measured best of 3, 4 and 6 on the pie pan and the goblet on the pan.
 CELLS = 4
@@ -124,7 +123,8 @@ def _ipf(M, row_sums, col_sums, sweeps):
     return M
 
 
-def _bic(rss: float, frames: int, params: int) -> float:
+@njit(cache=True, nogil=True)
+def _bic(rss, frames, params):
     return frames * np.log(max(rss, 1e-300) / frames) + params * np.log(frames)
 
 
@@ -133,23 +133,123 @@ def fit_cells(y: np.ndarray, X: np.ndarray, row_mass: np.ndarray, col_mass: np.n
 
     ``row_mass``, ``col_mass``: the segments' weights (``W_row(R_a)``, ``W_col(C_b)``, each summing to 1).
     Returns ``s = 1`` where the cells are empty or the Bayesian information criterion prefers the product.
+    The masses by non-negative least squares with the marginals as heavily weighted equations
+    (:func:`_nnls`), made exact by :func:`proportional_fit`.
     """
+    s, used = _fit_cells(np.asarray(y, np.float64), np.asarray(X, np.float64), np.asarray(row_mass, np.float64),
+                         np.asarray(col_mass, np.float64))
+    return s, bool(used)
+
+
+@njit(cache=True, nogil=True)
+def _fit_cells(y, X, row_mass, col_mass):
+    # (compiled with its NNLS: SciPy's nnls and the numpy around it were a third of the cells' refit)
     q = len(row_mass)
-    P = np.outer(row_mass, col_mass)
-    ones = (P > 0).astype(float)
-    E = np.zeros((2 * q, q * q))
+    m = len(y)
+    A = np.zeros((m + 2 * q, q * q))
+    b = np.zeros(m + 2 * q)
+    A[:m] = X
+    b[:m] = y
     for a in range(q):
-        E[a, a * q:(a + 1) * q] = 1.0
-        E[q + a, a::q] = 1.0
-    A = np.vstack([X, _MARGINAL_WEIGHT * E])
-    b = np.concatenate([y, _MARGINAL_WEIGHT * np.concatenate([row_mass, col_mass])])
-    M, _ = nnls(A, b, maxiter=50 * q * q)
-    M = proportional_fit(M.reshape(q, q), row_mass, col_mass)
-    rss_cells = float(((X @ M.ravel() - y) ** 2).sum())
-    rss_product = float(((X @ P.ravel() - y) ** 2).sum())
-    if _bic(rss_cells, len(y), (q - 1) ** 2) >= _bic(rss_product, len(y), 0):
-        return ones, False
-    return np.where(P > 0, M / np.maximum(P, 1e-300), 0.0), True
+        for c in range(q):
+            A[m + a, a * q + c] = _MARGINAL_WEIGHT
+            A[m + q + a, c * q + a] = _MARGINAL_WEIGHT
+        b[m + a] = _MARGINAL_WEIGHT * row_mass[a]
+        b[m + q + a] = _MARGINAL_WEIGHT * col_mass[a]
+    M = _ipf(_nnls(A, b, 50 * q * q).reshape(q, q), row_mass, col_mass, 100)
+    P = np.outer(row_mass, col_mass)
+    rss_cells = ((X @ M.ravel() - y) ** 2).sum()
+    rss_product = ((X @ P.ravel() - y) ** 2).sum()
+    if _bic(rss_cells, m, (q - 1) ** 2) >= _bic(rss_product, m, 0):
+        return (P > 0).astype(np.float64), False
+    out = np.zeros((q, q))
+    for a in range(q):
+        for c in range(q):
+            if P[a, c] > 0:
+                out[a, c] = M[a, c] / max(P[a, c], 1e-300)
+    return out, True
+
+
+@njit(cache=True, nogil=True)
+def _nnls(A, b, max_iter):
+    """``argmin ||A x - b||, x >= 0``: Lawson & Hanson's active set (algorithm 23.10, 1974) with each passive
+    set's least squares from the normal equations (``A^T A`` of 16 columns: LAPACK's SVD per set cost three
+    times SciPy's whole fit), the tolerance SciPy's (``max(m, n) ||A||_1 eps``)."""
+    m, n = A.shape
+    G, g = A.T @ A, A.T @ b
+    x = np.zeros(n)
+    passive = np.zeros(n, np.bool_)
+    tol = max(m, n) * np.abs(A).sum(axis=0).max() * 2.220446049250313e-16
+    w = g - G @ x
+    skip = np.zeros(n, np.bool_)
+    for _ in range(max_iter):
+        j, best = -1, tol
+        for c in range(n):
+            if not passive[c] and not skip[c] and w[c] > best:
+                j, best = c, w[c]
+        if j < 0:
+            break
+        passive[j] = True
+        first = True
+        while True:
+            cols = np.flatnonzero(passive)
+            z = np.zeros(n)
+            zp, ok = _spd_solve(G, g, cols)
+            if not ok:  # (only the column just added can make the set dependent: it stays out until one enters)
+                passive[j], skip[j] = False, True
+                break
+            if first:
+                skip[:] = False
+                first = False
+            z[cols] = zp
+            if np.all(z[cols] > 0):
+                x = z
+                break
+            alpha = 1.0
+            for c in cols:
+                if z[c] <= 0 and x[c] - z[c] > 0:
+                    alpha = min(alpha, x[c] / (x[c] - z[c]))
+            x = x + alpha * (z - x)
+            for c in cols:
+                if x[c] <= tol:
+                    x[c] = 0.0
+                    passive[c] = False
+            if not passive.any():
+                break
+        w = g - G @ x
+    return x
+
+
+@njit(cache=True, nogil=True)
+def _spd_solve(G, g, cols):
+    """``G[cols, cols] z = g[cols]`` by Cholesky; ``ok`` False where a pivot falls below ``1e-12`` of its
+    diagonal entry (the columns are numerically dependent: SciPy's QR then gave the least-norm solution)."""
+    k = len(cols)
+    L = np.zeros((k, k))
+    for a in range(k):
+        for c in range(a + 1):
+            acc = G[cols[a], cols[c]]
+            for d in range(c):
+                acc -= L[a, d] * L[c, d]
+            if a == c:
+                if acc <= 1e-12 * G[cols[a], cols[a]] or acc <= 0.0:
+                    return np.zeros(k), False
+                L[a, a] = np.sqrt(acc)
+            else:
+                L[a, c] = acc / L[c, c]
+    u = np.zeros(k)
+    for a in range(k):
+        acc = g[cols[a]]
+        for d in range(a):
+            acc -= L[a, d] * u[d]
+        u[a] = acc / L[a, a]
+    z = np.zeros(k)
+    for a in range(k - 1, -1, -1):
+        acc = u[a]
+        for d in range(a + 1, k):
+            acc -= L[d, a] * z[d]
+        z[a] = acc / L[a, a]
+    return z, True
 
 
 def pixel_cells(y, ri, rw, ci, cw, q: int, tables, n: int):

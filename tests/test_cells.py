@@ -191,3 +191,23 @@ def test_design_is_each_cells_mean_pattern_texel_by_texel(axis):
                 w = np.outer(np.where(rlab == a, rw, 0), np.where(clab == b, cw, 0))
                 ref = sum(w[i, k] * prof[line(rows[i], cols[k])] for i in range(6) for k in range(5)) / w.sum()
                 assert X[j, a * q + b] == pytest.approx(ref, rel=1e-12)
+
+
+def test_compiled_nnls_reaches_scipys_residual():
+    """The cells' compiled NNLS against SciPy's (the reference): random problems with the marginals' heavy
+    rows (1e3, as fit_cells weights them), a third with a column that is the sum of two others (rank
+    deficient: the normal equations' Cholesky meets a zero pivot there); the same residual, non-negative."""
+    from scipy.optimize import nnls
+
+    rng = np.random.default_rng(0)
+    for t in range(60):
+        m = int(rng.integers(20, 110))
+        A = rng.normal(size=(m + 8, 16))
+        A[m:] = 1e3 * (rng.random((8, 16)) < 0.3)
+        if t % 3 == 0:
+            A[:, 5] = A[:, 3] + A[:, 4]
+        b = rng.normal(size=m + 8)
+        x = cells._nnls(A, b, 800)
+        assert x.min() >= 0
+        ref = np.linalg.norm(A @ nnls(A, b, maxiter=800)[0] - b)
+        assert np.linalg.norm(A @ x - b) <= ref * (1 + 1e-9) + 1e-12
