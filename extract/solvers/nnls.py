@@ -69,12 +69,16 @@ def _forward(L, s, g, cols, u, start):
 
 @njit(nogil=True, cache=True, fastmath=True)
 def _back(L, s, u, z):
-    """``z[:s]`` of ``L^T z = u``: with :func:`_forward`, ``z = G[P, P]^-1 g[P]``."""
+    """``z[:s]`` of ``L^T z = u``: with :func:`_forward`, ``z = G[P, P]^-1 g[P]``. (By rows of ``L``, which
+    are contiguous: ``L^T``'s columns.)"""
+    for a in range(s):
+        z[a] = u[a]
     for a in range(s - 1, -1, -1):
-        acc = u[a]
-        for b in range(a + 1, s):
-            acc -= L[b, a] * z[b]
-        z[a] = acc / L[a, a]
+        za = z[a] / L[a, a]
+        z[a] = za
+        row = L[a]
+        for b in range(a):
+            z[b] -= row[b] * za
 
 
 @njit(nogil=True, cache=True, fastmath=True)
@@ -87,6 +91,29 @@ def _refactor(L, s, G, cols, first):
         if _chol_append(L, kept, G, cols, cols[a]):
             kept += 1
     return kept
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def _delete(L, s, cols, a):
+    """Column ``cols[a]`` out of the passive set and its Cholesky factor ``L[:s, :s]``; returns ``s - 1``.
+
+    The factor's rows after ``a`` move up one, which leaves them one entry past the diagonal; Givens
+    rotations of neighbouring columns (orthogonal: ``L L^T`` unchanged) zero those entries again. ``O((s -
+    a) s)``, against ``O((s - a) s^2)`` for re-appending the columns after ``a`` (Golub & Van Loan,
+    "Matrix Computations", section 6.5)."""
+    for i in range(a, s - 1):
+        cols[i] = cols[i + 1]
+        for j in range(i + 2):
+            L[i, j] = L[i + 1, j]
+    for j in range(a, s - 1):
+        x, y = L[j, j], L[j, j + 1]
+        r = np.sqrt(x * x + y * y)
+        c, sn = x / r, y / r
+        for i in range(j, s - 1):
+            lj, lk = L[i, j], L[i, j + 1]
+            L[i, j] = c * lj + sn * lk
+            L[i, j + 1] = c * lk - sn * lj
+    return s - 1
 
 
 @njit(nogil=True, cache=True, fastmath=True)
@@ -104,27 +131,15 @@ def _feasible(G, g, v, cols, s, L, u, z, passive):
             for a in range(s):
                 v[cols[a]] = z[a]
             return s
-        kept, first = 0, s
-        for a in range(s):
+        first = s
+        for a in range(s - 1, -1, -1):  # (from the last: a deletion moves only the positions after it)
             c = cols[a]
             v[c] += alpha * (z[a] - v[c])
             if v[c] <= 0.0 or (z[a] <= 0.0 and v[c] <= 1e-12 * abs(z[a])):
                 v[c] = 0.0
                 passive[c] = False
-                first = min(first, a)
-            else:
-                cols[kept] = c
-                kept += 1
-        before = cols[:kept].copy()
-        s = _refactor(L, kept, G, cols, first)
-        if s < kept:  # (the refactorisation dropped a numerically dependent column)
-            for c in before:
-                passive[c] = False
-            for a in range(s):
-                passive[cols[a]] = True
-            for c in before:
-                if not passive[c]:
-                    v[c] = 0.0
+                s = _delete(L, s, cols, a)
+                first = a
         _forward(L, s, g, cols, u, first)
         _back(L, s, u, z)
     return s
@@ -252,21 +267,11 @@ def _extras(G, g, w, v, cols, s, L, u, z, passive, skip, tol_r):
         # with them, all of them (alone, its coefficient is positive: the step makes progress)
         everyone = bad == s
         bad = first if everyone else bad
-        kept = first
-        for a in range(first, s):
-            if z[a] > 0.0 and not everyone:
-                cols[kept] = cols[a]
-                kept += 1
-            else:
+        for a in range(s - 1, first - 1, -1):
+            if z[a] <= 0.0 or everyone:
                 passive[cols[a]] = False
                 skip[cols[a]] = True
-        before = cols[bad:kept].copy()
-        s = _refactor(L, kept, G, cols, bad)
-        if s < kept:  # (the refactorisation dropped a numerically dependent column)
-            for c in before:
-                passive[c] = False
-            for a in range(bad, s):
-                passive[cols[a]] = True
+                s = _delete(L, s, cols, a)
         _forward(L, s, g, cols, u, bad)
         _back(L, s, u, z)
 
