@@ -108,7 +108,7 @@ def _capture(name: str, args) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("methods", nargs="*", default=list(DEFAULT), help="registry names (default: qian dft)")
+    ap.add_argument("methods", nargs="*", default=list(DEFAULT), help=f"registry names (default: {' '.join(DEFAULT)})")
     ap.add_argument("--scene", default="goblet")
     ap.add_argument("--resolution", type=int, default=512)
     ap.add_argument("--n", type=int, default=1024)
