@@ -22,9 +22,10 @@ its distance from the neighbours' median centre, ``s`` a cell of the coarsest gr
 The support is found coarse to fine over the whole monitor (the paper's footprints lie near the pixel; ours
 may lie anywhere): the images' means over a ``G0 x G0`` grid of cells first; then at each finer grid the
 children of the ``beam`` heaviest cells and one cell around them, down to single texels. Each fit is one
-non-negative least-squares problem (SciPy's NNLS, the sum held by a heavily weighted row). The matte is each
-pixel's heaviest ``max_boxes`` texels as one-texel boxes (:mod:`extract.boxes`). Names: ``K`` images, ``z``
-normalised signal, ``W`` footprint, ``q`` texel, ``G`` cells per side of a level.
+non-negative least-squares problem (the compiled NNLS of its Gram matrix, the sum held by a heavily
+weighted row). The matte is each pixel's heaviest ``max_boxes`` texels as one-texel boxes
+(:mod:`extract.boxes`). Names: ``K`` images, ``z`` normalised signal, ``W`` footprint, ``q`` texel, ``G``
+cells per side of a level.
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import nnls
 
 from envmatte.acquisition import plan as plan_mod
 from envmatte.errors import AcquisitionError
@@ -41,6 +41,7 @@ from envmatte.registry import Parameter
 from . import mask as mask_mod
 from .matte import EnvironmentMatte
 from .params import check_fraction, check_positive
+from .solvers import nnls
 from .stream import ambient_frames, stream_pixels
 
 #: The frame family of the natural backdrops.
@@ -168,12 +169,20 @@ def simplex_fit(A: np.ndarray, z: np.ndarray, lam: np.ndarray) -> tuple[np.ndarr
     Notes
     -----
     The MAP estimate of the module docstring: NNLS of ``[A; diag(sqrt(lam)); SUM_ROW 1'] W = [z; 0; SUM_ROW]``,
-    then ``W / sum W`` (the heavy row leaves ``sum W`` within ~1e-6 of 1; the division makes it exact).
+    then ``W / sum W`` (the heavy row leaves ``sum W`` within ~1e-6 of 1; the division makes it exact). Solved
+    from its Gram matrix ``A'A + diag(lam) + SUM_ROW^2 11'`` by the compiled NNLS
+    (:func:`extract.solvers.nnls.nnls_gram`): the prior makes the problem strictly convex, so its minimiser
+    is unique and any active-set path reaches it (SciPy's NNLS of the stacked rows, the same minimiser, took
+    three quarters of the extraction: docs/methods/wexler.md#run-time).
     """
     K, s = A.shape
-    M = np.vstack([A, np.diag(np.sqrt(np.broadcast_to(lam, (s,)))), np.full((1, s), SUM_ROW)])
-    y = np.concatenate([z, np.zeros(s), [SUM_ROW]])
-    W, _ = nnls(M, y, maxiter=50 * s)
+    G = A.T @ A
+    G[np.diag_indices(s)] += lam
+    G += SUM_ROW**2
+    g = A.T @ z + SUM_ROW**2
+    W = np.empty(s)
+    # every column allowed, up to all of them passive (the prior's rows give full rank), no warm start
+    nnls.nnls_gram(G, g, float(z @ z) + SUM_ROW**2, np.ones(s, np.bool_), W, s, s, 50 * s)
     total = W.sum()
     W = W / total if total > 0 else np.full(s, 1.0 / s)
     zz = float(z @ z)
