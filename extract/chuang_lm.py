@@ -147,19 +147,24 @@ def _damped_step(A, g, damp, step) -> bool:
 
 @njit(cache=True, nogil=True)
 def _normal(J, r, A, g) -> None:
-    """``A = J^T J`` and ``g = J^T r`` (loops: small, and quick to compile)."""
+    """``A = J^T J`` and ``g = J^T r`` (loops: small, and quick to compile). By rows of ``J``, which are
+    contiguous; each sum still runs over the rows in order, so the result is the column-wise loop's to the
+    bit."""
     F, n = J.shape
     for a in range(n):
-        v = 0.0
-        for i in range(F):
-            v += J[i, a] * r[i]
-        g[a] = v
+        g[a] = 0.0
         for b in range(a + 1):
-            v = 0.0
-            for i in range(F):
-                v += J[i, a] * J[i, b]
-            A[a, b] = v
-            A[b, a] = v
+            A[a, b] = 0.0
+    for i in range(F):
+        ri = r[i]
+        for a in range(n):
+            Jia = J[i, a]
+            g[a] += Jia * ri
+            for b in range(a + 1):
+                A[a, b] += Jia * J[i, b]
+    for a in range(n):
+        for b in range(a):
+            A[b, a] = A[a, b]
 
 
 @njit(cache=True, nogil=True)
@@ -200,7 +205,9 @@ def levenberg_marquardt(kind, x0, lo, hi, G, u, s, w, z, min_std, max_nfev, ftol
         for a in range(n):
             for b in range(n):
                 quad += dx[a] * A[a, b] * dx[b]
-        _evaluate(kind, xt, G, u, s, w, z, min_std, rt, Jt, False)
+        # the trial's Jacobian too: an accepted trial then needs no second evaluation (the exponentials are
+        # most of an evaluation's cost, and most trials are accepted)
+        _evaluate(kind, xt, G, u, s, w, z, min_std, rt, Jt, True)
         nfev += 1
         ct = 0.0
         for i in range(F):
@@ -214,7 +221,8 @@ def levenberg_marquardt(kind, x0, lo, hi, G, u, s, w, z, min_std, max_nfev, ftol
             cost = ct
             for k in range(n):
                 x[k] = xt[k]
-            _evaluate(kind, x, G, u, s, w, z, min_std, r, J, True)
+            r, rt = rt, r
+            J, Jt = Jt, J
             _normal(J, r, A, gvec)
             # Nielsen's update: less damping the better the model predicted the fall
             lam *= max(1.0 / SHRINK, 1.0 - (2.0 * ratio - 1.0) ** 3) if ratio > 0 else 1.0
