@@ -16,6 +16,7 @@ Gaussian-weighted mean of the background, as the paper composites.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from envmatte.acquisition import backdrops
 from envmatte.acquisition.plan import make_sweep_plan
@@ -105,34 +106,82 @@ def gaussian_boxes(params: np.ndarray, n: int, R: int):
     A fitted ``Sigma`` is positive (a Cholesky factor whose diagonal is at least ``MIN_STD``), but a long
     off-diagonal factor makes it a needle whose narrow variance rounds to zero or below: the variances are
     taken no narrower than ``MIN_STD`` (the fit's own floor) along any direction, and the density from the
-    eigenvectors, not from ``inv(Sigma)`` (singular there: the extraction stopped; or NaN weights)."""
-    idx, wts = [], []
-    for a, mr, mc, srr, src, scc in params:
-        lam, V = np.linalg.eigh(np.array([[srr, src], [src, scc]]))
-        lam = np.maximum(lam, MIN_STD**2)
-        f = int(2 ** np.floor(np.log2(max(1.0, np.sqrt(lam[0])))))
-        hr, hc = 3 * np.sqrt(srr), 3 * np.sqrt(scc)
-        while (2 * hr / f + 2) * (2 * hc / f + 2) > MAX_CELLS:
-            f *= 2
-        r0s = np.arange(np.floor((mr - hr) / f), np.floor((mr + hr) / f) + 1) * f
-        c0s = np.arange(np.floor((mc - hc) / f), np.floor((mc + hc) / f) + 1) * f
-        R0, C0 = np.meshgrid(r0s, c0s, indexing="ij")
-        d = np.stack([R0 + (f - 1) / 2 - mr, C0 + (f - 1) / 2 - mc], axis=-1)
-        q = ((d @ V) ** 2 / lam).sum(axis=-1)
-        mass = np.exp(-q / 2) * f * f
-        R1, C1 = np.minimum(R0 + f, n), np.minimum(C0 + f, n)
-        R0, C0 = np.maximum(R0, 0), np.maximum(C0, 0)
-        ok = (R1 > R0) & (C1 > C0)  # cells off the monitor: rho counts the monitor's light only
-        total = np.exp(-q / 2).sum() * f * f
-        idx.append(np.stack([R0, R1, C0, C1], axis=-1)[ok])
-        wts.append(a * mass[ok] / max(total, 1e-300))
-    idx, wts = np.concatenate(idx), np.concatenate(wts)
-    keep = np.argsort(-wts)[:R]
+    eigenvectors, not from ``inv(Sigma)`` (singular there: the extraction stopped; or NaN weights). Compiled
+    (:func:`_boxes`): in numpy, a pixel's few small arrays cost 1.5 ms, a sixth of the extraction.
+    """
+    idx, wts = _boxes(np.ascontiguousarray(params, np.float64), int(n), int(R), MIN_STD**2, MAX_CELLS)
     out_i = np.full((R, 4), -1, np.int32)
     out_w = np.zeros(R, np.float32)
-    out_i[:len(keep)] = idx[keep]
-    out_w[:len(keep)] = wts[keep] / max(wts[keep].sum(), 1e-300)
+    out_i[:len(idx)] = idx
+    out_w[:len(wts)] = wts
     return out_i, out_w
+
+
+@njit(cache=True, nogil=True)
+def _eigen(srr, src, scc):
+    """Eigenvalues (ascending) and unit eigenvectors of ``[[srr, src], [src, scc]]``, in closed form (the
+    smaller eigenvalue as the determinant over the larger: no cancellation for a needle)."""
+    half, diff = 0.5 * (srr + scc), 0.5 * (srr - scc)
+    big = half + np.sqrt(diff * diff + src * src)
+    small = (srr * scc - src * src) / big if big > 0.0 else half - np.sqrt(diff * diff + src * src)
+    vecs = np.empty((2, 2))
+    for k, lam in enumerate((small, big)):
+        # (src, lam - srr) and (lam - scc, src) both solve (Sigma - lam) v = 0: the longer, for rounding
+        v0, v1, w0, w1 = src, lam - srr, lam - scc, src
+        if w0 * w0 + w1 * w1 > v0 * v0 + v1 * v1:
+            v0, v1 = w0, w1
+        norm = np.sqrt(v0 * v0 + v1 * v1)
+        if norm == 0.0:  # Sigma = lam I: the axes
+            v0, v1, norm = (1.0, 0.0, 1.0) if k == 0 else (0.0, 1.0, 1.0)
+        vecs[k, 0], vecs[k, 1] = v0 / norm, v1 / norm
+    return small, big, vecs
+
+
+@njit(cache=True, nogil=True)
+def _boxes(params, n, R, floor, max_cells):
+    """:func:`gaussian_boxes`' cells: ``(at most R, 4)`` boxes and their weights, strongest first."""
+    G = len(params)
+    fs, spans = np.empty(G, np.int64), np.empty((G, 4), np.int64)
+    lams, vecs = np.empty((G, 2)), np.empty((G, 2, 2))
+    total = 0
+    for g in range(G):
+        mr, mc, srr, scc = params[g, 1], params[g, 2], params[g, 3], params[g, 5]
+        small, big, V = _eigen(srr, params[g, 4], scc)
+        lams[g, 0], lams[g, 1], vecs[g] = max(small, floor), max(big, floor), V
+        f = int(2.0 ** np.floor(np.log2(max(1.0, np.sqrt(lams[g, 0])))))
+        hr, hc = 3.0 * np.sqrt(srr), 3.0 * np.sqrt(scc)
+        while (2.0 * hr / f + 2.0) * (2.0 * hc / f + 2.0) > max_cells:
+            f *= 2
+        fs[g] = f
+        spans[g, 0], spans[g, 1] = int(np.floor((mr - hr) / f)), int(np.floor((mr + hr) / f)) + 1
+        spans[g, 2], spans[g, 3] = int(np.floor((mc - hc) / f)), int(np.floor((mc + hc) / f)) + 1
+        total += max(spans[g, 1] - spans[g, 0], 0) * max(spans[g, 3] - spans[g, 2], 0)
+    idx, wts = np.empty((total, 4), np.int64), np.empty(total)
+    count = 0
+    for g in range(G):
+        a, mr, mc, f = params[g, 0], params[g, 1], params[g, 2], fs[g]
+        v00, v01, v10, v11 = vecs[g, 0, 0], vecs[g, 0, 1], vecs[g, 1, 0], vecs[g, 1, 1]
+        mass, start = 0.0, count
+        for i in range(spans[g, 0], spans[g, 1]):
+            r0 = i * f
+            dr = r0 + (f - 1) / 2.0 - mr
+            for j in range(spans[g, 2], spans[g, 3]):
+                c0 = j * f
+                dc = c0 + (f - 1) / 2.0 - mc
+                p0, p1 = dr * v00 + dc * v01, dr * v10 + dc * v11
+                e = np.exp(-(p0 * p0 / lams[g, 0] + p1 * p1 / lams[g, 1]) / 2.0)
+                mass += e
+                r1, c1 = min(r0 + f, n), min(c0 + f, n)
+                if r1 > max(r0, 0) and c1 > max(c0, 0):  # cells off the monitor: rho counts its light only
+                    idx[count, 0], idx[count, 1], idx[count, 2], idx[count, 3] = max(r0, 0), r1, max(c0, 0), c1
+                    wts[count] = e
+                    count += 1
+        scale = a / max(mass, 1e-300)
+        for k in range(start, count):
+            wts[k] *= scale
+    keep = np.argsort(-wts[:count], kind="mergesort")[:R]
+    kept = wts[keep]
+    return idx[keep], kept / max(kept.sum(), 1e-300)
 
 
 def extract_gaussians(acq, fg: np.ndarray, *, max_gaussians: int, second: float, floor: float, max_boxes: int,

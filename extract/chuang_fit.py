@@ -18,12 +18,11 @@ Names: ``a`` weights, ``mu`` centres ``(row, col)`` in texels, ``Sigma`` covaria
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 from scipy.optimize import nnls
 
 from .chuang_lm import levenberg_marquardt
+from .chuang_pairs import pair_candidates, responses
 
 #: (The lobes' fit has no directions.)
 _NO_U = np.zeros((0, 2))
@@ -226,35 +225,21 @@ def candidates(lobes: dict, w: float) -> list[np.ndarray]:
     (within half a texel) are proposed once.
     """
     dirs = [d for d in lobes if len(lobes[d])]
-    out: list[np.ndarray] = []
-    for di, dj in itertools.combinations(dirs, 2):
-        U = np.array([di, dj])
-        if abs(np.linalg.det(U)) < 0.5:
-            continue
-        for p, q in itertools.product(lobes[di], lobes[dj]):
-            mu = np.linalg.solve(U, [p[1], q[1]])
-            rows = [[d[0] ** 2, 2 * d[0] * d[1], d[1] ** 2] for d in (di, dj)]
-            rhs = [p[2] - w**2, q[2] - w**2]
-            for dk in dirs:
-                if dk in (di, dj):
-                    continue
-                mk = np.dot(dk, mu)
-                near = lobes[dk][np.argmin(np.abs(lobes[dk][:, 1] - mk))]
-                if abs(near[1] - mk) <= 2 * np.sqrt(near[2]):
-                    rows.append([dk[0] ** 2, 2 * dk[0] * dk[1], dk[1] ** 2])
-                    rhs.append(near[2] - w**2)
-            srr, src, scc = np.linalg.lstsq(np.array(rows), np.maximum(rhs, MIN_STD**2), rcond=None)[0]
-            S = nearest_pd(np.array([[srr, src], [src, scc]]))
-            if all(np.hypot(*(c[1:3] - mu)) > 0.5 for c in out):
-                out.append(np.array([1.0, mu[0], mu[1], S[0, 0], S[0, 1], S[1, 1]]))
-    return out
+    if not dirs:
+        return []
+    # compiled (extract/chuang_pairs.py): numpy's per-call overhead on the 2 x 2 and 3 x 3 systems was a
+    # quarter of the extraction
+    first = np.cumsum([0] + [len(lobes[d]) for d in dirs])
+    out = pair_candidates(np.array(dirs, dtype=float), np.concatenate([lobes[d] for d in dirs]).astype(float),
+                          first, float(w), MIN_STD)
+    return list(out)
 
 
 def match(cands: list[np.ndarray], z: np.ndarray, u: np.ndarray, s: np.ndarray, w: float, m: int) -> np.ndarray:
     """The candidates every frame confirms: one non-negative least-squares fit of all their responses to ``z``
     (a pairing the other sweeps do not see gets no weight); the ``m`` strongest of those holding at least
     ``KEEP`` of the weight, weights renormalised, strongest first."""
-    Phi = np.stack([response(c[None], u, s, w) for c in cands], axis=1)
+    Phi = responses(np.array(cands), np.ascontiguousarray(u, np.float64), s, float(w))
     a = nnls(Phi, z, maxiter=50 * len(cands))[0]
     order = [i for i in np.argsort(-a) if a[i] > KEEP * max(a.sum(), 1e-300)][:m]
     out = np.array([cands[i] for i in order]).reshape(-1, 6)
