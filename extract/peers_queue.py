@@ -20,6 +20,9 @@ top of the queue, so a capture takes a few tens of rounds (``simulate.adaptive.M
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
 from envmatte.acquisition.plan import HAAR_BUDGET, haar_images, make_haar_plan
@@ -117,6 +120,32 @@ def next_wavelets(cand: dict, count: int) -> list[tuple]:
     return rank[:max(0, count)]
 
 
+#: The last capture's object mask, and what it was computed from: every round of a capture has the first
+#: round's stripes and references, so their mask is the same (recomputed each round, it read every frame
+#: again: 10 s of a 256 x 256 capture's 65, cProfile of ``envmatte simulate sphere --method peers``).
+#: (One ``(key, mask)`` tuple, replaced whole: captures in threads never read another's half-written entry.)
+_MASK: list = [(None, None)]
+
+
+def _mask(acq) -> np.ndarray:
+    """:func:`extract.stream.compute_mask` once per capture: the key is the acquisition's path, when and how
+    it was made (its references' modification time, its provenance) and its calibration frames' entries (the
+    stripes, black and solid frames and their references), so another acquisition at the same path is not
+    given this one's mask."""
+    calib = [e for e in acq.entries if e.get("family") in ("stripes", "black", "solid")]
+    ref = Path(acq.path) / "reference.zarr"
+    # (the references' modification time: a round's rewrite copies them with it, a new acquisition writes
+    # them anew)
+    made = ref.stat().st_mtime_ns if ref.exists() else None
+    key = json.dumps([str(Path(acq.path).resolve()), made, acq.manifest.get("provenance"), calib,
+                      acq.manifest.get("reference")], sort_keys=True, default=str)
+    last_key, mask = _MASK[0]
+    if last_key != key:
+        mask = compute_mask(acq)
+        _MASK[0] = (key, mask)
+    return mask
+
+
 def refine(acq) -> list[dict]:
     """The next round: the top of the importance queue, as frame entries (empty: the budget is spent, or
     no recorded wavelet is important enough to have a child left)."""
@@ -127,7 +156,7 @@ def refine(acq) -> list[dict]:
     if left <= 0:
         return []
     waves = haar_frames(acq.entries)
-    fg = compute_mask(acq)
+    fg = _mask(acq)
     imp = importance(acq, waves, fg, float(plan.get("s", 1.0)))
     cand = candidates(imp, float(plan.get("threshold", 0.02)), n)
     first = len(acq.entries) - len(waves) + len(KINDS)  # the calibration and the first round's three

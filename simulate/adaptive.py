@@ -15,7 +15,7 @@ from pathlib import Path
 from envmatte.acquisition.store import open_acquisition
 from envmatte.errors import AcquisitionError
 
-from .extend import extend
+from .extend import extend, transport_mode
 from .pipeline import simulate
 
 #: Rounds an adaptive capture may take at most (one per wavelet level, say).
@@ -43,9 +43,12 @@ def capture(scene, out: str | os.PathLike, plan, *, method: str | None = None, r
         raise AcquisitionError(msg)
     path = simulate(scene, out, mode=mode, overwrite=overwrite, progress=progress, reuse=reuse, plan=plan,
                     method=method)
+    mode = None  # (made at the first round, then kept: its operators are the same every round)
     for r in range(MAX_ROUNDS if refine is not None else 0):
-        more = refine(open_acquisition(path))
+        a = open_acquisition(path)
+        more = refine(a)
         if not more:
             break
-        extend(scene, path, more, stream=f"round-{r + 1}")
+        mode = transport_mode(scene, a) if mode is None else mode
+        extend(scene, path, more, stream=f"round-{r + 1}", mode=mode)
     return path

@@ -22,7 +22,7 @@ from . import modes
 from .transport import transports
 
 
-def extend(scene, path: str | os.PathLike, entries: list[dict], stream: str) -> Path:
+def extend(scene, path: str | os.PathLike, entries: list[dict], stream: str, mode=None) -> Path:
     """Append frames showing ``entries`` to the acquisition at ``path``, composed from its transport.
 
     Parameters
@@ -33,6 +33,9 @@ def extend(scene, path: str | os.PathLike, entries: list[dict], stream: str) -> 
         Frame entries (the acquisition format's), in capture order.
     stream : str
         Names the camera-noise stream of these frames, so each round's noise is its own.
+    mode : simulate.modes.TransportMode, optional
+        The acquisition's transport mode (:func:`transport_mode`), for a caller that extends it round after
+        round: made once, it keeps its operators; default a new one.
 
     Raises
     ------
@@ -48,19 +51,25 @@ def extend(scene, path: str | os.PathLike, entries: list[dict], stream: str) -> 
         raise acq.AcquisitionError(msg)
     if not entries:
         return path
-    mode = modes.TransportMode(scene, transports=transports(a))
+    mode = transport_mode(scene, a) if mode is None else mode
     h, w, c = a.shape
     old = a.frames
     with acq.staged(path, overwrite=True, tag="extend", make=False) as tmp:
         shutil.copytree(path, tmp, ignore=shutil.ignore_patterns("frames.zarr"))
         new = acq.create_frames(tmp / "frames.zarr", h, w, c, old.shape[3] + len(entries))
-        for y0 in range(0, h, acq.CHUNK):  # the old frames, tile row by tile row
-            new[y0:y0 + acq.CHUNK, :, :, :old.shape[3]] = old[y0:y0 + acq.CHUNK]
         buf = np.empty((h, w, c, len(entries)), np.float32)
         mode.write(entries, buf, stream=stream)
-        new[:, :, :, old.shape[3]:] = buf
+        # the old frames and the new, a row of chunks at a time: each chunk (every frame of its pixels) is
+        # written once (writing the old frames first, then the new, compressed every chunk twice)
+        for y0 in range(0, h, acq.CHUNK):
+            new[y0:y0 + acq.CHUNK] = np.concatenate([old[y0:y0 + acq.CHUNK], buf[y0:y0 + acq.CHUNK]], axis=3)
         manifest = dict(a.manifest)
         start = len(manifest["frames"])
         manifest["frames"] = manifest["frames"] + [dict(e, index=start + i) for i, e in enumerate(entries)]
         acq.write_manifest(tmp, manifest)
     return path
+
+
+def transport_mode(scene, a) -> modes.TransportMode:
+    """The mode that composes more frames of acquisition ``a`` (an opened acquisition) from its transport."""
+    return modes.TransportMode(scene, transports=transports(a))

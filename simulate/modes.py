@@ -115,13 +115,20 @@ class TransportMode:
         self.transports = transports if transports is not None else trace_channels(
             scene, with_objects, progress=progress)
 
+    def margins(self) -> list:
+        """Each channel's transport times the monitor's row and column sums (``T^T R``, CSR), made once: an
+        adaptive capture writes a round at a time through one mode (they were 40% of a round's time)."""
+        if getattr(self, "_margins", None) is None:
+            R = compose.marginal_operators(self.scene.n)
+            self._margins = [(t.T @ R).tocsr() for t in self.transports]
+        return self._margins
+
     def write(self, entries: list[dict], out, progress=None, stream: str = "frames") -> None:
         w, h = self.scene.resolution
         n = self.scene.n
         b = compose.group(entries, n, self.display)
         mix = testimages.channel_mix(self.scene)
-        R = compose.marginal_operators(n)
-        margins = [(t.T @ R).tocsr() for t in self.transports]
+        margins = self.margins()
         for y0 in range(0, h, TILE):
             y1 = min(h, y0 + TILE)
             p = slice(y0 * w, y1 * w)

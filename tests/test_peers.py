@@ -227,3 +227,28 @@ def test_scenes_come_near_their_cell_ceiling(tmp_path, name, ratio):
     mse = float(np.mean(composite_errors(extract(a, method="peers", progress=False), a, mask)))
     ceiling = float(np.mean(composite_errors(block_oracle_matte(a, 32), a, mask)))
     assert 0.95 * ceiling < mse < ratio * ceiling, (mse, ceiling)
+
+
+def test_the_mask_is_computed_once_per_capture_not_per_path(tmp_path, monkeypatch):
+    # extract/peers_queue.py keeps the last capture's mask (every round has the same stripes): a round's
+    # rewrite keeps it, another acquisition written at the same path (other transport, the same entries and
+    # no provenance) gets its own
+    from envmatte.extract import peers_queue
+
+    n = 16
+    entries = plan.make_haar_plan(n, 64).frames
+    masks = []
+    for lit in (range(0, 18), range(18, 36)):  # two objects (the top and the bottom half): the dimmed pixels
+        T = sp.lil_matrix((36, n * n))
+        for p in range(36):
+            T[p, p] = 0.3 if p in lit else 1.0
+        path = composed_acquisition(tmp_path / "same", entries, n, T.tocsr(), np.zeros(36), width=6,
+                                    overwrite=True)
+        a = open_acquisition(path)
+        masks.append(peers_queue._mask(a))
+        assert np.array_equal(masks[-1], compute_mask(a))
+    assert not np.array_equal(masks[0], masks[1])
+    calls = []
+    monkeypatch.setattr(peers_queue, "compute_mask", lambda acq: calls.append(acq) or masks[1])
+    peers_queue._mask(open_acquisition(path))  # the same acquisition again: not recomputed
+    assert calls == []
