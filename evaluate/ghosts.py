@@ -84,6 +84,39 @@ def lit_cells(T, rows: np.ndarray, n: int, block: int = BLOCK) -> tuple[np.ndarr
     return _keys(b[inside], r[inside], c[inside], cells)
 
 
+def lit_keys(T, px: np.ndarray, n: int, block: int = BLOCK, chunk: int = 4096) -> np.ndarray:
+    """:func:`lit_cells` of every pixel ``px`` as one sorted array of keys ``(pixel, cell row, cell column)``
+    (pixel indexing ``px``): what depends on the truth alone, kept by a caller that scores several mattes of
+    one truth (:func:`evaluate.metrics.truth_lit_cells`)."""
+    cells = -(-n // block)
+    T = T.tocsr()
+    px = np.asarray(px)
+    parts = []
+    for s in range(0, len(px), chunk):
+        b, r, c = lit_cells(T, px[s:s + chunk], n, block)
+        parts.append(((b + s) * cells + r) * cells + c)
+    return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+
+def _lit_of(keys: np.ndarray, sel: np.ndarray, P: int, cells: int):
+    """:func:`lit_cells`' ``(pixel, cell row, cell column)`` for the pixels ``sel`` (pixel indexing ``sel``)
+    out of :func:`lit_keys`' ``keys`` for all ``P`` pixels."""
+    per = cells * cells
+    if len(sel) and np.array_equal(sel, np.arange(sel[0], sel[0] + len(sel))):  # a range: a slice of keys
+        part = keys[np.searchsorted(keys, sel[0] * per):np.searchsorted(keys, (sel[-1] + 1) * per)]
+        b, rc = np.divmod(part, per)
+        b -= sel[0]
+    else:
+        pos = np.full(P, -1)
+        pos[sel] = np.arange(len(sel))
+        b, rc = np.divmod(keys, per)
+        b = pos[b]
+        keep = np.flatnonzero(b >= 0)
+        keep = keep[np.argsort(b[keep], kind="stable")]  # (sorted by pixel of sel; cells in order within)
+        b, rc = b[keep], rc[keep]
+    return (b, *np.divmod(rc, cells))
+
+
 def _line_cells(index: np.ndarray, weight: np.ndarray, cells: int, block: int) -> np.ndarray:
     """``(B, cells)``: each pixel's line weights summed per cell (index -1: padding)."""
     out = np.zeros((len(index), cells))
@@ -110,10 +143,11 @@ def _separable_cells(matte, sel, channel, cells, block):
 
 
 def ghost_weights(matte, T, channel: int = 0, which: np.ndarray | None = None, block: int = BLOCK,
-                  chunk: int = 4096) -> np.ndarray:
+                  chunk: int = 4096, lit: np.ndarray | None = None) -> np.ndarray:
     """Each matte pixel's ghost weight (module docstring) against the true transport ``T`` of ``channel``
     (``acq.transport(channel)``), ``(P,)``, or ``(len(which),)`` for the pixels ``which`` (indices into
-    ``matte.pixels``); NaN where the truth or the matte has no light for it.
+    ``matte.pixels``); NaN where the truth or the matte has no light for it. ``lit``: :func:`lit_keys` of
+    ``T`` and ``matte.pixels``, where the caller keeps them (default: found here).
 
     The matte's weight on cells is the separable part's product of its lines' cell sums, each box spread
     evenly over its texels; its weight on the lit cells is gathered at those cells only (they are sparse,
@@ -130,7 +164,7 @@ def ghost_weights(matte, T, channel: int = 0, which: np.ndarray | None = None, b
         B = len(sel)
         rows, cols, S = _separable_cells(matte, sel, channel, cells, block)
         total = np.einsum("ba,bac,bc->b", rows.sum(axis=2), S, cols.sum(axis=2))
-        b, r, c = lit_cells(T, px[sel], n, block)
+        b, r, c = lit_cells(T, px[sel], n, block) if lit is None else _lit_of(lit, sel, len(px), cells)
         on_lit = np.bincount(b, np.einsum("ta,tac,tc->t", rows[b, :, r], S[b], cols[b, :, c]), minlength=B)
         bi, bw = matte.box_index[sel, channel], matte.box_weight[sel, channel].astype(float)
         p, j = np.nonzero((bi[..., 0] >= 0) & (bw > 0))
@@ -141,15 +175,15 @@ def ghost_weights(matte, T, channel: int = 0, which: np.ndarray | None = None, b
                 if len(lit_keys):
                     at = np.minimum(np.searchsorted(lit_keys, key), len(lit_keys) - 1)
                     on_lit += np.bincount(p[q], np.where(lit_keys[at] == key, on, 0.0), minlength=B)
-        lit = np.bincount(b, minlength=B) > 0
-        ok = (total > 0) & lit
+        seen = np.bincount(b, minlength=B) > 0
+        ok = (total > 0) & seen
         out[s:s + B] = np.where(ok, (total - on_lit) / np.where(total > 0, total, 1.0), np.nan)
     return out
 
 
-def ghost_map(matte, T, channel: int = 0) -> np.ndarray:
+def ghost_map(matte, T, channel: int = 0, lit: np.ndarray | None = None) -> np.ndarray:
     """``(h, w)``: :func:`ghost_weights` as an image, NaN off the matte."""
     h, w, _ = matte.shape
     img = np.full(h * w, np.nan)
-    img[np.asarray(matte.pixels)] = ghost_weights(matte, T, channel)
+    img[np.asarray(matte.pixels)] = ghost_weights(matte, T, channel, lit=lit)
     return img.reshape(h, w)

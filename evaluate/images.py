@@ -95,7 +95,7 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
     (the marginals' W1 to the truth, :mod:`evaluate.transport_metrics`) and ``ghosts`` (the share of each
     pixel's weight where the truth is dark, 0 to 0.5, :mod:`evaluate.ghosts`)."""
     from .ghosts import ghost_map
-    from .metrics import source_errors
+    from .metrics import source_errors, truth_lit_cells
     from .transport_metrics import transport_errors
 
     entry = acq.manifest["truth"]["checkerboards"][checker]
@@ -116,7 +116,8 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
             "error": _png(heatmap(err, mask)), "mask": _png(mask_overlay(matte.mask, mask)),
             "rho": _png(scalar_map(rho, 1.0)), "F": _png(scalar_map(F, max(float(F.max()), 1e-6))),
             "source": _png(scalar_map(src, 8.0, "inferno")), "transport": _png(scalar_map(w1, 8.0, "inferno")),
-            "ghosts": _png(scalar_map(ghost_map(matte, acq.transport(0)), 0.5, "inferno")),
+            "ghosts": _png(scalar_map(ghost_map(matte, acq.transport(0), lit=truth_lit_cells(acq, matte.pixels)), 0.5,
+                                      "inferno")),
             **colour_images(matte, acq, boxes)}
 
 

@@ -12,6 +12,7 @@ Eq. (4)), the error of the row-times-column model alone.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -32,7 +33,7 @@ from envmatte.extract.separability import ambiguous
 from envmatte.extract.weights import PAPER_THRESHOLD
 
 from .catalogue import plugin_metrics
-from .ghosts import ghost_weights
+from .ghosts import ghost_weights, lit_keys
 from .oracle import oracle_matte
 from .separability import SECOND, capture_mse, flag_scores, separability_mse, truth_ghost_map
 from .transport_metrics import transport_errors
@@ -145,6 +146,15 @@ def per_truth(acq: Acquisition, tag: str, compute):
         else:
             _ORACLE_FLOORS[key] = compute()
     return _ORACLE_FLOORS[key]
+
+
+def truth_lit_cells(acq: Acquisition, pixels: np.ndarray, channel: int = 0) -> np.ndarray:
+    """:func:`evaluate.ghosts.lit_keys` of the truth's transport at ``pixels``, memoised per truth and pixel
+    set (:func:`per_truth`): every matte of a sweep's scene has the same, and finding them was two thirds of
+    a ghost-weight evaluation (cProfile of scoring ``sweeps/methods.toml``'s pie pan: 64 of 95 s)."""
+    px = np.ascontiguousarray(pixels, dtype=np.int64)
+    return per_truth(acq, f"lit-cells {channel} {hashlib.sha256(px.tobytes()).hexdigest()[:20]}",
+                     lambda: lit_keys(acq.transport(channel), px, int(acq.manifest["n"])))
 
 
 def oracle_floor(acq: Acquisition, threshold: float, mask: np.ndarray) -> float:
@@ -313,7 +323,7 @@ def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None)
     out["low_confidence"] = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
     # pixels whose rows and columns both split: their product holds ghost sources (extract.separability)
     out["ambiguous"] = float(ambiguous(matte).mean()) if matte.pixels.size else 0.0
-    ghosts = ghost_weights(matte, acq.transport(0))
+    ghosts = ghost_weights(matte, acq.transport(0), lit=truth_lit_cells(acq, matte.pixels))
     scored = np.isfinite(ghosts)
     out["ghost_weight"] = float(ghosts[scored].mean()) if scored.any() else float("nan")
     out["ghost_pixels"] = float((ghosts[scored] > SECOND).mean()) if scored.any() else float("nan")

@@ -8,6 +8,8 @@ primaries, so the ground truth and the composites share one colour space.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from . import spectra
@@ -47,6 +49,13 @@ def colour_checkerboard(n: int, size: int, display: str = spectra.DEFAULT_DISPLA
 
 
 def test_image(n: int, display: str = spectra.DEFAULT_DISPLAY, seed: int = 0) -> np.ndarray:
+    """A photograph-like colour image (:func:`_test_image`), a copy of the last few made: a sweep's scoring
+    asks for the same image for every run (0.4 s each at n = 1024)."""
+    return _test_image(int(n), display, int(seed)).copy()
+
+
+@functools.lru_cache(maxsize=4)
+def _test_image(n: int, display: str, seed: int) -> np.ndarray:
     """A photograph-like colour image: natural-image statistics with a colour chart and a rainbow.
 
     The background has a ``1/f^1.8`` amplitude spectrum, like natural photographs

@@ -168,3 +168,18 @@ def test_ghost_weights_of_many_boxes_in_bounded_memory():
         tracemalloc.stop()
     np.testing.assert_allclose(g, 0.5, atol=1e-9)
     assert peak < 250e6, f"{peak / 1e6:.0f} MB"
+    # the truth's lit cells found once (evaluate.metrics.truth_lit_cells keeps them per truth) give the same,
+    # in chunks of pixels (the second and later chunks read their own slice of the keys), and for pixels
+    # out of order; a half-dark truth on the first pixels makes the chunks differ
+    from envmatte.evaluate.ghosts import lit_keys
+
+    T2 = T.tolil()
+    T2[:300] = 0
+    T2[:300, 600 * n + 600] = 1.0  # the first 300 pixels lit on one texel of the dark square: nearly all ghost
+    T2 = T2.tocsr()
+    want = ghost_weights(matte, T2, chunk=256)
+    assert (want[:300] > 0.9).all() and np.allclose(want[300:], 0.5)  # (not all alike)
+    keys = lit_keys(T2, matte.pixels, n)
+    np.testing.assert_array_equal(ghost_weights(matte, T2, chunk=256, lit=keys), want)
+    order = rng.permutation(P)[:500]
+    np.testing.assert_allclose(ghost_weights(matte, T2, which=order, chunk=256, lit=keys), want[order], atol=1e-12)

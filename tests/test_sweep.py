@@ -74,8 +74,9 @@ def test_scoring_in_processes_matches_one_process(tmp_path):
     assert len(one) == len(two) >= 2 and all(r["status"] == "ok" for r in one + two)
     assert [[r[k] for k in keys] for r in one] == [[r[k] for k in keys] for r in two]
     # one ground truth: each of its per-truth values made once (the oracle without and with the threshold,
-    # separability, capture, ghosts), whatever the number of runs and processes
-    assert len(list((tmp_path / "two" / "cache" / "truth").glob("*.npy"))) == 5
+    # separability, capture, ghosts, and the cells the truth lights for the mattes' one pixel set), whatever
+    # the number of runs and processes
+    assert len(list((tmp_path / "two" / "cache" / "truth").glob("*.npy"))) == 6
 
 
 def test_interrupted_sweep_resumes(tmp_path, monkeypatch):
