@@ -13,6 +13,8 @@ digits): what a plot over the backdrop's ``n`` texels shows.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 
 import numpy as np
@@ -56,8 +58,26 @@ def _three_digits(x: np.ndarray) -> np.ndarray:
     return np.where(pos, np.round(x * scale) / scale, 0.0)
 
 
+@contextlib.contextmanager
+def _no_collection():
+    """The cyclic garbage collector paused: the tiles are millions of small lists and dicts, none in a cycle,
+    and the collections their allocation triggers took a third of the time (4.0 -> 2.5 s a 256 x 256 run)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def inspector_tiles(matte, acq, channel: int = 0, tile: int = TILE) -> dict[str, str]:
     """``{file name: script}`` for every tile of the image that holds foreground pixels."""
+    with _no_collection():
+        return _tiles(matte, acq, channel, tile)
+
+
+def _tiles(matte, acq, channel: int, tile: int) -> dict[str, str]:
     h, w, _ = matte.shape
     n = matte.n
     px = np.asarray(matte.pixels)
