@@ -61,7 +61,7 @@ def _three_digits(x: np.ndarray) -> np.ndarray:
 @contextlib.contextmanager
 def _no_collection():
     """The cyclic garbage collector paused: the tiles are millions of small lists and dicts, none in a cycle,
-    and the collections their allocation triggers took a third of the time (4.0 -> 2.5 s a 256 x 256 run)."""
+    and the collections their allocation triggers cost a good part of the time."""
     was = gc.isenabled()
     gc.disable()
     try:

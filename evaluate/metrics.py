@@ -150,8 +150,8 @@ def per_truth(acq: Acquisition, tag: str, compute):
 
 def truth_lit_cells(acq: Acquisition, pixels: np.ndarray, channel: int = 0) -> np.ndarray:
     """:func:`evaluate.ghosts.lit_keys` of the truth's transport at ``pixels``, memoised per truth and pixel
-    set (:func:`per_truth`): every matte of a sweep's scene has the same, and finding them was two thirds of
-    a ghost-weight evaluation (cProfile of scoring ``sweeps/methods.toml``'s pie pan: 64 of 95 s)."""
+    set (:func:`per_truth`): every matte of a sweep's scene has the same, and finding them was most of a
+    ghost-weight evaluation."""
     px = np.ascontiguousarray(pixels, dtype=np.int64)
     return per_truth(acq, f"lit-cells {channel} {hashlib.sha256(px.tobytes()).hexdigest()[:20]}",
                      lambda: lit_keys(acq.transport(channel), px, int(acq.manifest["n"])))

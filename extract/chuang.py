@@ -25,6 +25,7 @@ from envmatte.registry import Parameter
 
 from . import mask as mask_mod
 from .chuang_fit import DIRECTIONS, MIN_STD, fit_pixel, response  # noqa: F401  (response: the model, for its users)
+from .chuang_pairs import eigen2
 from .matte import EnvironmentMatte
 from .params import check_fraction, check_positive
 from .stream import ambient_frames, stream_pixels
@@ -118,26 +119,6 @@ def gaussian_boxes(params: np.ndarray, n: int, R: int):
 
 
 @njit(cache=True, nogil=True)
-def _eigen(srr, src, scc):
-    """Eigenvalues (ascending) and unit eigenvectors of ``[[srr, src], [src, scc]]``, in closed form (the
-    smaller eigenvalue as the determinant over the larger: no cancellation for a needle)."""
-    half, diff = 0.5 * (srr + scc), 0.5 * (srr - scc)
-    big = half + np.sqrt(diff * diff + src * src)
-    small = (srr * scc - src * src) / big if big > 0.0 else half - np.sqrt(diff * diff + src * src)
-    vecs = np.empty((2, 2))
-    for k, lam in enumerate((small, big)):
-        # (src, lam - srr) and (lam - scc, src) both solve (Sigma - lam) v = 0: the longer, for rounding
-        v0, v1, w0, w1 = src, lam - srr, lam - scc, src
-        if w0 * w0 + w1 * w1 > v0 * v0 + v1 * v1:
-            v0, v1 = w0, w1
-        norm = np.sqrt(v0 * v0 + v1 * v1)
-        if norm == 0.0:  # Sigma = lam I: the axes
-            v0, v1, norm = (1.0, 0.0, 1.0) if k == 0 else (0.0, 1.0, 1.0)
-        vecs[k, 0], vecs[k, 1] = v0 / norm, v1 / norm
-    return small, big, vecs
-
-
-@njit(cache=True, nogil=True)
 def _boxes(params, n, R, floor, max_cells):
     """:func:`gaussian_boxes`' cells: ``(at most R, 4)`` boxes and their weights, strongest first."""
     G = len(params)
@@ -146,7 +127,7 @@ def _boxes(params, n, R, floor, max_cells):
     total = 0
     for g in range(G):
         mr, mc, srr, scc = params[g, 1], params[g, 2], params[g, 3], params[g, 5]
-        small, big, V = _eigen(srr, params[g, 4], scc)
+        small, big, V = eigen2(srr, params[g, 4], scc)
         lams[g, 0], lams[g, 1], vecs[g] = max(small, floor), max(big, floor), V
         f = int(2.0 ** np.floor(np.log2(max(1.0, np.sqrt(lams[g, 0])))))
         hr, hc = 3.0 * np.sqrt(srr), 3.0 * np.sqrt(scc)

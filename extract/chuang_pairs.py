@@ -10,10 +10,11 @@ pairing is compiled here with the small systems in closed form:
 - a candidate's centre solves the pair's two projections (2 x 2, Cramer's rule);
 - its covariance ``(S_rr, S_rc, S_cc)`` is the least-squares solution of two or more directions' variances:
   with two rows the minimum-norm solution ``A^T (A A^T)^-1 b`` (what LAPACK's ``gelsd`` returns), with more
-  the normal equations, by Gaussian elimination with partial pivoting (the rows of distinct directions are
-  independent: a quadratic form is fixed by three directions);
+  the normal equations, both by Cholesky (positive definite: the rows of distinct directions are
+  independent, a quadratic form is fixed by three directions);
 - the nearest positive ``Sigma`` raises eigenvalues below ``MIN_STD^2`` (the 2 x 2 eigenvalues in closed
-  form), leaving a ``Sigma`` with none below it unchanged.
+  form, :func:`eigen2`, which :func:`extract.chuang.gaussian_boxes` uses too), leaving a ``Sigma`` with none
+  below it unchanged.
 
 Scalar loops only: numba compiles them in a fraction of the time array expressions and LAPACK calls take,
 which every fresh install pays once.
@@ -24,31 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True, nogil=True)
-def _solve(A, b, n):
-    """``A[:n, :n] x = b[:n]`` by Gaussian elimination with partial pivoting (``A``, ``b`` overwritten)."""
-    for k in range(n):
-        p = k
-        for i in range(k + 1, n):
-            if abs(A[i, k]) > abs(A[p, k]):
-                p = i
-        if p != k:
-            for j in range(n):
-                A[k, j], A[p, j] = A[p, j], A[k, j]
-            b[k], b[p] = b[p], b[k]
-        for i in range(k + 1, n):
-            f = A[i, k] / A[k, k]
-            for j in range(k, n):
-                A[i, j] -= f * A[k, j]
-            b[i] -= f * b[k]
-    x = np.empty(n)
-    for i in range(n - 1, -1, -1):
-        v = b[i]
-        for j in range(i + 1, n):
-            v -= A[i, j] * x[j]
-        x[i] = v / A[i, i]
-    return x
+from .chuang_lm import _damped_step
 
 
 @njit(cache=True, nogil=True)
@@ -60,7 +37,7 @@ def _covariance(rows, rhs, m):
             y[i] = rhs[i]
             for j in range(m):
                 AA[i, j] = rows[i, 0] * rows[j, 0] + rows[i, 1] * rows[j, 1] + rows[i, 2] * rows[j, 2]
-        y = _solve(AA, y, m)
+        y = _spd_solve(AA, y)
         x = np.zeros(3)
         for i in range(m):
             for j in range(3):
@@ -72,35 +49,50 @@ def _covariance(rows, rhs, m):
             c[a] += rows[i, a] * rhs[i]
             for b in range(3):
                 N[a, b] += rows[i, a] * rows[i, b]
-    return _solve(N, c, 3)
+    return _spd_solve(N, c)
+
+
+@njit(cache=True, nogil=True)
+def _spd_solve(A, b):
+    """``A x = b`` for a small positive definite ``A`` (:func:`extract.chuang_lm._damped_step`'s Cholesky,
+    undamped, which solves ``A x = -g``)."""
+    x = np.empty(len(b))
+    _damped_step(A, -b, 0.0, x)
+    return x
+
+
+@njit(cache=True, nogil=True)
+def eigen2(srr, src, scc):
+    """Eigenvalues (ascending) and unit eigenvectors of ``[[srr, src], [src, scc]]``, in closed form (the
+    smaller eigenvalue as the determinant over the larger: no cancellation for a needle)."""
+    half, diff = 0.5 * (srr + scc), 0.5 * (srr - scc)
+    big = half + np.sqrt(diff * diff + src * src)
+    small = (srr * scc - src * src) / big if big > 0.0 else half - np.sqrt(diff * diff + src * src)
+    vecs = np.empty((2, 2))
+    for k, lam in enumerate((small, big)):
+        # (src, lam - srr) and (lam - scc, src) both solve (Sigma - lam) v = 0: the longer, for rounding
+        v0, v1, w0, w1 = src, lam - srr, lam - scc, src
+        if w0 * w0 + w1 * w1 > v0 * v0 + v1 * v1:
+            v0, v1 = w0, w1
+        norm = np.sqrt(v0 * v0 + v1 * v1)
+        if norm == 0.0:  # Sigma = lam I: the axes
+            v0, v1, norm = (1.0, 0.0, 1.0) if k == 0 else (0.0, 1.0, 1.0)
+        vecs[k, 0], vecs[k, 1] = v0 / norm, v1 / norm
+    return small, big, vecs
 
 
 @njit(cache=True, nogil=True)
 def nearest_pd(srr, src, scc, floor):
-    """``Sigma`` with its eigenvalues raised to at least ``floor`` (:func:`extract.chuang_fit.nearest_pd`)."""
-    half, diff = 0.5 * (srr + scc), 0.5 * (srr - scc)
-    root = np.sqrt(diff * diff + src * src)
-    big = half + root
-    # the smaller eigenvalue as the determinant over the larger: no cancellation for a needle
-    small = (srr * scc - src * src) / big if big > 0.0 else half - root
+    """``Sigma`` with its eigenvalues raised to at least ``floor`` (:func:`extract.chuang_fit.nearest_pd`):
+    ``Sigma + sum (floor - lam) v v^T`` over the eigenvalues below it (none: ``Sigma`` unchanged)."""
+    small, big, V = eigen2(srr, src, scc)
     out = np.array([srr, src, scc])
-    for lam in (small, big):
-        if lam >= floor:
-            continue
-        # the eigenvector of lam: (src, lam - srr) or (lam - scc, src), whichever is the longer (both are,
-        # but for rounding; where src = 0 one of them is zero)
-        v0, v1 = src, lam - srr
-        w0, w1 = lam - scc, src
-        if w0 * w0 + w1 * w1 > v0 * v0 + v1 * v1:
-            v0, v1 = w0, w1
-        norm = v0 * v0 + v1 * v1
-        if norm == 0.0:  # Sigma = lam I (both eigenvalues lam): every direction is an eigenvector
-            out[0], out[1], out[2] = floor, 0.0, floor
-            break
-        g = (floor - lam) / norm
-        out[0] += g * v0 * v0
-        out[1] += g * v0 * v1
-        out[2] += g * v1 * v1
+    for k, lam in enumerate((small, big)):
+        if lam < floor:
+            g = floor - lam
+            out[0] += g * V[k, 0] * V[k, 0]
+            out[1] += g * V[k, 0] * V[k, 1]
+            out[2] += g * V[k, 1] * V[k, 1]
     return out
 
 

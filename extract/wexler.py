@@ -180,12 +180,11 @@ def simplex_fit(A: np.ndarray, z: np.ndarray, lam: np.ndarray) -> tuple[np.ndarr
     G[np.diag_indices(s)] += lam
     G += SUM_ROW**2
     g = A.T @ z + SUM_ROW**2
-    W = np.empty(s)
+    W, zz = np.empty(s), float(z @ z)
     # every column allowed, up to all of them passive (the prior's rows give full rank), no warm start
-    nnls.nnls_gram(G, g, float(z @ z) + SUM_ROW**2, np.ones(s, np.bool_), W, s, s, 50 * s)
+    nnls.nnls_gram(G, g, zz + SUM_ROW**2, np.ones(s, np.bool_), W, s, s, 50 * s)
     total = W.sum()
     W = W / total if total > 0 else np.full(s, 1.0 / s)
-    zz = float(z @ z)
     return W, float(np.linalg.norm(A @ W - z) / np.sqrt(zz)) if zz > 0 else 0.0
 
 

@@ -114,11 +114,12 @@ class TransportMode:
         self.display, self.sensor = _devices(scene, devices)
         self.transports = transports if transports is not None else trace_channels(
             scene, with_objects, progress=progress)
+        self._margins = None  # (made at the first write: margins())
 
     def margins(self) -> list:
         """Each channel's transport times the monitor's row and column sums (``T^T R``, CSR), made once: an
         adaptive capture writes a round at a time through one mode (they were 40% of a round's time)."""
-        if getattr(self, "_margins", None) is None:
+        if self._margins is None:
             R = compose.marginal_operators(self.scene.n)
             self._margins = [(t.T @ R).tocsr() for t in self.transports]
         return self._margins

@@ -50,7 +50,7 @@ def colour_checkerboard(n: int, size: int, display: str = spectra.DEFAULT_DISPLA
 
 def test_image(n: int, display: str = spectra.DEFAULT_DISPLAY, seed: int = 0) -> np.ndarray:
     """A photograph-like colour image (:func:`_test_image`), a copy of the last few made: a sweep's scoring
-    asks for the same image for every run (0.4 s each at n = 1024)."""
+    asks for the same image for every run."""
     return _test_image(int(n), display, int(seed)).copy()
 
 

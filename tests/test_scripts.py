@@ -120,8 +120,7 @@ def _camera_noise(t: Tiny):
     out, _ = t.run("--noise", 0.04, *SMALL, "--truth-spp", 2)
     assert out.startswith("shot noise 0.04:")
     lines = [line for line in out.splitlines() if "MSE" in line]
-    assert len(lines) == 4 + 3 and "std at 0.5" in lines[-2]
-    finite(*lines)
+    assert len(lines) == 4 + 3 and "std at 0.5" in lines[-2] and finite(*lines)
 
 
 @tiny("benchmarks/cluster_scale.py")
@@ -170,8 +169,8 @@ def _dgs_replay(t: Tiny):
 def _draw_spread(t: Tiny):
     out, _ = t.run(*SMALL, "--seeds", 0)
     lines = out.splitlines()
-    assert [line.split()[:4] for line in lines] == [["candidates", c, "seed", "0"] for c in ("1", "64")]
-    finite(*(line.split("]]:")[1] for line in lines))
+    assert [line.split()[:4] for line in lines] == [["candidates", c, "seed", "0"] for c in ("1", "64")] and finite(
+        *(line.split("]]:")[1] for line in lines))
 
 
 @tiny("benchmarks/end_to_end.py")
@@ -194,8 +193,7 @@ def _extract_throughput(t: Tiny):
 def _fft_operator(t: Tiny):
     out, _ = t.run("--pixels", 4)
     rows = [line.split() for line in out.splitlines()[1:]]
-    assert len(rows) == 4 * 6 and {r[-1] for r in rows} <= {"fft", "dense"}
-    finite(*(c for r in rows for c in r[:-1]))
+    assert len(rows) == 4 * 6 and {r[-1] for r in rows} <= {"fft", "dense"} and finite(*(c for r in rows for c in r[:-1]))
 
 
 @tiny("benchmarks/methods_speed.py")
@@ -223,6 +221,12 @@ def _paper_scale(t: Tiny):
         c for r in rows for c in r[2:]))
 
 
+@tiny("benchmarks/profile_tile.py")
+def _profile_tile(t: Tiny):
+    out, rows = t.run(t.fixture("sweep")["acq"], "--method", "qian", "--tile", 0, 8, 0, 16, "--top", 5)
+    assert out.startswith("qian: ") and len(rows) == len(table(out, "| function")) == 5 and 0 < sum(dict(rows).values()) <= 1
+
+
 @tiny("benchmarks/registration.py")
 def _registration(t: Tiny):
     out, rows = t.run("--rigs", 1, "--resolution", 32)  # (at 32 px the solid photos show too little: NaN)
@@ -233,8 +237,7 @@ def _registration(t: Tiny):
 @tiny("benchmarks/simulate_modes.py")
 def _simulate_modes(t: Tiny):
     out, _ = t.run("--frames", 30, "--resolution", 16, "--backdrop-res", 32, "--spp", 2)
-    assert "frames=30" in out and "ratio direct / transport" in out
-    finite(out.splitlines()[-1])
+    assert "frames=30" in out and "ratio direct / transport" in out and finite(out.splitlines()[-1])
 
 
 @tiny("benchmarks/transport_maps.py")
@@ -254,8 +257,7 @@ def _variant_switch(t: Tiny):
 def _blur_sweep(t: Tiny):
     out, _ = t.run("-o", t.tmp, "--world", t.fixture("rig"), "--sigmas", 0.7, "--methods", "qian", *RIG)
     rows = table(out, "| lens blur (px) | `qian` MSE sharp truth |")
-    assert [r[0] for r in rows] == ["0.7"] and (t.tmp / "table.md").read_text().strip() in out
-    finite(*rows[0])
+    assert [r[0] for r in rows] == ["0.7"] and (t.tmp / "table.md").read_text().strip() in out and finite(*rows[0])
 
 
 @tiny("experiments/diagonal_cells.py")
@@ -270,8 +272,8 @@ def _diagonal_cells(t: Tiny):
 def _diagonal_table(t: Tiny):
     out, _ = t.run(t.fixture("sweep")["out"])
     rows = table(out, "| scene | run | sigma | images | MSE |")
-    assert sorted(r[1] for r in rows) == ["dft"] * 2 + ["qian T = 0.5"] * 2 + ["qian-coherent"] * 2
-    finite(*(c for r in rows for c in r[3:]))
+    assert sorted(r[1] for r in rows) == ["dft"] * 2 + ["qian T = 0.5"] * 2 + ["qian-coherent"] * 2 and finite(
+        *(c for r in rows for c in r[3:]))
 
 
 @tiny("experiments/fig2_tables.py")
@@ -283,8 +285,7 @@ def _fig2_tables(t: Tiny):
 
 @tiny("experiments/frame_ambiguity.py")
 def _frame_ambiguity(t: Tiny):
-    s = t.fixture("sweep")
-    out, _ = t.run(s["acq"], "--matte", s["matte"], "--pixels", 5, "--workers", 1)
+    out, _ = t.run((s := t.fixture("sweep"))["acq"], "--matte", s["matte"], "--pixels", 5, "--workers", 1)
     rows = table(out, "| acquisition | pixels | determined |")
     assert len(rows) == 1 and rows[0][1] == "5" and finite(*rows[0][1:])
 
@@ -302,8 +303,7 @@ def _rig_battery(t: Tiny):
     out, _ = t.run("-o", t.fixture("rig"), "--cases", "ideal", "--methods", "qian", *RIG)
     rows = table(out, "| case | imported | order |")
     assert [r[:3] for r in rows] == [["simulator's own acquisition", "", ""], ["ideal", "yes", "confirmed"]]
-    assert rows[1][5].endswith("(1.00x)") and (t.fixture("rig") / "results.json").exists()
-    finite(rows[1][5], rows[1][7])
+    assert rows[1][5].endswith("(1.00x)") and (t.fixture("rig") / "results.json").exists() and finite(rows[1][5], rows[1][7])
 
 
 @tiny("experiments/separability_flag.py")
