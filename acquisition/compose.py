@@ -9,6 +9,7 @@ table; constant backdrops need only ``rho``; only 2-D backdrops
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
@@ -78,6 +79,7 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
     return Backdrops(V, np.asarray(image_index, dtype=np.int64), imgs, blocks, diagonal, rgb)
 
 
+@lru_cache(maxsize=8)
 def diagonal_operators(n: int) -> sp.csr_matrix:
     """``(n^2, 2 (2n - 1))`` matrix taking a transport row to its sums along the diagonals ``r + c`` and the
     anti-diagonals ``r - c + n - 1`` (the line indices of patterns constant along either)."""
@@ -87,8 +89,13 @@ def diagonal_operators(n: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(2 * n * n), (np.concatenate([tex, tex]), cols)), shape=(n * n, 2 * (2 * n - 1)))
 
 
+@lru_cache(maxsize=8)
 def block_sums(n: int, G: int) -> sp.csr_matrix:
-    """``(n^2, G^2)`` matrix taking a transport row to its sum over each of ``G x G`` backdrop blocks."""
+    """``(n^2, G^2)`` matrix taking a transport row to its sum over each of ``G x G`` backdrop blocks.
+
+    Made once per ``(n, G)`` (as are the diagonal and marginal operators): every tile of every frame write
+    takes it, and building its ``n^2`` entries was 15% of an adaptive capture's time. Read only.
+    """
     backdrops.check_blocks(n, G)
     tex = np.arange(n * n)
     s = n // G
@@ -96,6 +103,7 @@ def block_sums(n: int, G: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(n * n), (tex, block)), shape=(n * n, G * G))
 
 
+@lru_cache(maxsize=8)
 def marginal_operators(n: int) -> sp.csr_matrix:
     """``(n^2, 1 + 2n)`` matrix taking a transport row to ``[rho, row marginal, column marginal]``."""
     tex = np.arange(n * n)

@@ -13,6 +13,7 @@ Target (issue 2): transport at least 50x faster than direct at equal spp.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -42,8 +43,7 @@ def main(argv: list[str] | None = None) -> None:
     scene = load_scene(args.scene).override(resolution=args.resolution, backdrop_res=args.backdrop_res, spp=args.spp)
     entries = frames_for(scene.n, 2, args.frames)
     w, h = scene.resolution
-    out = {}
-    times = {}
+    out, times, made = {}, {}, {}
     # warm-up: compile the kernels of both modes once, outside the timings
     small = entries[:2]
     modes.TransportMode(scene).write(small, np.empty((h, w, 1, len(small)), np.float32))
@@ -54,7 +54,15 @@ def main(argv: list[str] | None = None) -> None:
         mode = modes.get_mode(name)(scene)
         mode.write(entries, buf)
         times[name] = time.perf_counter() - t0
+        made[name] = mode
         out[name] = buf
+    # composing alone (the trace done), on one thread and on every core: the same frames
+    mode, compose_s = made["transport"], {}
+    for threads in (1, os.cpu_count() or 1):
+        buf = np.empty_like(out["transport"])
+        t0 = time.perf_counter()
+        mode.write(entries, buf, threads=threads)
+        compose_s[threads] = (time.perf_counter() - t0, np.array_equal(buf, out["transport"]))
     diff = np.abs(out["transport"] - out["direct"])
     # agreement in noise units: a second direct render of some frames with other seeds
     pick = np.linspace(0, len(entries) - 1, 8).astype(int)
@@ -67,6 +75,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"transport mode: {times['transport']:8.2f} s  ({per:.2f} ms/frame, trace included)")
     print(f"direct mode:    {times['direct']:8.2f} s  ({times['direct'] / len(entries) * 1e3:.2f} ms/frame)")
     print(f"ratio direct / transport: {times['direct'] / times['transport']:.1f}x (target >= 50x)")
+    (one, same1), (many, same) = compose_s[1], compose_s[max(compose_s)]
+    print(f"composing the frames (trace done): 1 thread {one:.2f} s, {max(compose_s)} threads {many:.2f} s "
+          f"({one / many:.2f}x); frames identical: {same1 and same}")
     print(f"agreement: mean |difference| {diff.mean():.4f}, means {out['transport'].mean():.4f} vs {out['direct'].mean():.4f}")
     print(f"  MSE transport vs direct {mse_td:.5f}; direct vs direct (new seeds) {mse_dd:.5f}: "
           f"ratio {mse_td / mse_dd:.2f} (about 1 when the modes differ by Monte Carlo noise only)")

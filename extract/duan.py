@@ -140,11 +140,10 @@ def solve_batch(sig: np.ndarray, fams: dict, ambient: tuple, n: int, opts: dict)
         step = int(min(FINE_BATCH, max(1, FINE_BYTES // (3 * 8 * (len(jf) * K + K * K)))))
         for p0 in range(0, P, step):
             sl = slice(p0, p0 + step)
-            A = A_f[:, cand[sl]].transpose(1, 0, 2) * valid[sl, None, :]  # (p, M_f, candidates)
+            # each pixel's candidates among the fine grid's columns (its matrix is never formed)
+            op = BlockOperator(A_f, (K // (f * f), f, f), cols=np.where(valid[sl], cand[sl], -1))
             yf = s[sl][:, jf] - dc[sl]
-            grid = (cand.shape[1] // (f * f), f, f)  # each candidate coarse block's fine blocks
-            rf = adadgs(BlockOperator(A, grid), yf, noise=_noise(yf, dc[sl, 0], rho[sl], opts["noise"]),
-                        **opts["solver_options"])
+            rf = adadgs(op, yf, noise=_noise(yf, dc[sl, 0], rho[sl], opts["noise"]), **opts["solver_options"])
             x = np.where(rho[sl, None] > 0, rf.X, 0.0)  # no light from the backdrop: W = 0
             out["box_index"][sl, ch], out["box_weight"][sl, ch] = fine_boxes(x, cand[sl], Gf, n, opts["threshold"], R)
             out["residual"][sl, ch] = np.stack([rc.residual[sl], rf.residual], axis=1)

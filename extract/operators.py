@@ -210,49 +210,84 @@ class BlockOperator:
     rows : ndarray of int, optional
         For one matrix per pixel: which of ``A``'s pixels this operator's
         pixels are (:meth:`take` selects without copying the matrices).
+    cols : ndarray of int, shape (B, K), optional
+        With one matrix ``A`` of shape ``(M, L)``: each pixel's own ``K``
+        columns of it (-1: a column of zeros). The pixels' matrices are never
+        formed: their Gram matrices come from the Gram of the union of the
+        columns, or of the distinct column sets, whichever costs fewer products.
     """
 
     A: np.ndarray
     grid: tuple
     G: np.ndarray | None = None
     rows: np.ndarray | None = None
+    cols: np.ndarray | None = None
 
     group_size = 1
     dtype = float
 
     @property
     def batched(self) -> bool:
-        return self.A.ndim == 3
+        return self.A.ndim == 3 or self.cols is not None
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.A.shape[-2], self.A.shape[-1]
+        return self.A.shape[-2], (self.A.shape[-1] if self.cols is None else self.cols.shape[1])
+
+    @cached_property
+    def _union(self) -> tuple[np.ndarray, np.ndarray]:
+        """``cols`` as ``(A_u (M, U), where (B, K))``: the columns any pixel uses, and each pixel's among them."""
+        u, where = np.unique(self.cols, return_inverse=True)
+        Au = self.A[:, np.maximum(u, 0)] * (u >= 0)
+        return Au, where.reshape(self.cols.shape)
 
     @cached_property
     def gram(self) -> np.ndarray:
         """``A^T A``: ``(K, K)``, or ``(B, K, K)`` for every pixel of ``A`` (``rows`` aside)."""
         if self.G is not None:
             return self.G
+        if self.cols is not None:
+            return self._cols_gram()
         # matmul, not einsum: a batched BLAS product
         return np.matmul(self.A.transpose(0, 2, 1), self.A) if self.batched else self.A.T @ self.A
+
+    def _cols_gram(self) -> np.ndarray:
+        """The pixels' Gram matrices for ``cols``: from the union's Gram where its ``U^2`` products of columns
+        are fewer than the pixels' ``B K^2`` (pixels that see neighbouring blocks), else a product per pixel."""
+        Au, where = self._union
+        if Au.shape[1] ** 2 <= where.size * where.shape[1]:
+            return (Au.T @ Au)[where[:, :, None], where[:, None, :]]
+        At = np.ascontiguousarray(Au.T)[where]  # (B, K, M): each pixel's matrix, transposed, contiguous
+        return np.matmul(At, At.transpose(0, 2, 1))
 
     def _rows(self, B: int) -> np.ndarray:
         return np.arange(B) if self.rows is None else self.rows
 
     def _matrices(self) -> np.ndarray:
         """This operator's pixels' matrices (``A`` itself unless a subset was taken)."""
+        if self.cols is not None:
+            Au, where = self._union
+            return Au[:, where[self._rows(len(where))]].transpose(1, 0, 2)
         return self.A if self.rows is None else self.A[self.rows]
 
     def forward(self, X: np.ndarray) -> np.ndarray:
         """``(B, K)`` -> ``(B, M)``."""
         if not self.batched:
             return X @ self.A.T
+        if self.cols is not None:  # each pixel's weights on the union's columns, then one product
+            Au, where = self._union
+            Xu = np.zeros((len(X), Au.shape[1]), np.result_type(X, Au))
+            np.add.at(Xu, (np.arange(len(X))[:, None], where[self._rows(len(X))]), X)
+            return Xu @ Au.T
         return np.matmul(self._matrices(), X[:, :, None])[..., 0]
 
     def adjoint(self, y: np.ndarray) -> np.ndarray:
         """``(B, M)`` -> ``(B, K)``."""
         if not self.batched:
             return y @ self.A
+        if self.cols is not None:  # one product with the union's columns, then each pixel's
+            Au, where = self._union
+            return np.take_along_axis(y @ Au, where[self._rows(len(y))], axis=1)
         return np.matmul(y[:, None, :], self._matrices())[:, 0]
 
     real_adjoint = adjoint
@@ -285,4 +320,5 @@ class BlockOperator:
         """The operator of a subset of the pixels (no copy of the matrices)."""
         if not self.batched:
             return self
-        return BlockOperator(self.A, self.grid, self.gram, self._rows(len(self.A))[idx])
+        B = len(self.A) if self.cols is None else len(self.cols)
+        return BlockOperator(self.A, self.grid, self.gram, self._rows(B)[idx], self.cols)

@@ -13,6 +13,9 @@ supporting slice assignment (a zarr array, or numpy).
 from __future__ import annotations
 
 import json
+import os
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -96,6 +99,23 @@ def _devices(scene, use: bool):
     return (scene.display, scene.sensor) if use else (None, None)
 
 
+def in_order(fn, items, threads: int):
+    """``fn`` of each item, in ``threads`` threads, yielded in the items' order; at most ``threads + 1``
+    results held at once (each a tile of every frame). Composing is sparse products, which release the GIL:
+    two threads compose the frames in about half the time (``benchmarks/simulate_modes.py``)."""
+    if threads <= 1:
+        yield from map(fn, items)
+        return
+    with ThreadPoolExecutor(threads) as pool:
+        pending = deque()
+        for item in items:
+            pending.append(pool.submit(fn, item))
+            if len(pending) > threads:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+
+
 def _sensor_rng(scene, stream: str, block: int) -> np.random.Generator:
     return np.random.default_rng(seeds.derive(scene.sensor["seed"], scene.render["seed"], stream, block))
 
@@ -124,19 +144,27 @@ class TransportMode:
             self._margins = [(t.T @ R).tocsr() for t in self.transports]
         return self._margins
 
-    def write(self, entries: list[dict], out, progress=None, stream: str = "frames") -> None:
+    def write(self, entries: list[dict], out, progress=None, stream: str = "frames",
+              threads: int | None = None) -> None:
+        """Compose ``entries``' frames into ``out`` (``(h, w, c, frames)``), a tile of rows at a time in
+        ``threads`` threads (default: one per core; the same frames for any count)."""
         w, h = self.scene.resolution
         n = self.scene.n
         b = compose.group(entries, n, self.display)
         mix = testimages.channel_mix(self.scene)
         margins = self.margins()
-        for y0 in range(0, h, TILE):
+
+        def tile(y0):
             y1 = min(h, y0 + TILE)
             p = slice(y0 * w, y1 * w)
             block = np.stack([compose.compose(t.T[p], t.F[p], b, margins[c][p], mix[c])
                               for c, t in enumerate(self.transports)], axis=1)
+            # (each tile's noise from its own stream: the frames are the same in any order of the tiles)
             block = devices.capture(block, self.sensor, _sensor_rng(self.scene, stream, y0))
-            out[y0:y1, :, :, :] = block.reshape(y1 - y0, w, len(self.transports), -1)
+            return y0, y1, block.reshape(y1 - y0, w, len(self.transports), -1)
+
+        for y0, y1, block in in_order(tile, range(0, h, TILE), threads or os.cpu_count() or 1):
+            out[y0:y1, :, :, :] = block
             if progress is not None:
                 progress(len(entries) * (y1 - y0) / h)
 

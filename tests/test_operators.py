@@ -120,3 +120,31 @@ def test_block_operator(M, K, batched):
                                atol=1e-10)
     sub = op.take(np.array([2, 0]))
     np.testing.assert_allclose(sub.forward(x[[2, 0]]), op.forward(x)[[2, 0]])
+
+
+@pytest.mark.parametrize("spread", [4, 400])
+def test_block_operator_of_each_pixels_columns_is_its_own_matrix(spread):
+    # Duan et al.'s fine level: each pixel its own columns of one matrix (-1: none), never formed; both routes
+    # to its Gram matrix (the union's, where the pixels' columns overlap: spread 4; a product per pixel: 400)
+    # give exactly what the pixels' own matrices give (entries +-1/2: every sum exact), and so do the products
+    from envmatte.extract.operators import BlockOperator
+
+    rng = np.random.default_rng(spread)
+    M, L, B, K = 30, 500, 6, 16
+    A = rng.integers(0, 2, (M, L)) - 0.5
+    start = np.full(B, 100) if spread == 4 else rng.integers(0, L - spread - K, B)
+    cols = np.stack([rng.permutation(np.arange(s, s + spread + K))[:K] for s in start])
+    cols[1, [3, 7]] = -1
+    own = np.stack([A[:, c] * (c >= 0) for c in cols])  # (B, M, K)
+    op, ref = BlockOperator(A, (1, 4, 4), cols=cols), BlockOperator(own, (1, 4, 4))
+    assert op.shape == (M, K) and op.batched
+    assert (op._union[0].shape[1] ** 2 <= B * K * K) == (spread == 4)  # the route this case is for
+    assert np.array_equal(op.gram, ref.gram)
+    x, y = rng.standard_normal((B, K)), rng.standard_normal((B, M))
+    x[1, [3, 7]] = 0.0
+    np.testing.assert_allclose(op.forward(x), ref.forward(x), atol=1e-12)
+    np.testing.assert_allclose(op.adjoint(y), ref.adjoint(y), atol=1e-12)
+    sub, sub_ref = op.take(np.array([4, 1])), ref.take(np.array([4, 1]))
+    np.testing.assert_allclose(sub.adjoint(y[[4, 1]]), sub_ref.adjoint(y[[4, 1]]), atol=1e-12)
+    np.testing.assert_allclose(sub.forward(x[[4, 1]]), sub_ref.forward(x[[4, 1]]), atol=1e-12)
+    assert np.array_equal(sub.gram_rows(2)[1], [4, 1])

@@ -237,7 +237,7 @@ def _registration(t: Tiny):
 @tiny("benchmarks/simulate_modes.py")
 def _simulate_modes(t: Tiny):
     out, _ = t.run("--frames", 30, "--resolution", 16, "--backdrop-res", 32, "--spp", 2)
-    assert "frames=30" in out and "ratio direct / transport" in out and finite(out.splitlines()[-1])
+    assert "frames=30" in out and "frames identical: True" in out and finite(out.splitlines()[-1])
 
 
 @tiny("benchmarks/transport_maps.py")
