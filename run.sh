@@ -9,11 +9,15 @@ cd "$(dirname "$0")"
 PY=${PYTHON:-python3}
 VENV=.venv
 
-setup() {
+check_python() {
   if ! "$PY" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
     echo "envmatte needs Python >= 3.11 (found: $("$PY" --version 2>&1)); set PYTHON=/path/to/python3.11" >&2
     exit 1
   fi
+}
+
+setup_python() {
+  check_python
   [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
   # reinstall only when the project's requirements change
   stamp="$VENV/.envmatte-installed"
@@ -27,9 +31,14 @@ setup() {
     fi
     touch "$stamp"
   fi
+}
+
+setup_llvm() {
   # Mitsuba's LLVM variants need libLLVM >= 16: find it, or install Debian's libllvm19
   "$VENV/bin/python" -m envmatte.simulate.llvm --install >/dev/null
 }
+
+setup() { setup_python; setup_llvm; }
 
 case "${1:-demo}" in
   setup) setup ;;
@@ -41,13 +50,21 @@ case "${1:-demo}" in
     "$VENV/bin/envmatte" sweep sweeps/quick.toml -o out/quick
     ;;
   test)
-    setup
-    # the report test opens pages in headless Chromium (Debian's package), when it can be had
+    check_python
+    # the report test opens pages in headless Chromium (Debian's package), when it can be had: apt installs
+    # it while pip installs the Python packages (both mostly wait on downloads), and is done before the
+    # LLVM check, which may call apt itself
+    apt_job=""
     if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+      mkdir -p "$VENV"
       echo "installing Debian's chromium for the report test (log: $VENV/apt.log) ..."
-      { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } > "$VENV/apt.log" 2>&1 \
-        || echo "could not install chromium; the browser test will be skipped" >&2
+      { { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } > "$VENV/apt.log" 2>&1 \
+        || echo "could not install chromium; the browser test will be skipped" >&2; } &
+      apt_job=$!
     fi
+    setup_python
+    if [ -n "$apt_job" ]; then wait "$apt_job" || true; fi
+    setup_llvm
     shift || true
     # lint first: ruff's findings fail the run before any test (pyproject.toml's [tool.ruff])
     "$VENV/bin/ruff" check .

@@ -5,9 +5,11 @@ A kernel change is judged on the same problems before and after, with its result
 of :func:`extract.solvers.dgs_compiled.adadgs_pixels` (at the paper's scale, 7 batches of 26 031 pixel
 problems); a replay times the kernel on them and prints its iterations, mean ``K`` and residual; with
 ``--save NAME`` it keeps the outputs, and with ``--against NAME`` compares its own to them (supports equal,
-largest relative difference of ``X``, residual ratios). ``--levels`` times the ``K`` schedule's prefixes, so
-the cost of each level shows; ``--scan 0`` / ``--scan 1`` replays without / with AdaDGS's ``scan_order``
-whatever the capture ran with (problems captured before it existed ran without). The replay is
+largest relative difference of ``X``, residual ratios). ``--floor`` also times DGS once at each problem's
+chosen ``K`` and nothing else: the least any ``K`` schedule could do (issue 31). ``--levels`` times the
+``K`` schedule's prefixes, so the cost of each level shows; ``--scan 0`` / ``--scan 1`` replays without /
+with AdaDGS's ``scan_order`` whatever the capture ran with (problems captured before it existed ran
+without). The replay is
 deterministic, so alternating old and new code (``git stash``) and replaying each a few times separates a
 change from the machine's drift. Kernel shares by function:
 ``perf record`` on a replay.
@@ -77,6 +79,28 @@ def replay(batches: list[dict], schedule_steps: int | None = None, scan: bool | 
     return time.perf_counter() - t0, out
 
 
+def floor(batches: list[dict], out: list) -> float:
+    """Seconds of the least any AdaDGS schedule must do: DGS once at each problem's chosen ``K`` (the ``K`` of
+    ``out``, a replay's outputs), cold, each ``K``'s problems in one call; no other step of the schedule."""
+    from envmatte.extract.solvers import dgs_compiled
+
+    seconds = 0.0
+    with threadpool_limits(1):
+        for c, o in zip(batches, out, strict=True):
+            for K in np.unique(o[3][o[3] > 0]):
+                idx = np.flatnonzero(o[3] == K)
+                few = {k: (v[idx] if k in ("Aty", "yy", "y", "tol", "rows") else v) for k, v in c.items()}
+                few.setdefault("T", np.zeros((2, 0)))
+                few.setdefault("fr", np.zeros(0, np.int64))
+                few.update(scan=False, schedule=np.array([K], np.int64))
+                if c["allowed"].shape[0]:
+                    few["allowed"] = c["allowed"][idx]
+                t0 = time.perf_counter()
+                dgs_compiled.adadgs_pixels(**few)
+                seconds += time.perf_counter() - t0
+    return seconds
+
+
 def summary(seconds: float, out: list) -> str:
     iters, n = sum(int(o[2].sum()) for o in out), sum(len(o[1]) for o in out)
     K, res = np.concatenate([o[3] for o in out]), np.concatenate([o[1] for o in out])
@@ -102,6 +126,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--save", metavar="NAME", help="keep this replay's outputs as NAME (beside --problems)")
     ap.add_argument("--against", metavar="NAME", help="compare to the outputs kept as NAME")
     ap.add_argument("--levels", action="store_true", help="time each prefix of the K schedule")
+    ap.add_argument("--floor", action="store_true",
+                    help="also time DGS once at each problem's chosen K alone (the least any schedule does)")
     ap.add_argument("--scan", type=int, choices=(0, 1), default=None,
                     help="run with (1) or without (0) adadgs's scan order, whatever was captured")
     args = ap.parse_args(argv)
@@ -117,6 +143,9 @@ def main(argv: list[str] | None = None) -> None:
         return
     seconds, out = replay(batches, scan=args.scan)
     print(summary(seconds, out))
+    if args.floor:
+        least = floor(batches, out)
+        print(f"floor: {least:.2f} s, {least / seconds:.1%} of the replay (DGS once at each problem's chosen K)")
     kept = str(args.problems.with_name(f"{args.problems.stem}.{{}}.out.pkl"))
     if args.save:
         Path(kept.format(args.save)).write_bytes(pickle.dumps(out))

@@ -88,12 +88,13 @@ def zoom(rgb: np.ndarray, box, size: int = 96) -> np.ndarray:
     return np.repeat(np.repeat(crop, reps, axis=0), reps, axis=1)
 
 
-def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
+def run_images(matte, acq, checker: int = 0, maps: dict | None = None) -> dict[str, bytes]:
     """PNGs of one run: ``truth``, ``composite`` (zoom boxes drawn), ``error`` for one ground-truth
     checkerboard, ``zoom0``/``zoom1`` (the boxes enlarged: truth left, composite right), and the
     maps ``mask`` (extracted vs true), ``rho``, ``F``, ``source`` (source-location error), ``transport``
     (the marginals' W1 to the truth, :mod:`evaluate.transport_metrics`) and ``ghosts`` (the share of each
-    pixel's weight where the truth is dark, 0 to 0.5, :mod:`evaluate.ghosts`)."""
+    pixel's weight where the truth is dark, 0 to 0.5, :mod:`evaluate.ghosts`). ``maps``: those the run's
+    metrics already computed (:func:`evaluate.metrics.evaluate`'s), used instead of computing them again."""
     from .ghosts import ghost_map
     from .metrics import source_errors, truth_lit_cells
     from .transport_metrics import transport_errors
@@ -107,8 +108,17 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
     mask = acq.truth["mask"][:]
     err = np.abs(comp - gt).mean(axis=-1)
     rho, F = matte.rho.mean(axis=-1), matte.F.mean(axis=-1)
-    src = source_errors(matte, acq, per_pixel=True).get("source_error_map", np.full(mask.shape, np.nan))
-    w1 = transport_errors(matte, acq)["transport_w1_map"]
+    maps = maps or {}
+    src = maps.get("source_error_map")
+    if src is None:
+        src = source_errors(matte, acq, per_pixel=True).get("source_error_map", np.full(mask.shape, np.nan))
+    w1 = maps["transport_w1_map"] if "transport_w1_map" in maps else transport_errors(matte, acq)["transport_w1_map"]
+    if "ghost_weights" in maps:
+        ghosts = np.full(mask.size, np.nan)
+        ghosts[np.asarray(matte.pixels)] = maps["ghost_weights"]
+        ghosts = ghosts.reshape(mask.shape)
+    else:
+        ghosts = ghost_map(matte, acq.transport(0), lit=truth_lit_cells(acq, matte.pixels))
     boxes = zoom_boxes(mask)
     truth8, comp8 = to_srgb8(_rgb(gt)), to_srgb8(_rgb(comp))
     return {"truth": _png(draw_boxes(truth8, boxes)), "composite": _png(draw_boxes(comp8, boxes)),
@@ -116,8 +126,7 @@ def run_images(matte, acq, checker: int = 0) -> dict[str, bytes]:
             "error": _png(heatmap(err, mask)), "mask": _png(mask_overlay(matte.mask, mask)),
             "rho": _png(scalar_map(rho, 1.0)), "F": _png(scalar_map(F, max(float(F.max()), 1e-6))),
             "source": _png(scalar_map(src, 8.0, "inferno")), "transport": _png(scalar_map(w1, 8.0, "inferno")),
-            "ghosts": _png(scalar_map(ghost_map(matte, acq.transport(0), lit=truth_lit_cells(acq, matte.pixels)), 0.5,
-                                      "inferno")),
+            "ghosts": _png(scalar_map(ghosts, 0.5, "inferno")),
             **colour_images(matte, acq, boxes)}
 
 

@@ -250,7 +250,7 @@ def source_errors(matte, acq: Acquisition, channel: int = 0, per_pixel: bool = F
     return out
 
 
-def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None) -> dict:
+def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None, maps: dict | None = None) -> dict:
     """All metrics of a matte against the ground truth of its (simulated) acquisition; for an imported real
     capture (no ground truth), its composites against the photographed checkerboards
     (:func:`evaluate.photo_checks.photo_errors`).
@@ -279,6 +279,10 @@ def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None)
         (images / 120), ``extract_seconds``; with ``lens`` (a Gaussian blur, camera pixels: the capture's lens)
         also ``lens_mse`` and ``lens_mse_per_checkerboard``, against the truth through that lens
         (:func:`composite_errors`), and ``lens_px``.
+
+    ``maps``, if given (a dict), is filled with the per-pixel values behind the means: ``source_error_map``,
+    ``transport_w1_map`` and ``ghost_weights``, which the run's pictures then reuse
+    (:func:`evaluate.images.run_images`; each was computed twice a run, about a third of its scoring).
     """
     from .photo_checks import has_checks, photo_errors
 
@@ -318,12 +322,15 @@ def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None)
     out["mask_iou"] = mask_iou(matte.mask, mask)
     out["rho_error"] = float(np.abs(matte.rho - truth["rho"][:])[mask].mean()) if mask.any() else 0.0
     out["F_error"] = float(np.abs(matte.F - truth["F"][:])[mask].mean()) if mask.any() else 0.0
-    out.update(source_errors(matte, acq))
-    out.update({k: v for k, v in transport_errors(matte, acq).items() if not k.endswith("_map")})
+    src, moved = source_errors(matte, acq, per_pixel=maps is not None), transport_errors(matte, acq)
+    out.update({k: v for part in (src, moved) for k, v in part.items() if not k.endswith("_map")})
     out["low_confidence"] = float(matte.low_confidence.mean()) if matte.pixels.size else 0.0
     # pixels whose rows and columns both split: their product holds ghost sources (extract.separability)
     out["ambiguous"] = float(ambiguous(matte).mean()) if matte.pixels.size else 0.0
     ghosts = ghost_weights(matte, acq.transport(0), lit=truth_lit_cells(acq, matte.pixels))
+    if maps is not None:  # the per-pixel values behind the means, for the run's pictures (evaluate.images)
+        maps.update({k: v for part in (src, moved) for k, v in part.items() if k.endswith("_map")},
+                    ghost_weights=ghosts)
     scored = np.isfinite(ghosts)
     out["ghost_weight"] = float(ghosts[scored].mean()) if scored.any() else float("nan")
     out["ghost_pixels"] = float((ghosts[scored] > SECOND).mean()) if scored.any() else float("nan")

@@ -104,7 +104,7 @@ def _check_images(path: Path) -> None:
         raise FileNotFoundError(msg)
 
 
-def _write_images(path: Path, matte_dir: Path, acq_dir: Path) -> None:
+def _write_images(path: Path, matte_dir: Path, acq_dir: Path, maps: dict | None = None) -> None:
     """The run's truth, composite and error pictures and the pixel inspector's data, written atomically as a
     directory."""
     from .images import run_images  # lazy: matplotlib, which planning and extraction never need
@@ -113,7 +113,7 @@ def _write_images(path: Path, matte_dir: Path, acq_dir: Path) -> None:
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
     tmp.mkdir(parents=True, exist_ok=True)
     matte, acq = load_matte(matte_dir), open_acquisition(acq_dir)
-    for name, data in run_images(matte, acq).items():
+    for name, data in run_images(matte, acq, maps=maps).items():
         (tmp / f"{name}.png").write_bytes(data)
     write_inspector(tmp, matte, acq)
     os.replace(tmp, path)  # cache.stage has removed an incomplete or older entry before calling this
@@ -163,12 +163,13 @@ def score_run(row: dict, cache: Path, versions: dict) -> dict:
         acq_dir, matte_dir = acquisition_path(cache, row["acquisition"]), matte_path(cache, row["matte"])
         metrics_file = metrics_path(cache, row["matte"])
         # what depends on the truth alone (the oracle) is kept on disk: every process scoring the sweep shares it
+        maps: dict = {}  # the metrics' per-pixel values, for the pictures (empty when the metrics were cached)
         with metrics_mod.memo_on_disk(cache / "truth", salt=digest(versions)):
             t_eval, _ = stage(metrics_file,
-                              lambda p: write_json(p, metrics_mod.evaluate(load_matte(matte_dir), acq_dir)),
+                              lambda p: write_json(p, metrics_mod.evaluate(load_matte(matte_dir), acq_dir, maps=maps)),
                               _scored)
         metrics = _flat(json.loads(metrics_file.read_text()))
-        stage(cache / "images" / row["matte"], lambda p: _write_images(p, matte_dir, acq_dir), _check_images)
+        stage(cache / "images" / row["matte"], lambda p: _write_images(p, matte_dir, acq_dir, maps), _check_images)
         return {**row, **metrics, "evaluate_seconds": t_eval}
     except Exception as err:  # noqa: BLE001 - one failed run must not lose the others
         return {**row, "status": "error", "reason": f"{type(err).__name__}: {err}"}

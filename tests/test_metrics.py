@@ -45,6 +45,15 @@ def test_extracted_matte_metrics(scene_acq, tmp_path):
     assert r["extract_seconds"] > 0 and 0 <= r["support_coverage"] <= 1
     m.save(tmp_path / "m.zarr")
     assert cli.main(["evaluate", str(tmp_path / "m.zarr"), str(scene_acq.path), "--json"]) == 0
+    # the run's pictures from the per-pixel values the metrics computed (a sweep's scoring) are the pictures
+    # computed afresh, and asking for them changes no metric
+    from envmatte.evaluate.images import run_images
+
+    maps = {}
+    again = evaluate(m, scene_acq, maps=maps)
+    assert json.dumps(again, sort_keys=True) == json.dumps(r, sort_keys=True)
+    assert {"source_error_map", "transport_w1_map", "ghost_weights"} <= set(maps)
+    assert run_images(m, scene_acq, maps=maps) == run_images(m, scene_acq)
 
 
 def test_cli_json_keys(scene_acq, tmp_path, capsys):

@@ -161,8 +161,8 @@ def _dgs_replay(t: Tiny):
     problems = t.tmp / "cap.pkl"
     out, _ = t.run("--capture", t.fixture("sweep")["acq"], "--problems", problems, "--every", 1, "--save", "base")
     assert problems.exists() and problems.with_name("cap.base.out.pkl").exists() and "iterations" in out
-    out, _ = t.run("--problems", problems, "--against", "base")
-    assert "same support on 100.000% of problems" in out  # a deterministic replay of the same problems
+    out, _ = t.run("--problems", problems, "--against", "base", "--floor")
+    assert "same support on 100.000% of problems" in out and finite(out.split("floor:")[1])  # deterministic
 
 
 @tiny("benchmarks/draw_spread.py")
