@@ -61,6 +61,8 @@ case "${1:-demo}" in
       { { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } > "$VENV/apt.log" 2>&1 \
         || echo "could not install chromium; the browser test will be skipped" >&2; } &
       apt_job=$!
+      # (if setup stops with an error, the job still finishes first: a rerun must not find apt's lock held)
+      trap 'wait "$apt_job" 2>/dev/null || true' EXIT
     fi
     setup_python
     if [ -n "$apt_job" ]; then wait "$apt_job" || true; fi

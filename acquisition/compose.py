@@ -79,6 +79,14 @@ def group(entries: list[dict], n: int, display: dict | None = None) -> Backdrops
     return Backdrops(V, np.asarray(image_index, dtype=np.int64), imgs, blocks, diagonal, rgb)
 
 
+def _read_only(m: sp.csr_matrix) -> sp.csr_matrix:
+    """``m`` with its arrays read-only: the operators below are cached and shared (across threads too), so an
+    in-place edit by one caller would change them for all."""
+    for a in (m.data, m.indices, m.indptr):
+        a.flags.writeable = False
+    return m
+
+
 @lru_cache(maxsize=8)
 def diagonal_operators(n: int) -> sp.csr_matrix:
     """``(n^2, 2 (2n - 1))`` matrix taking a transport row to its sums along the diagonals ``r + c`` and the
@@ -86,7 +94,8 @@ def diagonal_operators(n: int) -> sp.csr_matrix:
     tex = np.arange(n * n)
     r, c = tex // n, tex % n
     cols = np.concatenate([r + c, 2 * n - 1 + r - c + n - 1])
-    return sp.csr_matrix((np.ones(2 * n * n), (np.concatenate([tex, tex]), cols)), shape=(n * n, 2 * (2 * n - 1)))
+    return _read_only(sp.csr_matrix((np.ones(2 * n * n), (np.concatenate([tex, tex]), cols)),
+                                    shape=(n * n, 2 * (2 * n - 1))))
 
 
 @lru_cache(maxsize=8)
@@ -100,7 +109,7 @@ def block_sums(n: int, G: int) -> sp.csr_matrix:
     tex = np.arange(n * n)
     s = n // G
     block = (tex // n // s) * G + (tex % n) // s
-    return sp.csr_matrix((np.ones(n * n), (tex, block)), shape=(n * n, G * G))
+    return _read_only(sp.csr_matrix((np.ones(n * n), (tex, block)), shape=(n * n, G * G)))
 
 
 @lru_cache(maxsize=8)
@@ -109,7 +118,7 @@ def marginal_operators(n: int) -> sp.csr_matrix:
     tex = np.arange(n * n)
     rows = np.concatenate([tex, tex, tex])
     cols = np.concatenate([np.zeros(n * n, dtype=np.int64), 1 + tex // n, 1 + n + tex % n])
-    return sp.csr_matrix((np.ones(3 * n * n), (rows, cols)), shape=(n * n, 1 + 2 * n))
+    return _read_only(sp.csr_matrix((np.ones(3 * n * n), (rows, cols)), shape=(n * n, 1 + 2 * n)))
 
 
 def compose(T: sp.csr_matrix, F: np.ndarray, b: Backdrops, margins: sp.csr_matrix | None = None,

@@ -87,8 +87,10 @@ def floor(batches: list[dict], out: list) -> float:
     seconds = 0.0
     with threadpool_limits(1):
         for c, o in zip(batches, out, strict=True):
-            for K in np.unique(o[3][o[3] > 0]):
-                idx = np.flatnonzero(o[3] == K)
+            # a problem that ran but kept nothing (no step improved on zero) ran the schedule's first step
+            used = np.where((o[3] == 0) & (o[2] > 0), c["schedule"][0], o[3])
+            for K in np.unique(used[used > 0]):
+                idx = np.flatnonzero(used == K)
                 few = {k: (v[idx] if k in ("Aty", "yy", "y", "tol", "rows") else v) for k, v in c.items()}
                 few.setdefault("T", np.zeros((2, 0)))
                 few.setdefault("fr", np.zeros(0, np.int64))

@@ -186,6 +186,11 @@ def dottest(forward, adjoint, x: np.ndarray, y: np.ndarray, rtol: float = 1e-10)
     return bool(abs(lhs - rhs) <= rtol * max(abs(lhs), abs(rhs), 1.0))
 
 
+#: :class:`BlockOperator`'s products for ``cols`` go through the union of the pixels' columns while it holds at
+#: most this many times a pixel's columns, else through each pixel's own matrix.
+UNION_COLUMNS = 32
+
+
 @dataclass(frozen=True)
 class BlockOperator:
     """``y = A w`` for real block weights ``w``: Duan et al.'s spatial measurement, one matrix or one per pixel.
@@ -214,7 +219,8 @@ class BlockOperator:
         With one matrix ``A`` of shape ``(M, L)``: each pixel's own ``K``
         columns of it (-1: a column of zeros). The pixels' matrices are never
         formed: their Gram matrices come from the Gram of the union of the
-        columns, or of the distinct column sets, whichever costs fewer products.
+        columns or a product per pixel, whichever costs fewer products (the same
+        numbers where the entries are +-1/2, as Duan et al.'s patterns: every sum exact).
     """
 
     A: np.ndarray
@@ -261,34 +267,48 @@ class BlockOperator:
         return np.matmul(At, At.transpose(0, 2, 1))
 
     def _rows(self, B: int) -> np.ndarray:
-        return np.arange(B) if self.rows is None else self.rows
+        if self.rows is not None:
+            return self.rows
+        if self.cols is not None and B != len(self.cols):  # (a product per pixel would refuse it too)
+            msg = f"{B} pixels given to an operator of {len(self.cols)}"
+            raise ValueError(msg)
+        return np.arange(B)
 
-    def _matrices(self) -> np.ndarray:
-        """This operator's pixels' matrices (``A`` itself unless a subset was taken)."""
+    def _matrices(self, B: int | None = None) -> np.ndarray:
+        """This operator's pixels' matrices (``A`` itself unless a subset was taken); ``B``: how many are asked
+        for (with ``cols``: checked against the operator's pixels)."""
         if self.cols is not None:
             Au, where = self._union
-            return Au[:, where[self._rows(len(where))]].transpose(1, 0, 2)
+            rows = self._rows(len(where) if B is None else B)
+            return np.ascontiguousarray(Au.T)[where[rows]].transpose(0, 2, 1)
         return self.A if self.rows is None else self.A[self.rows]
+
+    def _through_union(self) -> bool:
+        """Whether ``cols``' products go through the union's columns (one product, then each pixel's) rather
+        than each pixel's own matrix: while the union is at most :data:`UNION_COLUMNS` times a pixel's
+        columns (a BLAS product over the union costs about as much as gathering each pixel's matrix there)."""
+        Au, where = self._union
+        return Au.shape[1] <= UNION_COLUMNS * where.shape[1]
 
     def forward(self, X: np.ndarray) -> np.ndarray:
         """``(B, K)`` -> ``(B, M)``."""
         if not self.batched:
             return X @ self.A.T
-        if self.cols is not None:  # each pixel's weights on the union's columns, then one product
+        if self.cols is not None and self._through_union():  # each pixel's weights on the union's columns
             Au, where = self._union
             Xu = np.zeros((len(X), Au.shape[1]), np.result_type(X, Au))
             np.add.at(Xu, (np.arange(len(X))[:, None], where[self._rows(len(X))]), X)
             return Xu @ Au.T
-        return np.matmul(self._matrices(), X[:, :, None])[..., 0]
+        return np.matmul(self._matrices(len(X)), X[:, :, None])[..., 0]
 
     def adjoint(self, y: np.ndarray) -> np.ndarray:
         """``(B, M)`` -> ``(B, K)``."""
         if not self.batched:
             return y @ self.A
-        if self.cols is not None:  # one product with the union's columns, then each pixel's
+        if self.cols is not None and self._through_union():  # one product with the union, then each pixel's
             Au, where = self._union
             return np.take_along_axis(y @ Au, where[self._rows(len(y))], axis=1)
-        return np.matmul(y[:, None, :], self._matrices())[:, 0]
+        return np.matmul(y[:, None, :], self._matrices(len(y)))[:, 0]
 
     real_adjoint = adjoint
 

@@ -99,21 +99,29 @@ def _devices(scene, use: bool):
     return (scene.display, scene.sensor) if use else (None, None)
 
 
+def _cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def in_order(fn, items, threads: int):
     """``fn`` of each item, in ``threads`` threads, yielded in the items' order; at most ``threads + 1``
-    results held at once (each a tile of every frame). Composing is sparse products, which release the GIL:
-    two threads compose the frames in about half the time (``benchmarks/simulate_modes.py``)."""
+    results held at once (each a tile of every frame: ``threads + 1`` tiles' memory, where one thread held
+    one). Composing is sparse products, which release the GIL: two threads compose the frames in about
+    half the time (``benchmarks/simulate_modes.py``)."""
     if threads <= 1:
         yield from map(fn, items)
         return
-    with ThreadPoolExecutor(threads) as pool:
-        pending = deque()
+    pool, pending = ThreadPoolExecutor(threads), deque()
+    try:
         for item in items:
             pending.append(pool.submit(fn, item))
             if len(pending) > threads:
                 yield pending.popleft().result()
         while pending:
             yield pending.popleft().result()
+    finally:  # a failure here or in the caller's write: the tiles not started are not composed
+        pool.shutdown(cancel_futures=True)
 
 
 def _sensor_rng(scene, stream: str, block: int) -> np.random.Generator:
@@ -163,7 +171,7 @@ class TransportMode:
             block = devices.capture(block, self.sensor, _sensor_rng(self.scene, stream, y0))
             return y0, y1, block.reshape(y1 - y0, w, len(self.transports), -1)
 
-        for y0, y1, block in in_order(tile, range(0, h, TILE), threads or os.cpu_count() or 1):
+        for y0, y1, block in in_order(tile, range(0, h, TILE), _cores() if threads is None else threads):
             out[y0:y1, :, :, :] = block
             if progress is not None:
                 progress(len(entries) * (y1 - y0) / h)

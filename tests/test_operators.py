@@ -123,7 +123,7 @@ def test_block_operator(M, K, batched):
 
 
 @pytest.mark.parametrize("spread", [4, 400])
-def test_block_operator_of_each_pixels_columns_is_its_own_matrix(spread):
+def test_block_operator_of_each_pixels_columns_is_its_own_matrix(spread, monkeypatch):
     # Duan et al.'s fine level: each pixel its own columns of one matrix (-1: none), never formed; both routes
     # to its Gram matrix (the union's, where the pixels' columns overlap: spread 4; a product per pixel: 400)
     # give exactly what the pixels' own matrices give (entries +-1/2: every sum exact), and so do the products
@@ -148,3 +148,12 @@ def test_block_operator_of_each_pixels_columns_is_its_own_matrix(spread):
     np.testing.assert_allclose(sub.adjoint(y[[4, 1]]), sub_ref.adjoint(y[[4, 1]]), atol=1e-12)
     np.testing.assert_allclose(sub.forward(x[[4, 1]]), sub_ref.forward(x[[4, 1]]), atol=1e-12)
     assert np.array_equal(sub.gram_rows(2)[1], [4, 1])
+    # the products through each pixel's own matrix (a union too wide: UNION_COLUMNS) give the same
+    from envmatte.extract import operators
+
+    monkeypatch.setattr(operators, "UNION_COLUMNS", 0)
+    assert not op._through_union()
+    np.testing.assert_allclose(op.forward(x), ref.forward(x), atol=1e-12)
+    np.testing.assert_allclose(sub.adjoint(y[[4, 1]]), sub_ref.adjoint(y[[4, 1]]), atol=1e-12)
+    with pytest.raises(ValueError, match="3 pixels given to an operator of 6"):
+        op.adjoint(y[:3])
