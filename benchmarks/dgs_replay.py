@@ -56,18 +56,25 @@ def capture(acq_path: str, problems: Path, every: int = 4) -> None:
     print(f"{len(kept)} of {calls[0]} batches, {sum(len(c['Aty']) for c in kept)} pixel problems -> {problems}")
 
 
+def select(c: dict, sel) -> dict:
+    """A captured batch's kernel arguments for its problems ``sel`` (a slice or indices): the per-problem
+    arrays selected, the operator's as they are."""
+    few = {k: (v[sel] if k in ("Aty", "yy", "y", "tol", "rows") else v) for k, v in c.items()}
+    if "T" not in c:  # captured before the Gram tables: the dense Gram matrix's gathers
+        few["T"], few["fr"] = np.zeros((2, 0)), np.zeros(0, np.int64)
+    if c["allowed"].shape[0]:
+        few["allowed"] = c["allowed"][sel]
+    return few
+
+
 def replay(batches: list[dict], schedule_steps: int | None = None, scan: bool | None = None) -> tuple[float, list]:
     """Seconds and outputs of the kernel on every batch (the first compiled beforehand on a few pixels);
     ``scan`` overrides the captured ``scan`` (problems captured before it existed ran without)."""
     from envmatte.extract.solvers import dgs_compiled
 
     def cut(c, rows):
-        few = {k: (v[:rows] if k in ("Aty", "yy", "y", "tol", "rows") else v) for k, v in c.items()}
+        few = select(c, slice(None, rows))
         few["scan"] = bool(c.get("scan", False) if scan is None else scan)
-        if "T" not in c:  # captured before the Gram tables: the dense Gram matrix's gathers
-            few["T"], few["fr"] = np.zeros((2, 0)), np.zeros(0, np.int64)
-        if c["allowed"].shape[0]:
-            few["allowed"] = c["allowed"][:rows]
         if schedule_steps is not None:
             few["schedule"] = c["schedule"][:schedule_steps]
         return few
@@ -90,13 +97,8 @@ def floor(batches: list[dict], out: list) -> float:
             # a problem that ran but kept nothing (no step improved on zero) ran the schedule's first step
             used = np.where((o[3] == 0) & (o[2] > 0), c["schedule"][0], o[3])
             for K in np.unique(used[used > 0]):
-                idx = np.flatnonzero(used == K)
-                few = {k: (v[idx] if k in ("Aty", "yy", "y", "tol", "rows") else v) for k, v in c.items()}
-                few.setdefault("T", np.zeros((2, 0)))
-                few.setdefault("fr", np.zeros(0, np.int64))
+                few = select(c, np.flatnonzero(used == K))
                 few.update(scan=False, schedule=np.array([K], np.int64))
-                if c["allowed"].shape[0]:
-                    few["allowed"] = c["allowed"][idx]
                 t0 = time.perf_counter()
                 dgs_compiled.adadgs_pixels(**few)
                 seconds += time.perf_counter() - t0

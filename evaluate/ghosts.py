@@ -183,7 +183,12 @@ def ghost_weights(matte, T, channel: int = 0, which: np.ndarray | None = None, b
 
 def ghost_map(matte, T, channel: int = 0, lit: np.ndarray | None = None) -> np.ndarray:
     """``(h, w)``: :func:`ghost_weights` as an image, NaN off the matte."""
+    return pixel_image(matte, ghost_weights(matte, T, channel, lit=lit))
+
+
+def pixel_image(matte, values: np.ndarray) -> np.ndarray:
+    """``(h, w)``: one value per pixel of the matte (its ``pixels`` order) as an image, NaN off the matte."""
     h, w, _ = matte.shape
     img = np.full(h * w, np.nan)
-    img[np.asarray(matte.pixels)] = ghost_weights(matte, T, channel, lit=lit)
+    img[np.asarray(matte.pixels)] = values
     return img.reshape(h, w)

@@ -109,16 +109,14 @@ def run_images(matte, acq, checker: int = 0, maps: dict | None = None) -> dict[s
     err = np.abs(comp - gt).mean(axis=-1)
     rho, F = matte.rho.mean(axis=-1), matte.F.mean(axis=-1)
     maps = maps or {}
-    src = maps.get("source_error_map")
-    if src is None:
-        src = source_errors(matte, acq, per_pixel=True).get("source_error_map", np.full(mask.shape, np.nan))
-    w1 = maps["transport_w1_map"] if "transport_w1_map" in maps else transport_errors(matte, acq)["transport_w1_map"]
-    if "ghost_weights" in maps:
-        ghosts = np.full(mask.size, np.nan)
-        ghosts[np.asarray(matte.pixels)] = maps["ghost_weights"]
-        ghosts = ghosts.reshape(mask.shape)
-    else:
-        ghosts = ghost_map(matte, acq.transport(0), lit=truth_lit_cells(acq, matte.pixels))
+
+    def given(name, compute):  # a map the metrics already made, else made here
+        return maps[name] if name in maps else compute()
+
+    src = given("source_error_map", lambda: source_errors(matte, acq, per_pixel=True).get(
+        "source_error_map", np.full(mask.shape, np.nan)))
+    w1 = given("transport_w1_map", lambda: transport_errors(matte, acq)["transport_w1_map"])
+    ghosts = given("ghost_map", lambda: ghost_map(matte, acq.transport(0), lit=truth_lit_cells(acq, matte.pixels)))
     boxes = zoom_boxes(mask)
     truth8, comp8 = to_srgb8(_rgb(gt)), to_srgb8(_rgb(comp))
     return {"truth": _png(draw_boxes(truth8, boxes)), "composite": _png(draw_boxes(comp8, boxes)),

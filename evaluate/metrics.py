@@ -33,7 +33,7 @@ from envmatte.extract.separability import ambiguous
 from envmatte.extract.weights import PAPER_THRESHOLD
 
 from .catalogue import plugin_metrics
-from .ghosts import ghost_weights, lit_keys
+from .ghosts import ghost_weights, lit_keys, pixel_image
 from .oracle import oracle_matte
 from .separability import SECOND, capture_mse, flag_scores, separability_mse, truth_ghost_map
 from .transport_metrics import transport_errors
@@ -280,8 +280,8 @@ def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None,
         also ``lens_mse`` and ``lens_mse_per_checkerboard``, against the truth through that lens
         (:func:`composite_errors`), and ``lens_px``.
 
-    ``maps``, if given (a dict), is filled with the per-pixel values behind the means: ``source_error_map``,
-    ``transport_w1_map`` and ``ghost_weights``, which the run's pictures then reuse
+    ``maps``, if given (a dict), is filled with the per-pixel values behind the means, as images:
+    ``source_error_map``, ``transport_w1_map`` and ``ghost_map``, which the run's pictures then reuse
     (:func:`evaluate.images.run_images`; each was computed twice a run, about a third of its scoring).
     """
     from .photo_checks import has_checks, photo_errors
@@ -330,7 +330,7 @@ def evaluate(matte, acquisition, oracle: bool = True, lens: float | None = None,
     ghosts = ghost_weights(matte, acq.transport(0), lit=truth_lit_cells(acq, matte.pixels))
     if maps is not None:  # the per-pixel values behind the means, for the run's pictures (evaluate.images)
         maps.update({k: v for part in (src, moved) for k, v in part.items() if k.endswith("_map")},
-                    ghost_weights=ghosts)
+                    ghost_map=pixel_image(matte, ghosts))
     scored = np.isfinite(ghosts)
     out["ghost_weight"] = float(ghosts[scored].mean()) if scored.any() else float("nan")
     out["ghost_pixels"] = float((ghosts[scored] > SECOND).mean()) if scored.any() else float("nan")

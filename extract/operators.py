@@ -274,13 +274,12 @@ class BlockOperator:
             raise ValueError(msg)
         return np.arange(B)
 
-    def _matrices(self, B: int | None = None) -> np.ndarray:
-        """This operator's pixels' matrices (``A`` itself unless a subset was taken); ``B``: how many are asked
-        for (with ``cols``: checked against the operator's pixels)."""
+    def _matrices(self, B: int) -> np.ndarray:
+        """This operator's ``B`` pixels' matrices (``A`` itself unless a subset was taken; with ``cols``, ``B``
+        is checked against the operator's pixels)."""
         if self.cols is not None:
             Au, where = self._union
-            rows = self._rows(len(where) if B is None else B)
-            return np.ascontiguousarray(Au.T)[where[rows]].transpose(0, 2, 1)
+            return np.ascontiguousarray(Au.T)[where[self._rows(B)]].transpose(0, 2, 1)
         return self.A if self.rows is None else self.A[self.rows]
 
     def _through_union(self) -> bool:

@@ -52,7 +52,7 @@ def test_extracted_matte_metrics(scene_acq, tmp_path):
     maps = {}
     again = evaluate(m, scene_acq, maps=maps)
     assert json.dumps(again, sort_keys=True) == json.dumps(r, sort_keys=True)
-    assert {"source_error_map", "transport_w1_map", "ghost_weights"} <= set(maps)
+    assert {"source_error_map", "transport_w1_map", "ghost_map"} <= set(maps)
     assert run_images(m, scene_acq, maps=maps) == run_images(m, scene_acq)
 
 
