@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from envmatte.simulate.scene import from_dict, load_scene
 
@@ -17,6 +19,16 @@ OUT = Path(__file__).parent / "output"
 #: files go to the workers in this order, so the last to finish is a short one, not test_sweep.py's 55 s.
 LONGEST = ("test_sweep.py", "test_sweep_faults.py", "test_chuang.py", "test_capture.py", "test_scripts.py",
            "test_stiff.py", "test_register.py", "test_report_browser.py")
+
+
+def pytest_configure(config):
+    """An xdist worker (``run.sh test``: one per core) does its linear algebra in one BLAS thread: OpenBLAS's own
+    threads, one per core in each worker, oversubscribe the cores and spin while they wait (measured on 2 cores:
+    ``pytest -n 2 tests/test_rig.py`` 98 s, 67 s with one BLAS thread a worker). The extraction limits its
+    batches to one BLAS thread itself (extract/stream.py); this covers the rest (capture's registration, the
+    simulator's compositing, the metrics)."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        config._envmatte_blas = threadpool_limits(1, user_api="blas")  # (kept: it holds the limit's record)
 
 
 def pytest_collection_modifyitems(items):
