@@ -23,14 +23,30 @@ setup_python() {
   stamp="$VENV/.envmatte-installed"
   if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     echo "installing envmatte and its dependencies into $VENV (log: $VENV/pip.log) ..."
+    # first what the extraction's kernels need, and envmatte itself: numba compiles the kernels into its cache
+    # (extract/warm.py; minutes of compiling that every test process would otherwise repeat) on one core
+    # while pip, which uses one, installs the rest
     if ! { "$VENV/bin/python" -m pip install --upgrade pip \
-           && "$VENV/bin/python" -m pip install -e '.[test]'; } > "$VENV/pip.log" 2>&1; then
-      tail -n 30 "$VENV/pip.log" >&2
-      echo "pip install failed; the full log is $VENV/pip.log" >&2
-      exit 1
+           && "$VENV/bin/python" -m pip install numpy scipy numba threadpoolctl tqdm zarr \
+           && "$VENV/bin/python" -m pip install --no-deps -e .; } > "$VENV/pip.log" 2>&1; then
+      pip_failed
     fi
+    "$VENV/bin/python" -m envmatte.extract.warm > "$VENV/warm.log" 2>&1 &
+    warm_job=$!
+    if ! "$VENV/bin/python" -m pip install -e '.[test]' >> "$VENV/pip.log" 2>&1; then
+      wait "$warm_job" || true
+      pip_failed
+    fi
+    # (a failed warm-up costs only time: each kernel is then compiled where it is first called)
+    if wait "$warm_job"; then tail -n 1 "$VENV/warm.log"; else echo "(the kernels' warm-up failed: $VENV/warm.log)" >&2; fi
     touch "$stamp"
   fi
+}
+
+pip_failed() {
+  tail -n 30 "$VENV/pip.log" >&2
+  echo "pip install failed; the full log is $VENV/pip.log" >&2
+  exit 1
 }
 
 setup_llvm() {

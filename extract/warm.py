@@ -1,0 +1,120 @@
+"""Compile the extraction's kernels once, into numba's cache on disk, before many processes need them.
+
+Every numba kernel (``cache=True``) is compiled by the first process that calls it and loaded from
+``__pycache__`` by the processes after it. A fresh checkout has no cache: a test suite, a sweep's process
+pool or a Dask cluster then starts many processes that each compile the same kernels at once (on 2 cores,
+the suite took 100 s longer with an empty cache than with a full one, ``run.sh test``). Here every
+registered method extracts a tiny acquisition composed exactly by Eq. (1) (nothing rendered, so the
+renderer is not needed), the methods shared out over a few processes, which is enough to compile each
+kernel at the argument types an extraction gives it. A kernel called at other types later compiles then, as
+without this step: the warm-up changes no result, only when the compiling happens.
+
+``python -m envmatte.extract.warm`` (``run.sh test`` runs it when the extraction's code changed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from envmatte.acquisition import compose
+from envmatte.acquisition import store as acquisition
+from envmatte.errors import EnvmatteError
+
+#: The tiny acquisition: a backdrop of N x N texels (every built-in plan tiles it), H x W camera pixels.
+N = 128
+H, W = 4, 6
+
+
+def transport(n: int = N, pixels: int = H * W, seed: int = 0) -> sp.csr_matrix:
+    """``rho W`` of ``pixels`` pixels, each seeing a random rectangle of 1-4 x 1-4 texels of an ``n x n``
+    backdrop (enough for every method to find something to fit)."""
+    rng = np.random.default_rng(seed)
+    T = np.zeros((pixels, n, n))
+    for i in range(pixels):
+        r, c = rng.integers(0, n - 4, 2)
+        hr, hc = rng.integers(1, 5, 2)
+        T[i, r:r + hr, c:c + hc] = rng.uniform(0.3, 0.9) / (hr * hc)
+    return sp.csr_matrix(T.reshape(pixels, -1))
+
+
+def composed(path: Path, entries: list[dict], n: int, channels: tuple[str, ...]) -> Path:
+    """An acquisition of ``entries`` through :func:`transport` (Eq. (1), ambient 0.02), its reference the
+    monitor seen straight on (every pixel is the object's); colour channels each see one display primary."""
+    T, P = transport(n), H * W
+    b = compose.group(entries, n)
+    frames = np.stack([compose.compose(T, np.full(P, 0.02), b, mix=np.eye(3)[c % 3]) for c in range(len(channels))],
+                      axis=1)
+    ref_entries = [e for e in entries if e["family"] in acquisition.REFERENCE_FAMILIES]
+    rb = compose.group(ref_entries, n)
+    eye = sp.identity(n * n, format="csr")[:P]
+    ref = np.stack([compose.compose(eye, np.zeros(P), rb, mix=np.eye(3)[c % 3]) for c in range(len(channels))], axis=1)
+    return acquisition.write_acquisition(path, frames.reshape(H, W, len(channels), -1), entries, n,
+                                         channels=channels, reference=ref.reshape(H, W, len(channels), -1),
+                                         reference_entries=ref_entries)
+
+
+def warm_method(name: str) -> tuple[str, float, str]:
+    """Extract a tiny composed acquisition with method ``name`` (mono, or colour where the method needs it);
+    returns ``(name, seconds, what happened)``."""
+    from .methods import get_method
+    from .pipeline import extract
+
+    t0 = time.perf_counter()
+    method = get_method(name)
+    try:
+        plan = method.make_plan(N, 0)
+    except (EnvmatteError, ValueError) as err:
+        return name, time.perf_counter() - t0, f"no plan at n = {N}: {err}"
+    said = ""
+    with tempfile.TemporaryDirectory(prefix="envmatte-warm-") as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # (a tiny acquisition is thin evidence: what methods say of it is moot)
+        for channels in (("mono",), ("red", "green", "blue")):
+            acq = acquisition.open_acquisition(composed(Path(tmp) / "-".join(channels), plan.frames, N, channels))
+            try:
+                extract(acq, method=name, mask="all", progress=False, workers=1)
+                return name, time.perf_counter() - t0, f"compiled ({len(channels)} channel(s))"
+            except EnvmatteError as err:  # (a method that reads colour refuses mono: tried in colour next)
+                said = str(err).splitlines()[0]
+    return name, time.perf_counter() - t0, f"refused both: {said}"
+
+
+def warm(names=None, processes: int | None = None, log=print) -> list[tuple[str, float, str]]:
+    """:func:`warm_method` of every registered method (or ``names``), in ``processes`` processes (default:
+    the cores this process may use). Methods sharing kernels (a method and the one it is based on) are best
+    in one process; the registry's order keeps them near each other, and a kernel two processes compile
+    at once is only compiled twice, no harm done."""
+    from .methods import METHODS
+
+    names = list(METHODS) if names is None else list(names)
+    processes = processes or len(os.sched_getaffinity(0))
+    t0 = time.perf_counter()
+    out = []
+    with ProcessPoolExecutor(min(processes, len(names))) as pool:
+        for name, seconds, what in pool.map(warm_method, names):
+            log(f"  {name}: {seconds:.1f} s, {what}")
+            out.append((name, seconds, what))
+    log(f"the extraction's kernels in numba's cache: {time.perf_counter() - t0:.1f} s")
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m envmatte.extract.warm", description=__doc__.splitlines()[0])
+    parser.add_argument("methods", nargs="*", help="registered methods (default: all)")
+    parser.add_argument("--processes", type=int, default=None, help="default: every core")
+    args = parser.parse_args(argv)
+    got = warm(args.methods or None, args.processes)
+    return 1 if any(what.startswith("refused") for _, _, what in got) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
