@@ -32,25 +32,31 @@ from envmatte.errors import EnvmatteError
 
 #: The tiny acquisition: a backdrop of N x N texels (every built-in plan tiles it), H x W camera pixels.
 N = 128
-H, W = 4, 6
+H, W = 8, 8
 
 
-def transport(n: int = N, pixels: int = H * W, seed: int = 0) -> sp.csr_matrix:
-    """``rho W`` of ``pixels`` pixels, each seeing a random rectangle of 1-4 x 1-4 texels of an ``n x n``
-    backdrop (enough for every method to find something to fit)."""
+def transport(n: int = N, h: int = H, w: int = W, seed: int = 0, mixtures: bool = True) -> sp.csr_matrix:
+    """``rho W`` of ``h x w`` pixels: each sees a rectangle of 1-6 texels a side that moves smoothly across the
+    image (so neighbours' supports overlap, as on an object), with ``mixtures`` every third pixel a second,
+    smaller one elsewhere (a reflection and a refraction). Enough for each method to take the paths a real
+    scene takes (neighbour passes, pairing, cells), not only the simplest."""
     rng = np.random.default_rng(seed)
-    T = np.zeros((pixels, n, n))
-    for i in range(pixels):
-        r, c = rng.integers(0, n - 4, 2)
-        hr, hc = rng.integers(1, 5, 2)
+    T = np.zeros((h * w, n, n))
+    for i in range(h * w):
+        y, x = divmod(i, w)
+        r, c = 16 + 6 * y + rng.integers(0, 3), 16 + 6 * x + rng.integers(0, 3)
+        hr, hc = rng.integers(1, 7, 2)
         T[i, r:r + hr, c:c + hc] = rng.uniform(0.3, 0.9) / (hr * hc)
-    return sp.csr_matrix(T.reshape(pixels, -1))
+        if mixtures and i % 3 == 0:
+            r2, c2 = (r + n // 2) % (n - 8), (c + n // 3) % (n - 8)
+            T[i, r2:r2 + 2, c2:c2 + 3] += rng.uniform(0.1, 0.4) / 6
+    return sp.csr_matrix(T.reshape(h * w, -1))
 
 
-def composed(path: Path, entries: list[dict], n: int, channels: tuple[str, ...]) -> Path:
+def composed(path: Path, entries: list[dict], n: int, channels: tuple[str, ...], mixtures: bool = True) -> Path:
     """An acquisition of ``entries`` through :func:`transport` (Eq. (1), ambient 0.02), its reference the
     monitor seen straight on (every pixel is the object's); colour channels each see one display primary."""
-    T, P = transport(n), H * W
+    T, P = transport(n, mixtures=mixtures), H * W
     b = compose.group(entries, n)
     frames = np.stack([compose.compose(T, np.full(P, 0.02), b, mix=np.eye(3)[c % 3]) for c in range(len(channels))],
                       axis=1)
@@ -64,8 +70,9 @@ def composed(path: Path, entries: list[dict], n: int, channels: tuple[str, ...])
 
 
 def warm_method(name: str) -> tuple[str, float, str]:
-    """Extract a tiny composed acquisition with method ``name`` (mono, or colour where the method needs it);
-    returns ``(name, seconds, what happened)``."""
+    """Extract a tiny composed acquisition with method ``name``: mono, or colour where the method needs it, and
+    without mixtures where the method refuses them (a single-image method's assumption); returns ``(name,
+    seconds, what happened)``."""
     from .methods import get_method
     from .pipeline import extract
 
@@ -78,13 +85,16 @@ def warm_method(name: str) -> tuple[str, float, str]:
     said = ""
     with tempfile.TemporaryDirectory(prefix="envmatte-warm-") as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # (a tiny acquisition is thin evidence: what methods say of it is moot)
-        for channels in (("mono",), ("red", "green", "blue")):
-            acq = acquisition.open_acquisition(composed(Path(tmp) / "-".join(channels), plan.frames, N, channels))
-            try:
-                extract(acq, method=name, mask="all", progress=False, workers=1)
-                return name, time.perf_counter() - t0, f"compiled ({len(channels)} channel(s))"
-            except EnvmatteError as err:  # (a method that reads colour refuses mono: tried in colour next)
-                said = str(err).splitlines()[0]
+        for mixtures in (True, False):
+            for channels in (("mono",), ("red", "green", "blue")):
+                where = Path(tmp) / f"{'-'.join(channels)}-{mixtures}"
+                acq = acquisition.open_acquisition(composed(where, plan.frames, N, channels, mixtures))
+                try:
+                    extract(acq, method=name, mask="all", progress=False, workers=1)
+                    return name, time.perf_counter() - t0, (f"compiled ({len(channels)} channel(s)"
+                                                            f"{'' if mixtures else ', no mixtures'})")
+                except EnvmatteError as err:  # (a method refuses what it cannot read: the next is tried)
+                    said = str(err).splitlines()[0]
     return name, time.perf_counter() - t0, f"refused both: {said}"
 
 
