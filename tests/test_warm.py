@@ -1,0 +1,53 @@
+"""The kernels' warm-up (``extract/warm.py``, run by ``run.sh`` after installing): every method extracts its tiny
+acquisition, in colour where it reads colour, and a method that refuses every variant is reported, not hidden."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envmatte.extract import warm
+
+PLUGIN = """
+import dataclasses
+from envmatte.errors import AcquisitionError
+from tests.plugins.lstsq_method import METHOD as LSTSQ
+
+
+def colour_only(acq):
+    if len(acq.manifest["channels"]) != 3:
+        raise AcquisitionError("this method reads one camera channel per display primary")
+    LSTSQ.needs(acq)
+
+
+def never(acq):
+    raise AcquisitionError("this method reads nothing")
+
+
+METHOD = LSTSQ
+COLOUR = dataclasses.replace(LSTSQ, name="colour-lstsq", needs=colour_only)
+NEVER = dataclasses.replace(LSTSQ, name="never", needs=never)
+"""
+
+
+def test_the_tiny_transport_is_what_it_says():
+    T = warm.transport(mixtures=True).toarray().reshape(warm.H * warm.W, warm.N, warm.N)
+    plain = warm.transport(mixtures=False).toarray().reshape(warm.H * warm.W, warm.N, warm.N)
+    # one rectangle per pixel, and a second, apart from it, on every third pixel
+    rows = [(np.flatnonzero(t.any(axis=1)), np.flatnonzero(p.any(axis=1))) for t, p in zip(T, plain, strict=True)]
+    gaps = [np.any(np.diff(r) > 1) for r, _ in rows]
+    assert gaps == [i % 3 == 0 for i in range(len(rows))]
+    assert not any(np.any(np.diff(p) > 1) for _, p in rows)
+    # neighbours' rectangles overlap or touch (the neighbour passes have something to compare)
+    assert np.all(plain.sum(axis=(1, 2)) > 0.29) and np.all(plain.sum(axis=(1, 2)) < 0.91)
+
+
+def test_each_method_runs_on_what_it_can_read(tmp_path, monkeypatch):
+    (tmp_path / "mine.py").write_text(PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    name, _, what = warm.warm_method(f"{tmp_path / 'mine.py'}:METHOD")
+    assert what == "compiled (1 channel(s))", what
+    assert warm.warm_method(f"{tmp_path / 'mine.py'}:COLOUR")[2] == "compiled (3 channel(s))"
+    said = []
+    got = warm.warm([f"{tmp_path / 'mine.py'}:NEVER", "dft"], processes=1, log=said.append)
+    assert [w[2] for w in got] == ["refused both: this method reads nothing", "compiled (1 channel(s))"]
+    assert said[-1].startswith("the extraction's kernels in numba's cache:") and "refused both" in said[0]
