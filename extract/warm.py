@@ -98,21 +98,50 @@ def warm_method(name: str) -> tuple[str, float, str]:
     return name, time.perf_counter() - t0, f"refused both: {said}"
 
 
+def warm_methods(names: list[str]) -> list[tuple[str, float, str]]:
+    """:func:`warm_method` of each of ``names`` in turn, in this process."""
+    return [warm_method(name) for name in names]
+
+
+def groups(entries: dict) -> list[list[str]]:
+    """The methods ``entries`` (name -> entry) in groups, each run one after another in one process: a method
+    whose parameter defaults to another of them (``qian-diagonal``'s ``base``) with that method, after it, so
+    that the two do not compile the same kernels at once in two processes (measured: 17 s compiled twice on
+    2 cores). Largest groups first: a pool takes them in turn as its processes free up."""
+    base = {name: next((p.default for p in e.parameters if isinstance(p.default, str) and p.default in entries
+                        and p.default != name), None) for name, e in entries.items()}
+
+    def chain(name: str) -> list[str]:  # name, its base, the base's base, ... (a cycle stops it)
+        out = [name]
+        while base[out[-1]] is not None and base[out[-1]] not in out:
+            out.append(base[out[-1]])
+        return out
+
+    def root(name: str) -> str:  # the chain's end; in a cycle, its first member by name (the same for each)
+        c = chain(name)
+        return c[-1] if base[c[-1]] is None else min(c[c.index(base[c[-1]]):])
+
+    out: dict[str, list[str]] = {}
+    for name in entries:
+        out.setdefault(root(name), []).append(name)
+    return sorted((sorted(g, key=lambda m: len(chain(m))) for g in out.values()), key=len, reverse=True)
+
+
 def warm(names=None, processes: int | None = None, log=print) -> list[tuple[str, float, str]]:
     """:func:`warm_method` of every registered method (or ``names``), in ``processes`` processes (default:
-    the cores this process may use). Methods sharing kernels (a method and the one it is based on) are best
-    in one process; the registry's order keeps them near each other, and a kernel two processes compile
-    at once is only compiled twice, no harm done."""
-    from .methods import METHODS
+    the cores this process may use), a method and the one it builds on in one process (:func:`groups`)."""
+    from .methods import METHODS, get_method
 
     names = list(METHODS) if names is None else list(names)
     processes = processes or len(os.sched_getaffinity(0))
+    work = groups({name: get_method(name) for name in names})
     t0 = time.perf_counter()
     out = []
-    with ProcessPoolExecutor(min(processes, len(names))) as pool:
-        for name, seconds, what in pool.map(warm_method, names):
-            log(f"  {name}: {seconds:.1f} s, {what}")
-            out.append((name, seconds, what))
+    with ProcessPoolExecutor(min(processes, len(work))) as pool:
+        for done in pool.map(warm_methods, work):
+            for name, seconds, what in done:
+                log(f"  {name}: {seconds:.1f} s, {what}")
+                out.append((name, seconds, what))
     log(f"the extraction's kernels in numba's cache: {time.perf_counter() - t0:.1f} s")
     return out
 

@@ -51,3 +51,22 @@ def test_each_method_runs_on_what_it_can_read(tmp_path, monkeypatch):
     got = warm.warm([f"{tmp_path / 'mine.py'}:NEVER", "dft"], processes=1, log=said.append)
     assert [w[2] for w in got] == ["refused both: this method reads nothing", "compiled (1 channel(s))"]
     assert said[-1].startswith("the extraction's kernels in numba's cache:") and "refused both" in said[0]
+
+
+def test_a_method_warms_after_its_base_in_one_process():
+    """``qian-diagonal``'s ``base`` defaults to ``qian-coherent``: one group, the base first (two processes
+    compiled the base's kernels twice at once); a chain of bases and a cycle of them stay in one group each."""
+    from types import SimpleNamespace
+
+    from envmatte.extract.methods import METHODS, get_method
+    from envmatte.registry import Parameter
+
+    got = warm.groups({name: get_method(name) for name in METHODS})
+    assert sorted(n for g in got for n in g) == sorted(METHODS)
+    assert ["qian-coherent", "qian-diagonal"] in got and len(got[0]) == 2
+
+    def entry(default):
+        return SimpleNamespace(parameters=(Parameter("base", default, ""), Parameter("k", 2, "")))
+
+    made = {"c": entry("b"), "a": entry(None), "b": entry("a"), "x": entry("y"), "y": entry("x"), "z": entry("zz")}
+    assert warm.groups(made) == [["a", "b", "c"], ["x", "y"], ["z"]]
