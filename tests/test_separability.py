@@ -173,10 +173,10 @@ def test_ghost_weights_of_many_boxes_in_bounded_memory():
     # out of order; a half-dark truth on the first pixels makes the chunks differ
     from envmatte.evaluate.ghosts import lit_keys
 
-    T2 = T.tolil()
-    T2[:300] = 0
-    T2[:300, 600 * n + 600] = 1.0  # the first 300 pixels lit on one texel of the dark square: nearly all ghost
-    T2 = T2.tocsr()
+    # the first 300 pixels lit on one texel of the dark square: nearly all ghost (stacked: a LIL matrix's row
+    # assignment took 9 of the test's 10 s)
+    dark = sp.csr_matrix((np.ones(300), (np.arange(300), np.full(300, 600 * n + 600))), shape=(300, n * n))
+    T2 = sp.vstack([dark, T[300:]], format="csr")
     want = ghost_weights(matte, T2, chunk=256)
     assert (want[:300] > 0.9).all() and np.allclose(want[300:], 0.5)  # (not all alike)
     keys = lit_keys(T2, matte.pixels, n)
