@@ -24,25 +24,26 @@ setup_python() {
   if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     echo "installing envmatte and its dependencies into $VENV (log: $VENV/pip.log) ..."
     install_packages || pip_failed
-    # numba compiles the extraction's kernels into its cache once, here, rather than in every process of the
-    # tests (or of a sweep) at once (extract/warm.py); a failed warm-up costs only time: each kernel is then
-    # compiled where it is first called
-    echo "compiling the extraction's kernels (log: $VENV/warm.log) ..."
-    if "$VENV/bin/python" -m envmatte.extract.warm > "$VENV/warm.log" 2>&1; then tail -n 1 "$VENV/warm.log"
-    else echo "(the kernels' warm-up failed: $VENV/warm.log)" >&2; fi
     touch "$stamp"
   fi
+  # numba compiles the extraction's kernels into its cache once, here, rather than in every process of the
+  # tests (or of a sweep) at once (extract/warm.py): about 45 s on 2 cores the first time, a second or two
+  # once the cache is full; a failed warm-up costs only time (each kernel is then compiled where it is first
+  # called), and is tried again at the next setup
+  if "$VENV/bin/python" -m envmatte.extract.warm > "$VENV/warm.log" 2>&1; then tail -n 1 "$VENV/warm.log"
+  else echo "(the kernels' warm-up did not finish for every method: $VENV/warm.log)" >&2; fi
 }
 
 install_packages() {
   # uv resolves the same versions as pip (compared package by package on 2026-12-22) and installs them in
   # parallel, the bytecode compiled over every core: 19 s with nothing cached, against pip's 48 s with its
-  # cache full; pip if uv cannot be had
-  if "$VENV/bin/python" -m pip install uv > "$VENV/pip.log" 2>&1 \
+  # cache full. pip if uv cannot be had, or with ENVMATTE_PIP=1 (uv reads its own settings, UV_INDEX_URL and
+  # the like, not pip's: behind a mirror that only pip is told of, use pip)
+  if [ -z "${ENVMATTE_PIP:-}" ] && "$VENV/bin/python" -m pip install 'uv>=0.9' > "$VENV/pip.log" 2>&1 \
      && "$VENV/bin/uv" pip install --python "$VENV/bin/python" --compile-bytecode -e '.[test]' >> "$VENV/pip.log" 2>&1; then
     return 0
   fi
-  echo "(uv failed: installing with pip)" >> "$VENV/pip.log"
+  echo "(installing with pip: uv not wanted or it failed)" >> "$VENV/pip.log"
   "$VENV/bin/python" -m pip install --upgrade pip >> "$VENV/pip.log" 2>&1 \
     && "$VENV/bin/python" -m pip install -e '.[test]' >> "$VENV/pip.log" 2>&1
 }
@@ -72,8 +73,8 @@ case "${1:-demo}" in
   test)
     check_python
     # the report test opens pages in headless Chromium (Debian's package), when it can be had: apt installs
-    # it while pip installs the Python packages (both mostly wait on downloads), and is done before the
-    # LLVM check, which may call apt itself
+    # it while the Python packages install and the kernels compile, and is done before the LLVM check, which
+    # may call apt itself
     apt_job=""
     if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
       mkdir -p "$VENV"

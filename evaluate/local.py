@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
-import os
 from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
+
+from envmatte.cores import usable_cores
 
 from .cache import acquisition_path
 from .runs import extract_run, score_run, truth_key
@@ -42,7 +43,7 @@ def run_local(todo, settings, mode, cache, versions, progress, workers: int | No
         rank.append(seen.get(key, 0))  # the run's place among its truth's runs
         seen[key] = rank[-1] + 1
     if workers is None:
-        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        workers = usable_cores()
         # a spawned process starts in seconds (it imports numpy, zarr, Mitsuba's bindings); runs this small
         # score in less than that in this one (a 24 x 24 run: about 0.2 s)
         if sum(int(np.prod(scene.resolution)) for (_, scene), r in zip(todo, done, strict=True)

@@ -13,7 +13,6 @@ supporting slice assignment (a zarr array, or numpy).
 from __future__ import annotations
 
 import json
-import os
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 
@@ -21,6 +20,7 @@ import numpy as np
 
 from envmatte.acquisition import compose, devices, seeds
 from envmatte.acquisition import plan as plan_mod
+from envmatte.cores import usable_cores
 from envmatte.registry import lookup
 
 from . import materials, mitsuba_scene, testimages, transport
@@ -99,11 +99,6 @@ def _devices(scene, use: bool):
     return (scene.display, scene.sensor) if use else (None, None)
 
 
-def _cores() -> int:
-    """The cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
 def in_order(fn, items, threads: int):
     """``fn`` of each item, in ``threads`` threads, yielded in the items' order; at most ``threads + 1``
     results held at once (each a tile of every frame: ``threads + 1`` tiles' memory, where one thread held
@@ -171,7 +166,7 @@ class TransportMode:
             block = devices.capture(block, self.sensor, _sensor_rng(self.scene, stream, y0))
             return y0, y1, block.reshape(y1 - y0, w, len(self.transports), -1)
 
-        for y0, y1, block in in_order(tile, range(0, h, TILE), _cores() if threads is None else threads):
+        for y0, y1, block in in_order(tile, range(0, h, TILE), usable_cores() if threads is None else threads):
             out[y0:y1, :, :, :] = block
             if progress is not None:
                 progress(len(entries) * (y1 - y0) / h)

@@ -26,8 +26,11 @@ def pytest_configure(config):
     threads, one per core in each worker, oversubscribe the cores and spin while they wait (measured on 2 cores:
     ``pytest -n 2 tests/test_rig.py`` 98 s, 67 s with one BLAS thread a worker). The extraction limits its
     batches to one BLAS thread itself (extract/stream.py); this covers the rest (capture's registration, the
-    simulator's compositing, the metrics)."""
+    simulator's compositing, the metrics): the libraries loaded by now (numpy's OpenBLAS) through threadpoolctl,
+    those loaded later (scipy's own OpenBLAS) and the processes a test starts through the variable OpenBLAS
+    reads when it loads."""
     if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
         config._envmatte_blas = threadpool_limits(1, user_api="blas")  # (kept: it holds the limit's record)
 
 
