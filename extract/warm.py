@@ -3,7 +3,7 @@
 Every numba kernel (``cache=True``) is compiled by the first process that calls it and loaded from
 ``__pycache__`` by the processes after it. A fresh checkout has no cache: a test suite, a sweep's process
 pool or a Dask cluster then starts many processes that each compile the same kernels at once (on 2 cores,
-the suite took 100 s longer with an empty cache than with a full one, ``run.sh test``). Here every
+the suite took 5:26 with an empty cache and 4:21 with a full one, run back to back). Here every
 registered method extracts a tiny acquisition composed exactly by Eq. (1) (nothing rendered, so the
 renderer is not needed), the methods shared out over a few processes, which is enough to compile each
 kernel at the argument types an extraction gives it. A kernel called at other types later compiles then, as
