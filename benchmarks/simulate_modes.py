@@ -13,12 +13,12 @@ Target (issue 2): transport at least 50x faster than direct at equal spp.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
 import numpy as np
 
 from envmatte.acquisition import backdrops, phases, plan
+from envmatte.cores import usable_cores
 from envmatte.simulate import modes
 from envmatte.simulate.scene import load_scene
 
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> None:
         out[name] = buf
     # composing alone (the trace done), on one thread and on every core: the same frames
     mode, compose_s = made["transport"], {}
-    for threads in (1, os.cpu_count() or 1):
+    for threads in (1, usable_cores()):
         buf = np.empty_like(out["transport"])
         t0 = time.perf_counter()
         mode.write(entries, buf, threads=threads)

@@ -24,7 +24,7 @@ LONGEST = ("test_sweep.py", "test_sweep_faults.py", "test_chuang.py", "test_capt
 def pytest_configure(config):
     """An xdist worker (``run.sh test``: one per core) does its linear algebra in one BLAS thread: OpenBLAS's own
     threads, one per core in each worker, oversubscribe the cores and spin while they wait (measured on 2 cores:
-    ``pytest -n 2 tests/test_rig.py`` 98 s, 67 s with one BLAS thread a worker). The extraction limits its
+    ``pytest -n 2 tests/test_rig.py`` 98 s, 67 s with ``OPENBLAS_NUM_THREADS=1``, at 0b0a8de). The extraction limits its
     batches to one BLAS thread itself (extract/stream.py); this covers the rest (capture's registration, the
     simulator's compositing, the metrics): the libraries loaded by now (numpy's OpenBLAS) through threadpoolctl,
     those loaded later (scipy's own OpenBLAS) and the processes a test starts through the variable OpenBLAS
